@@ -1,0 +1,146 @@
+"""Diagnostics: source spans, user-facing errors, and their ``file:line:col`` rendering.
+
+Every error a user can cause is a :class:`ModelError` holding one or more :class:`Diagnostic`;
+the CLI prints them with the source line and a caret and exits 1 (2 for usage errors), never with a
+traceback.  Compiler passes collect diagnostics and fail once (PyBaMM / Yosys ``check`` style).
+"""
+
+from __future__ import annotations
+
+import difflib
+from collections.abc import Iterable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+
+@dataclass(frozen=True)
+class Span:
+    """A region of a source file: 1-based line and column, end exclusive."""
+
+    file: str
+    line: int
+    col: int
+    end_line: int = 0
+    end_col: int = 0
+
+    def __str__(self) -> str:
+        return f"{self.file}:{self.line}:{self.col}"
+
+
+class SourceRegistry:
+    """Texts of the files read in this process, so a diagnostic can quote its line."""
+
+    _texts: dict[str, str] = {}
+
+    @classmethod
+    def add(cls, name: str, text: str) -> None:
+        cls._texts[name] = text
+
+    @classmethod
+    def line(cls, name: str, lineno: int) -> str | None:
+        text = cls._texts.get(name)
+        if text is None:
+            try:
+                text = Path(name).read_text(encoding="utf-8")
+            except OSError:
+                return None
+        lines = text.splitlines()
+        if 1 <= lineno <= len(lines):
+            return lines[lineno - 1]
+        return None
+
+
+@dataclass(frozen=True)
+class Diagnostic:
+    """One problem: where, what, and an optional hint (for instance a "did you mean")."""
+
+    message: str
+    span: Span | None = None
+    hint: str | None = None
+    notes: tuple[str, ...] = field(default=())
+
+    def render(self) -> str:
+        head = f"{self.span}: error: {self.message}" if self.span else f"error: {self.message}"
+        out = [head]
+        if self.span is not None:
+            src = SourceRegistry.line(self.span.file, self.span.line)
+            if src is not None:
+                src = src.replace("\t", " ")
+                width = 1
+                if self.span.end_line == self.span.line and self.span.end_col > self.span.col:
+                    width = self.span.end_col - self.span.col
+                out.append(f"    {src}")
+                out.append("    " + " " * (self.span.col - 1) + "^" + "~" * (width - 1))
+        for note in self.notes:
+            out.append(f"  note: {note}")
+        if self.hint:
+            out.append(f"  hint: {self.hint}")
+        return "\n".join(out)
+
+
+class ModelError(Exception):
+    """An error in the user's model or its run (exit status 1)."""
+
+    exit_code = 1
+
+    def __init__(self, diagnostics: Diagnostic | Iterable[Diagnostic] | str, span: Span | None = None,
+                 hint: str | None = None):
+        if isinstance(diagnostics, str):
+            diagnostics = [Diagnostic(diagnostics, span, hint)]
+        elif isinstance(diagnostics, Diagnostic):
+            diagnostics = [diagnostics]
+        self.diagnostics: tuple[Diagnostic, ...] = tuple(diagnostics)
+        super().__init__(self.render())
+
+    def render(self) -> str:
+        body = "\n".join(d.render() for d in self.diagnostics)
+        if len(self.diagnostics) > 1:
+            body += f"\n{len(self.diagnostics)} errors"
+        return body
+
+    @property
+    def span(self) -> Span | None:
+        return self.diagnostics[0].span if self.diagnostics else None
+
+
+class UsageError(ModelError):
+    """A bad command line (exit status 2)."""
+
+    exit_code = 2
+
+
+class RunError(ModelError):
+    """A failure during a simulation run (exit status 1); may carry the partial result."""
+
+    def __init__(self, message: str, partial=None, hint: str | None = None):
+        super().__init__(message, None, hint)
+        self.partial = partial
+
+
+class DiagnosticBag:
+    """Collects diagnostics across a pass, then raises them all at once."""
+
+    def __init__(self) -> None:
+        self.items: list[Diagnostic] = []
+
+    def error(self, message: str, span: Span | None = None, hint: str | None = None,
+              notes: Iterable[str] = ()) -> None:
+        self.items.append(Diagnostic(message, span, hint, tuple(notes)))
+
+    def extend(self, err: ModelError) -> None:
+        self.items.extend(err.diagnostics)
+
+    def raise_if_any(self) -> None:
+        if self.items:
+            raise ModelError(self.items)
+
+    def __bool__(self) -> bool:
+        return bool(self.items)
+
+
+def did_you_mean(name: str, candidates: Iterable[str]) -> str | None:
+    """A "did you mean 'x'?" hint for a misspelt name, or None when nothing is close."""
+    close = difflib.get_close_matches(name, sorted(set(candidates)), n=3, cutoff=0.6)
+    if not close:
+        return None
+    return "did you mean " + " or ".join(f"'{c}'" for c in close) + "?"

@@ -1,0 +1,324 @@
+"""Stage 3: the flattened net (``.net``): its dataclasses, canonical writer and reader.
+
+A ``.net`` is plain text, one fact a line, in sections::
+
+    eleves-net 1
+    [params]       NAME | EXPR | UNIT                     ; origin
+    [tables]       NAME | X | Y                            (one point a line)
+    [places]       NAME | KIND | INIT | UNIT                ; origin
+    [modes]        NAME | TOKENS                           ; origin
+    [transitions]  NAME | MODES | NONLINEAR | SOURCE       ; origin
+    [arcs]         TRANSITION | PLACE | lin|der|nl | WEIGHT
+    [events]       NAME | INPUTS | OUTPUTS | GUARD         ; origin
+    [outputs]      NAME | EXPR                             ; origin
+    [analysis]     KEY | VALUE
+
+Transition i reads: Σ lin·I + Σ der·I' + NONLINEAR(I, t) = SOURCE(t)  (the paper's G·I = H·S;
+the arc weights are G and D, SOURCE is the row of H·S).  MODES is ``*`` (always) or the mode
+places, comma separated, in which the relation holds.  Every section is sorted by name and numbers
+have one text form, so the file is canonical: independent of declaration order, and a change of one
+parameter changes the lines that carry it.  The ``; origin`` field names the source file and line.
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from . import expr as E
+from .errors import ModelError, Span
+
+FORMAT = "eleves-net"
+VERSION = 1
+PLACE_KINDS = ("across", "through", "state", "var", "signal")
+ARC_KINDS = ("lin", "der", "nl")
+
+
+@dataclass(frozen=True)
+class NetParam:
+    name: str
+    expr: E.Expr
+    unit: str | None = None
+    origin: str | None = None
+
+
+@dataclass(frozen=True)
+class NetTable:
+    name: str
+    xs: tuple[float, ...]
+    ys: tuple[float, ...]
+    origin: str | None = None
+
+
+@dataclass(frozen=True)
+class NetPlace:
+    """A scalar variable; ``init`` is a state's initial value or a variable's first guess."""
+
+    name: str
+    kind: str
+    init: E.Expr = E.ZERO
+    unit: str | None = None
+    origin: str | None = None
+
+
+@dataclass(frozen=True)
+class NetMode:
+    name: str
+    tokens: int
+    origin: str | None = None
+
+
+@dataclass(frozen=True)
+class NetTransition:
+    name: str
+    modes: tuple[str, ...]  # empty: holds in every marking
+    nonlinear: E.Expr
+    source: E.Expr
+    origin: str | None = None
+
+
+@dataclass(frozen=True)
+class NetArc:
+    transition: str
+    place: str
+    kind: str
+    weight: E.Expr | None = None
+
+
+@dataclass(frozen=True)
+class NetEvent:
+    """A discrete transition: fires when its inputs are marked and its guard is true."""
+
+    name: str
+    inputs: tuple[str, ...]
+    outputs: tuple[str, ...]
+    guard: E.Expr
+    origin: str | None = None
+
+
+@dataclass(frozen=True)
+class NetOutput:
+    name: str
+    expr: E.Expr
+    origin: str | None = None
+
+
+@dataclass(frozen=True)
+class Net:
+    """The global net G·I + D·I' + f(I, t) = H·S(t) with its discrete part."""
+
+    params: tuple[NetParam, ...] = ()
+    tables: tuple[NetTable, ...] = ()
+    places: tuple[NetPlace, ...] = ()
+    modes: tuple[NetMode, ...] = ()
+    transitions: tuple[NetTransition, ...] = ()
+    arcs: tuple[NetArc, ...] = ()
+    events: tuple[NetEvent, ...] = ()
+    outputs: tuple[NetOutput, ...] = ()
+    analysis: tuple[tuple[str, float], ...] = ()
+    source_name: str = field(default="", compare=False)
+
+    def canonical(self) -> Net:
+        """The same net with every section sorted (the form that is written)."""
+        return Net(
+            tuple(sorted(self.params, key=lambda p: p.name)),
+            tuple(sorted(self.tables, key=lambda t: t.name)),
+            tuple(sorted(self.places, key=lambda p: p.name)),
+            tuple(sorted(self.modes, key=lambda m: m.name)),
+            tuple(sorted(self.transitions, key=lambda t: t.name)),
+            tuple(sorted(self.arcs, key=lambda a: (a.transition, a.place, ARC_KINDS.index(a.kind)))),
+            tuple(sorted(self.events, key=lambda e: e.name)),
+            tuple(sorted(self.outputs, key=lambda o: o.name)),
+            tuple(sorted(self.analysis)),
+            self.source_name,
+        )
+
+    @property
+    def analysis_dict(self) -> dict[str, float]:
+        return dict(self.analysis)
+
+
+# ---------------------------------------------------------------------------------------------
+# writer
+
+def _line(fields: list[str], origin: str | None) -> str:
+    s = " | ".join(fields)
+    return f"{s}  ; {origin}" if origin else s
+
+
+def _fmt(e: E.Expr | None) -> str:
+    return "-" if e is None else E.to_text(e)
+
+
+def write_net(net: Net) -> str:
+    """The canonical text of ``net``."""
+    n = net.canonical()
+    out = [f"{FORMAT} {VERSION}"]
+    if n.source_name:
+        out.append(f"* compiled from {n.source_name} by elevesc; edit the .cir, not this file")
+
+    def section(title: str, lines: list[str]) -> None:
+        out.append("")
+        out.append(f"[{title}]")
+        out.extend(lines)
+
+    section("params", [_line([p.name, _fmt(p.expr), p.unit or "-"], p.origin) for p in n.params])
+    section("tables", [f"{t.name} | {E.format_number(x)} | {E.format_number(y)}"
+                       for t in n.tables for x, y in zip(t.xs, t.ys)])
+    section("places", [_line([p.name, p.kind, _fmt(p.init), p.unit or "-"], p.origin)
+                       for p in n.places])
+    section("modes", [_line([m.name, str(m.tokens)], m.origin) for m in n.modes])
+    section("transitions", [_line([t.name, ",".join(t.modes) or "*", _fmt(t.nonlinear),
+                                   _fmt(t.source)], t.origin) for t in n.transitions])
+    section("arcs", [" | ".join([a.transition, a.place, a.kind, _fmt(a.weight)]) for a in n.arcs])
+    section("events", [_line([e.name, ",".join(e.inputs), ",".join(e.outputs), _fmt(e.guard)],
+                             e.origin) for e in n.events])
+    section("outputs", [_line([o.name, _fmt(o.expr)], o.origin) for o in n.outputs])
+    section("analysis", [f"{k} | {E.format_number(v)}" for k, v in n.analysis])
+    return "\n".join(out) + "\n"
+
+
+def atomic_write(path: str | Path, data: str | bytes) -> None:
+    """Write through a temporary file in the same folder, then rename: never a half file."""
+    path = Path(path)
+    mode = "wb" if isinstance(data, bytes) else "w"
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent or ".")
+    try:
+        with os.fdopen(fd, mode, **({} if mode == "wb" else {"encoding": "utf-8", "newline": "\n"})) as f:
+            f.write(data)
+        os.replace(tmp, path)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except OSError:
+            pass
+        raise
+
+
+# ---------------------------------------------------------------------------------------------
+# reader
+
+_SECTIONS = ("params", "tables", "places", "modes", "transitions", "arcs", "events", "outputs",
+             "analysis")
+_FIELDS = {"params": 3, "tables": 3, "places": 4, "modes": 2, "transitions": 4, "arcs": 4,
+           "events": 4, "outputs": 2, "analysis": 2}
+
+
+def read_net(text: str, file: str = "<net>") -> Net:
+    """Parse a ``.net``; errors are :class:`ModelError` at ``file:line:col``."""
+    from .errors import SourceRegistry
+    from .parser import parse_expr
+
+    SourceRegistry.add(file, text)
+    lines = text.splitlines()
+    if not lines or not lines[0].startswith(FORMAT + " "):
+        raise ModelError(f"not an eleves net: the first line must be '{FORMAT} {VERSION}'",
+                         Span(file, 1, 1))
+    try:
+        version = int(lines[0].split()[1])
+    except (IndexError, ValueError):
+        raise ModelError("cannot read the format version", Span(file, 1, 1)) from None
+    if version != VERSION:
+        raise ModelError(f"net format version {version} is not supported (this elevesc reads "
+                         f"version {VERSION})", Span(file, 1, 1))
+    data: dict[str, list] = {s: [] for s in _SECTIONS}
+    section = None
+    seen: set[str] = set()
+    for lineno, raw in enumerate(lines[1:], start=2):
+        body, _, origin = raw.partition(";")
+        body = body.rstrip()
+        origin = origin.strip() or None
+        if not body.strip() or body.lstrip().startswith("*"):
+            continue
+        if body.startswith("["):
+            name = body.strip()[1:-1]
+            if not body.strip().endswith("]") or name not in _SECTIONS:
+                raise ModelError(f"unknown section '{body.strip()}'", Span(file, lineno, 1))
+            if name in seen:
+                raise ModelError(f"section [{name}] appears twice", Span(file, lineno, 1))
+            seen.add(name)
+            section = name
+            continue
+        if section is None:
+            raise ModelError("a line before the first section", Span(file, lineno, 1))
+        fields = [f.strip() for f in body.split("|")]
+        if len(fields) != _FIELDS[section]:
+            raise ModelError(f"[{section}] lines have {_FIELDS[section]} fields separated by '|', "
+                             f"this one has {len(fields)}", Span(file, lineno, 1))
+        cols = []
+        c = 1
+        for f in body.split("|"):
+            cols.append(c + len(f) - len(f.lstrip()))
+            c += len(f) + 1
+
+        def ex(i: int, allow_none: bool = False) -> E.Expr | None:
+            if fields[i] == "-" and allow_none:
+                return None
+            try:
+                return E.fold(parse_expr(fields[i], file))
+            except ModelError as exc:
+                d = exc.diagnostics[0]
+                col = cols[i] + (d.span.col - 1 if d.span else 0)
+                raise ModelError(d.message, Span(file, lineno, col), d.hint) from None
+            except E.ExprError as exc:
+                raise ModelError(str(exc), Span(file, lineno, cols[i])) from None
+
+        def num(i: int) -> float:
+            try:
+                return float(fields[i])
+            except ValueError:
+                raise ModelError(f"'{fields[i]}' is not a number", Span(file, lineno, cols[i])) from None
+
+        def unit(i: int) -> str | None:
+            return None if fields[i] == "-" else fields[i]
+
+        if section == "params":
+            data[section].append(NetParam(fields[0], ex(0 + 1), unit(2), origin))
+        elif section == "tables":
+            data[section].append((fields[0], num(1), num(2), lineno))
+        elif section == "places":
+            if fields[1] not in PLACE_KINDS:
+                raise ModelError(f"unknown place kind '{fields[1]}'", Span(file, lineno, cols[1]))
+            data[section].append(NetPlace(fields[0], fields[1], ex(2), unit(3), origin))
+        elif section == "modes":
+            data[section].append(NetMode(fields[0], int(num(1)), origin))
+        elif section == "transitions":
+            modes = () if fields[1] == "*" else tuple(m.strip() for m in fields[1].split(","))
+            data[section].append(NetTransition(fields[0], modes, ex(2), ex(3), origin))
+        elif section == "arcs":
+            if fields[2] not in ARC_KINDS:
+                raise ModelError(f"unknown arc kind '{fields[2]}'", Span(file, lineno, cols[2]))
+            data[section].append(NetArc(fields[0], fields[1], fields[2], ex(3, allow_none=True)))
+        elif section == "events":
+            data[section].append(NetEvent(fields[0], tuple(fields[1].split(",")),
+                                          tuple(fields[2].split(",")), ex(3), origin))
+        elif section == "outputs":
+            data[section].append(NetOutput(fields[0], ex(1), origin))
+        elif section == "analysis":
+            data[section].append((fields[0], num(1)))
+    tables: dict[str, tuple[list, list]] = {}
+    for name, x, y, _ in data["tables"]:
+        xs, ys = tables.setdefault(name, ([], []))
+        xs.append(x)
+        ys.append(y)
+    net = Net(tuple(data["params"]),
+              tuple(NetTable(k, tuple(v[0]), tuple(v[1])) for k, v in tables.items()),
+              tuple(data["places"]), tuple(data["modes"]), tuple(data["transitions"]),
+              tuple(data["arcs"]), tuple(data["events"]), tuple(data["outputs"]),
+              tuple(data["analysis"]))
+    src = next((ln[len("* compiled from "):].split(" by elevesc")[0] for ln in lines[1:3]
+                if ln.startswith("* compiled from ")), "")
+    return Net(*[getattr(net, f) for f in ("params", "tables", "places", "modes", "transitions",
+                                           "arcs", "events", "outputs", "analysis")], src)
+
+
+def load_net(path: str | Path) -> Net:
+    from .parser import display_path
+    p = Path(path)
+    try:
+        text = p.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise ModelError(f"cannot read '{path}': {exc.strerror}") from None
+    return read_net(text, display_path(p))

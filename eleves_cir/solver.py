@@ -1,0 +1,564 @@
+"""Stage 4: the solver.  Reads only a :class:`~eleves_cir.net.Net` and integrates it.
+
+Per transition i of the net (paper: G·I = H·S):
+    Σj G_ij·I_j + Σj D_ij·I_j' + f_i(I, t) = s_i(t)
+
+Fixed-step trapezoidal rule (the paper's algorithm), with I' at the new point written as
+``I'(n+1) = α·(I(n+1) - I(n)) - β·I'(n)``, α = 2/h, β = 1; each step solves
+    (G + α·D)·I(n+1) + f(I(n+1)) = s(t(n+1)) + D·(α·I(n) + β·I'(n))
+by Newton's method with the symbolic Jacobian (one LU factorisation reused per marking for a
+linear net).  After a discrete firing, ``damp_steps`` steps use backward Euler (α = 1/h, β = 0), as
+SPICE does after a breakpoint, so that stiff modes do not ring.
+
+Initialisation at t = 0 (and after each firing) is consistent: the states keep their values and
+the algebraic places and the state derivatives are solved from all active relations at once.
+
+Discrete part: after each accepted step the guards are evaluated on the new point; every enabled
+event (inputs marked, guard true) fires, in the order of its name, skipping one whose input tokens
+an earlier firing of the same round took; then the algebraic places are re-solved with the new
+marking (states unchanged) and the guards are evaluated again, up to ``max_firings`` firings a step
+(more is reported as chattering, naming the events).  The new marking holds from the next step.
+A recorded sample at a firing time holds the values after the firings (the right limit).
+"""
+
+from __future__ import annotations
+
+import math
+import time as _time
+import warnings
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+
+import numpy as np
+import scipy.linalg as sla
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+
+from . import codegen
+from . import expr as E
+from .errors import RunError, UsageError, did_you_mean
+from .net import Net
+
+DENSE_LIMIT = 300  # below this many places dense LU is faster than sparse
+
+
+@dataclass(frozen=True)
+class RunOptions:
+    """How to integrate: step and stop time [s], output interval [s], Newton and event limits."""
+
+    step: float
+    stop: float
+    interval: float | None = None
+    start: float = 0.0
+    damp_steps: int = 2
+    rtol: float = 1e-9
+    atol: float = 1e-9
+    max_newton: int = 50
+    max_firings: int = 50
+    backend: str = "numpy"
+
+
+@dataclass(frozen=True)
+class Result:
+    """Named columns sampled at the output times, plus metadata (``complete`` is False on failure)."""
+
+    columns: dict[str, np.ndarray]
+    meta: dict = field(default_factory=dict)
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        return self.columns[name]
+
+    @property
+    def names(self) -> list[str]:
+        return list(self.columns)
+
+
+# ---------------------------------------------------------------------------------------------
+# parameters
+
+def param_values(net: Net, overrides: Mapping[str, float] | None = None) -> dict[str, float]:
+    """Evaluate the net's parameters (in dependency order) after ``--set`` overrides."""
+    exprs = {p.name: p.expr for p in net.params}
+    overrides = dict(overrides or {})
+    for k in overrides:
+        if k not in exprs:
+            raise UsageError(f"--set {k}: the net has no parameter '{k}'",
+                             hint=did_you_mean(k, exprs))
+    values: dict[str, float] = {}
+    visiting: set[str] = set()
+
+    def value(name: str) -> float:
+        if name in values:
+            return values[name]
+        if name in overrides:
+            values[name] = float(overrides[name])
+            return values[name]
+        if name in visiting:
+            raise RunError(f"parameter '{name}' depends on itself")
+        visiting.add(name)
+        env = {s: value(s) for s in E.symbols(exprs[name]) if s in exprs}
+        try:
+            v = E.evaluate(exprs[name], env)
+        except (E.ExprError, ArithmeticError, ValueError) as exc:
+            raise RunError(f"parameter '{name}': {exc}") from None
+        if not math.isfinite(v):
+            raise RunError(f"parameter '{name}' evaluates to {v}")
+        values[name] = v
+        return v
+
+    for name in exprs:
+        value(name)
+    return values
+
+
+# ---------------------------------------------------------------------------------------------
+# the numeric system
+
+@dataclass
+class System:
+    """The net with numbers in: matrices G and D, generated f, ∂f/∂I, sources, guards, outputs."""
+
+    net: Net
+    names: list[str]
+    index: dict[str, int]
+    is_state: np.ndarray
+    G: np.ndarray
+    D: np.ndarray
+    row_modes: list[tuple[int, ...]]      # per row: mode indices (empty: always active)
+    nl_rows: np.ndarray                  # rows with a nonlinear part
+    jac_rows: np.ndarray
+    jac_cols: np.ndarray
+    mode_names: list[str]
+    marking0: np.ndarray
+    event_names: list[str]
+    event_in: list[tuple[int, ...]]
+    event_out: list[tuple[int, ...]]
+    event_origin: list[str | None]
+    output_names: list[str]
+    init: np.ndarray
+    f_src: Callable
+    f_nl: Callable
+    f_jac: Callable
+    f_guard: Callable
+    f_out: Callable
+    transition_names: list[str]
+    transition_origins: list[str | None]
+
+    @property
+    def n(self) -> int:
+        return len(self.names)
+
+    def active(self, marking: np.ndarray) -> np.ndarray:
+        return np.array([not m or any(marking[k] > 0 for k in m) for m in self.row_modes], bool)
+
+
+def build_system(net: Net, overrides: Mapping[str, float] | None = None,
+                 backend: str = "numpy") -> System:
+    """Substitute parameter values, build the matrices and generate the functions."""
+    pv = param_values(net, overrides)
+    pnum = {k: E.Num(v) for k, v in pv.items()}
+
+    def num(e: E.Expr) -> E.Expr:
+        return E.substitute(e, lambda s: pnum.get(s.name))
+
+    names = [p.name for p in net.places]
+    index = {n: j for j, n in enumerate(names)}
+    tables = {t.name: k for k, t in enumerate(net.tables)}
+    n = len(names)
+    m = len(net.transitions)
+    tindex = {t.name: i for i, t in enumerate(net.transitions)}
+    G = np.zeros((m, n))
+    D = np.zeros((m, n))
+    for a in net.arcs:
+        if a.kind == "nl":
+            continue
+        i, j = tindex[a.transition], index[a.place]
+        w = E.evaluate(num(a.weight), {}) if a.weight is not None else 0.0
+        (G if a.kind == "lin" else D)[i, j] += w
+    mode_names = [md.name for md in net.modes]
+    mindex = {nm: k for k, nm in enumerate(mode_names)}
+    row_modes = [tuple(mindex[x] for x in t.modes) for t in net.transitions]
+    src_assign, nl_assign, jac_assign = [], [], []
+    jr, jc = [], []
+    nl_rows = []
+    for i, t in enumerate(net.transitions):
+        s = num(t.source)
+        if s != E.ZERO:
+            src_assign.append((i, s))
+        f = num(t.nonlinear)
+        if f != E.ZERO:
+            nl_rows.append(i)
+            nl_assign.append((i, f))
+            for pname in sorted(E.symbols(f) & index.keys()):
+                d = E.diff(f, pname)
+                if d != E.ZERO:
+                    jac_assign.append((len(jr), d))
+                    jr.append(i)
+                    jc.append(index[pname])
+    guards = [(k, num(ev.guard)) for k, ev in enumerate(net.events)]
+    outs = [(k, num(o.expr)) for k, o in enumerate(net.outputs)]
+    init = np.array([E.evaluate(num(p.init), {}) for p in net.places]) if n else np.zeros(0)
+    src = codegen.HELPERS + codegen.table_source([(t.xs, t.ys) for t in net.tables])
+    for fname, assign in (("f_src", src_assign), ("f_nl", nl_assign), ("f_jac", jac_assign),
+                          ("f_guard", guards), ("f_out", outs)):
+        src += "\n" + codegen.function_source(fname, assign, index, tables)
+    if backend == "numba":
+        src = _numba_wrap(src)
+    mod = codegen.load_module(src, backend)
+    return System(
+        net, names, index, np.array([p.kind == "state" for p in net.places], bool), G, D,
+        row_modes, np.array(nl_rows, int), np.array(jr, int), np.array(jc, int), mode_names,
+        np.array([md.tokens for md in net.modes], int),
+        [ev.name for ev in net.events], [tuple(mindex[x] for x in ev.inputs) for ev in net.events],
+        [tuple(mindex[x] for x in ev.outputs) for ev in net.events],
+        [ev.origin for ev in net.events], [o.name for o in net.outputs], init,
+        mod.f_src, mod.f_nl, mod.f_jac, mod.f_guard, mod.f_out,
+        [t.name for t in net.transitions], [t.origin for t in net.transitions])
+
+
+def _numba_wrap(src: str) -> str:
+    out = ["import numba"]
+    for line in src.splitlines():
+        if line.startswith("def "):
+            out.append("@numba.njit(cache=True, fastmath=False)")
+        out.append(line)
+    return "\n".join(out) + "\n"
+
+
+# ---------------------------------------------------------------------------------------------
+# linear algebra
+
+class _Factor:
+    def __init__(self, A: np.ndarray):
+        self.dense = A.shape[0] <= DENSE_LIMIT
+        with warnings.catch_warnings():
+            warnings.simplefilter("error", sla.LinAlgWarning)
+            if self.dense:
+                self.lu = sla.lu_factor(A, check_finite=False)
+                if np.any(np.diag(self.lu[0]) == 0) or not np.all(np.isfinite(self.lu[0])):
+                    raise np.linalg.LinAlgError("singular")
+                piv = np.abs(np.diag(self.lu[0]))
+                if piv.min() <= 1e-14 * max(piv.max(), 1e-300):
+                    raise np.linalg.LinAlgError("singular")
+            else:
+                self.lu = spla.splu(sp.csc_matrix(A))
+
+    def solve(self, b: np.ndarray) -> np.ndarray:
+        if self.dense:
+            return sla.lu_solve(self.lu, b, check_finite=False)
+        return self.lu.solve(b)
+
+
+# ---------------------------------------------------------------------------------------------
+# the run
+
+class _Run:
+    def __init__(self, system: System, opts: RunOptions, progress: Callable[[float], None] | None):
+        self.s = system
+        self.o = opts
+        self.progress = progress
+        n, m = system.n, len(system.transition_names)
+        self.m = m
+        self.fbuf = np.zeros(m)
+        self.sbuf = np.zeros(m)
+        self.jbuf = np.zeros(len(system.jac_rows))
+        self.gbuf = np.zeros(len(system.event_names))
+        self.obuf = np.zeros(len(system.output_names))
+        self.factors: dict[tuple, _Factor] = {}
+        self.has_nl = len(system.nl_rows) > 0
+        self.n = n
+        self.newton_iters = 0
+        self.firings = 0
+
+    # residual pieces ------------------------------------------------------------------------
+    def f(self, x, t):
+        self.fbuf[:] = 0.0
+        return self.s.f_nl(x, t, self.fbuf)
+
+    def src(self, t):
+        self.sbuf[:] = 0.0
+        return self.s.f_src(self.fbuf, t, self.sbuf)
+
+    def jac(self, x, t, base: np.ndarray, rows_active: np.ndarray) -> np.ndarray:
+        J = base.copy()
+        if len(self.jbuf):
+            vals = self.s.f_jac(x, t, self.jbuf)
+            full = np.zeros((self.m, self.n))
+            np.add.at(full, (self.s.jac_rows, self.s.jac_cols), vals)
+            J += full[rows_active]
+        return J
+
+    def factor(self, key, A: np.ndarray, marking, t) -> _Factor:
+        fac = self.factors.get(key) if key is not None else None
+        if fac is None:
+            try:
+                fac = _Factor(A)
+            except (np.linalg.LinAlgError, RuntimeError, sla.LinAlgWarning):
+                raise self._singular(marking, t) from None
+            if key is not None:
+                self.factors[key] = fac
+        return fac
+
+    def _singular(self, marking, t) -> RunError:
+        from .structure import structural_problems
+        mk = {nm: int(marking[k]) for k, nm in enumerate(self.s.mode_names)}
+        notes = []
+        for msg, ns in structural_problems(self.s.net, mk):
+            notes.append(msg)
+            notes.extend(ns)
+        msg = f"singular system at t = {t:g} s"
+        if not notes:
+            notes.append("the structure is regular: the relations are numerically dependent "
+                         "(for instance a loop of ideal voltage sources or capacitors, or a node "
+                         "with no path to a reference)")
+        err = RunError(msg + ":\n  " + "\n  ".join(notes))
+        return err
+
+    # Newton ---------------------------------------------------------------------------------
+    def newton(self, residual, jacobian, z, t, marking, key):
+        """Solve residual(z) = 0; ``key`` caches the factorisation of a constant Jacobian."""
+        o = self.o
+        for it in range(1, o.max_newton + 1):
+            F = residual(z)
+            if not self.has_nl_active:
+                fac = self.factor(key, jacobian(z), marking, t)
+                dz = fac.solve(-F)
+                z = z + dz
+                self.newton_iters += 1
+                return z
+            fac = self.factor(None, jacobian(z), marking, t)
+            dz = fac.solve(-F)
+            z = z + dz
+            self.newton_iters += 1
+            if not np.all(np.isfinite(z)):
+                break
+            if np.all(np.abs(dz) <= o.atol + o.rtol * np.abs(z)):
+                return z
+        F = residual(z)
+        self._newton_failed(F, t, it)
+
+    def _newton_failed(self, F, t, iters):
+        act = np.flatnonzero(self.act)
+        k = int(np.nanargmax(np.abs(np.where(np.isfinite(F), F, np.inf)))) if len(F) else 0
+        row = act[k] if len(act) else 0
+        name = self.s.transition_names[row]
+        origin = self.s.transition_origins[row]
+        raise RunError(
+            f"Newton did not converge at t = {t:.9g} s (step {self.step_no}, {iters} iterations, "
+            f"residual norm {np.linalg.norm(F):.3g}); largest residual {abs(F[k]):.3g} in relation "
+            f"'{name}'" + (f" ({origin})" if origin else ""),
+            hint="try a smaller step, or check that relation for a discontinuity")
+
+    # marking-dependent pieces ---------------------------------------------------------------
+    def set_marking(self, marking):
+        self.marking = marking.copy()
+        self.mkey = tuple(int(v) for v in marking)
+        self.act = self.s.active(marking)
+        n_act = int(self.act.sum())
+        if n_act != self.n:
+            raise self._singular(marking, self.t)
+        self.Ga = self.s.G[self.act]
+        self.Da = self.s.D[self.act]
+        self.has_nl_active = bool(self.has_nl and np.any(self.act[self.s.nl_rows]))
+
+    def consistent(self, x, t):
+        """Solve algebraic places and state derivatives at t with the states held."""
+        st = self.s.is_state
+        Ga, Da, act = self.Ga, self.Da, self.act
+        base = Ga.copy()
+        base[:, st] = Da[:, st]
+        s_t = self.src(t)[act]
+        z0 = x.copy()
+        z0[st] = 0.0
+
+        def unpack(z):
+            xx = x.copy()
+            xx[~st] = z[~st]
+            xd = np.zeros_like(x)
+            xd[st] = z[st]
+            return xx, xd
+
+        def residual(z):
+            xx, xd = unpack(z)
+            return Ga @ xx + Da @ xd + self.f(xx, t)[act] - s_t
+
+        def jacobian(z):
+            xx, _ = unpack(z)
+            J = self.jac(xx, t, base, act)
+            if self.has_nl_active:
+                J[:, st] = Da[:, st]
+            return J
+
+        z = self.newton(residual, jacobian, z0, t, self.marking, ("init",) + self.mkey)
+        xx, xd = unpack(z)
+        return xx, xd
+
+    def step(self, x, xd, t1, h, damped):
+        alpha, beta = (1.0 / h, 0.0) if damped else (2.0 / h, 1.0)
+        act = self.act
+        Ga, Da = self.Ga, self.Da
+        A = Ga + alpha * Da
+        hist = Da @ (alpha * x + beta * xd)
+        s_t = self.src(t1)[act]
+
+        def residual(z):
+            return A @ z - hist + self.f(z, t1)[act] - s_t
+
+        def jacobian(z):
+            return self.jac(z, t1, A, act)
+
+        x1 = self.newton(residual, jacobian, x.copy(), t1, self.marking,
+                         ("step", alpha) + self.mkey)
+        xd1 = alpha * (x1 - x) - beta * xd
+        return x1, xd1
+
+    def fire(self, x, t):
+        """Fire enabled events until none is enabled; return the number fired."""
+        s = self.s
+        if not s.event_names:
+            return 0
+        fired_names: list[str] = []
+        while True:
+            g = s.f_guard(x, t, self.gbuf)
+            marking = self.marking.copy()
+            fired = False
+            for k in range(len(s.event_names)):
+                if g[k] == 0.0:
+                    continue
+                if all(marking[i] > 0 for i in s.event_in[k]):
+                    for i in s.event_in[k]:
+                        marking[i] -= 1
+                    for i in s.event_out[k]:
+                        marking[i] += 1
+                    fired = True
+                    fired_names.append(s.event_names[k])
+            if not fired:
+                return len(fired_names)
+            if len(fired_names) > self.o.max_firings:
+                names = sorted(set(fired_names[-2 * len(s.event_names):]))
+                desc = ", ".join(f"{nm} ({s.event_origin[s.event_names.index(nm)]})" for nm in names)
+                raise RunError(f"the discrete net keeps firing at t = {t:.9g} s (chattering): more "
+                               f"than {self.o.max_firings} firings in one step, among: {desc}",
+                               hint="the guards of these transitions re-enable each other; add "
+                               "hysteresis or make them exclusive")
+            self.set_marking(marking)
+            x[:], self.xd = self.consistent(x, t)
+
+    # main loop ------------------------------------------------------------------------------
+    def run(self) -> Result:
+        o, s = self.o, self.s
+        h = o.step
+        nsteps = int(round((o.stop - o.start) / h))
+        if nsteps < 1 or abs(nsteps * h - (o.stop - o.start)) > 1e-9 * max(o.stop, h):
+            raise UsageError(f"the stop time {o.stop:g} s is not a whole number of steps of "
+                             f"{h:g} s", hint="choose a stop time that is a multiple of the step")
+        every = 1
+        if o.interval:
+            every = int(round(o.interval / h))
+            if every < 1 or abs(every * h - o.interval) > 1e-9 * o.interval:
+                raise UsageError(f"the output interval {o.interval:g} s is not a whole number of "
+                                 f"steps of {h:g} s")
+        nrec = nsteps // every + 1 + (1 if nsteps % every else 0)
+        rec_t = np.empty(nrec)
+        rec_x = np.empty((nrec, self.n))
+        k_rec = 0
+        self.t = o.start
+        self.step_no = 0
+        t0_wall = _time.perf_counter()
+        complete = True
+        reason = None
+        self.set_marking(s.marking0.astype(int))
+        x = s.init.astype(float).copy()
+        try:
+            x, self.xd = self.consistent(x, o.start)
+            self.firings += self.fire(x, o.start)
+            rec_t[0] = o.start
+            rec_x[0] = x
+            k_rec = 1
+            damp = 0
+            report_every = max(nsteps // 200, 1)
+            for n in range(1, nsteps + 1):
+                t1 = o.start + n * h
+                self.step_no = n
+                self.t = t1
+                x1, xd1 = self.step(x, self.xd, t1, h, damp > 0)
+                if damp > 0:
+                    damp -= 1
+                if not np.all(np.isfinite(x1)):
+                    bad = int(np.flatnonzero(~np.isfinite(x1))[0])
+                    raise RunError(f"the value of place '{s.names[bad]}' became {x1[bad]} at "
+                                   f"t = {t1:.9g} s (step {n})",
+                                   hint="a division by zero or an unstable model; try a smaller step")
+                x, self.xd = x1, xd1
+                fired = self.fire(x, t1)
+                if fired:
+                    self.firings += fired
+                    damp = int(o.damp_steps)
+                if n % every == 0 or n == nsteps:
+                    rec_t[k_rec] = t1
+                    rec_x[k_rec] = x
+                    k_rec += 1
+                if self.progress is not None and n % report_every == 0:
+                    self.progress(n / nsteps)
+        except RunError as exc:
+            complete = False
+            reason = exc
+        except KeyboardInterrupt:
+            complete = False
+            reason = RunError(f"interrupted at t = {self.t:.9g} s")
+        wall = _time.perf_counter() - t0_wall
+        result = self._result(rec_t[:k_rec], rec_x[:k_rec], complete, wall,
+                              str(reason.diagnostics[0].message) if reason else None)
+        if reason is not None:
+            raise RunError(reason.diagnostics[0].message, partial=result,
+                           hint=reason.diagnostics[0].hint)
+        return result
+
+    def _result(self, ts, xs, complete, wall, reason) -> Result:
+        s = self.s
+        cols: dict[str, np.ndarray] = {"time": ts}
+        if s.output_names:
+            outs = np.empty((len(ts), len(s.output_names)))
+            for k in range(len(ts)):
+                outs[k] = s.f_out(xs[k], ts[k], self.obuf)
+            for j, nm in enumerate(s.output_names):
+                cols[nm] = outs[:, j].copy()
+        else:
+            for j, nm in enumerate(s.names):
+                cols[nm] = xs[:, j].copy()
+        meta = {"complete": complete, "steps": int(self.step_no), "step": self.o.step,
+                "stop": self.o.stop, "t_end": float(ts[-1]) if len(ts) else self.o.start,
+                "newton_iterations": int(self.newton_iters), "firings": int(self.firings),
+                "factorisations": len(self.factors), "wall_time_s": wall, "source": s.net.source_name}
+        if reason:
+            meta["error"] = reason
+        return Result(cols, meta)
+
+
+def run_options(net: Net, step: float | None = None, stop: float | None = None,
+                interval: float | None = None, **kw) -> RunOptions:
+    """Options from the net's ``[analysis]`` section, overridden by the arguments."""
+    a = net.analysis_dict
+    step = step if step is not None else a.get("step")
+    stop = stop if stop is not None else a.get("stop")
+    if step is None or stop is None:
+        raise UsageError("no step or stop time: add '.tran step=... stop=...' to the netlist or "
+                         "give --step and --stop")
+    if interval is None:
+        interval = a.get("interval")
+        if interval is not None and interval < step:
+            interval = None
+    extra = {k: (int(v) if k in ("damp_steps", "max_newton", "max_firings") else v)
+             for k, v in a.items() if k in ("damp_steps", "rtol", "atol", "max_newton", "max_firings")}
+    extra.update(kw)
+    return RunOptions(step=float(step), stop=float(stop), interval=interval,
+                      start=float(a.get("start", 0.0)), **extra)
+
+
+def simulate(net: Net, overrides: Mapping[str, float] | None = None,
+             options: RunOptions | None = None, progress: Callable[[float], None] | None = None,
+             system: System | None = None) -> Result:
+    """Run ``net`` (a pure function of the net, the overrides and the options)."""
+    opts = options or run_options(net)
+    sysm = system or build_system(net, overrides, opts.backend)
+    return _Run(sysm, opts, progress).run()
