@@ -25,8 +25,7 @@ from pathlib import Path
 from . import expr as E
 from . import syntax as S
 from .errors import DiagnosticBag, ModelError, Span, did_you_mean
-from .net import (Net, NetArc, NetEvent, NetMode, NetOutput, NetParam, NetPlace, NetTable,
-                  NetTransition)
+from .net import Net, NetArc, NetEvent, NetMode, NetOutput, NetParam, NetPlace, NetTable, NetTransition
 from .parser import Program, load_program
 from .units import TABLE_UNIT, UnitError, convert, parse_unit
 
@@ -650,7 +649,7 @@ def check(ir: IR) -> None:
                         ir.diags.error(f"{n.fn}(): the first argument must name a table",
                                        n.span or rel.span, did_you_mean(getattr(head, "name", ""),
                                                                         ir.tables))
-    for name, p in ir.params.items():
+    for name in ir.params:
         try:
             _param_value(ir, name, {}, ())
         except E.ExprError as exc:

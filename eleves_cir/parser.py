@@ -7,9 +7,9 @@ The grammar is ``grammar/cir.lark`` (LALR, strict).  Parse errors become a
 from __future__ import annotations
 
 import functools
-from decimal import Decimal
 import os
 from dataclasses import dataclass
+from decimal import Decimal
 from pathlib import Path
 
 import lark

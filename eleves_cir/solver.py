@@ -318,7 +318,9 @@ class _Run:
     def newton(self, residual, jacobian, z, t, marking, key):
         """Solve residual(z) = 0; ``key`` caches the factorisation of a constant Jacobian."""
         o = self.o
-        for it in range(1, o.max_newton + 1):
+        it = 0
+        while it < o.max_newton:
+            it += 1
             F = residual(z)
             if not self.has_nl_active:
                 fac = self.factor(key, jacobian(z), marking, t)

@@ -1,0 +1,280 @@
+"""The ``elevesc`` command: a thin layer over the library functions.
+
+Exit status: 0 ok, 1 model or run error, 2 usage error.  User errors are printed as
+``file:line:col: error: ...`` with the source line and a caret, never as a traceback.
+"""
+
+from __future__ import annotations
+
+import difflib
+import sys
+import time
+from pathlib import Path
+
+import click
+
+from . import __version__
+from .errors import ModelError, RunError, UsageError
+
+# Deep hierarchies and long sums recurse in the expression code: allow it.
+sys.setrecursionlimit(max(sys.getrecursionlimit(), 20000))
+
+
+def _fail(err: ModelError) -> None:
+    click.echo(err.render(), err=True)
+    raise SystemExit(err.exit_code)
+
+
+class _Group(click.Group):
+    def invoke(self, ctx):
+        try:
+            return super().invoke(ctx)
+        except ModelError as err:
+            _fail(err)
+
+
+@click.group(cls=_Group, context_settings={"help_option_names": ["-h", "--help"]})
+@click.version_option(__version__, prog_name="elevesc")
+def main() -> None:
+    """eleves-cir: compile .cir netlists to canonical .net files and simulate them."""
+
+
+def _search(include_dirs: tuple[str, ...]) -> list[Path]:
+    return [Path(d) for d in include_dirs]
+
+
+def _load_net(model: str, include_dirs: tuple[str, ...]):
+    from .compiler import compile_file
+    from .net import load_net
+    p = Path(model)
+    if not p.exists():
+        raise UsageError(f"no such file: '{model}'")
+    if p.suffix == ".net":
+        return load_net(p)
+    if p.suffix == ".cir":
+        return compile_file(p, _search(include_dirs)).net
+    raise UsageError(f"'{model}': give a .cir netlist or a compiled .net")
+
+
+# ---------------------------------------------------------------------------------------------
+@main.command("compile")
+@click.argument("source", type=click.Path(dir_okay=False))
+@click.option("-o", "--output", help="the .net to write (default: beside the source; '-' for "
+              "standard output)")
+@click.option("--check", is_flag=True, help="do not write: exit 1 with a diff if the .net is stale")
+@click.option("--stats", is_flag=True, help="print each component instance with its number and "
+              "its count of flow lines")
+@click.option("-I", "--include-dir", multiple=True, help="extra folder searched by .include")
+def compile_cmd(source: str, output: str | None, check: bool, stats: bool,
+                include_dir: tuple[str, ...]) -> None:
+    """Compile SOURCE (.cir) to its flattened, canonical .net."""
+    from .compiler import compile_file
+    from .net import atomic_write, write_net
+    src = Path(source)
+    if not src.exists():
+        raise UsageError(f"no such file: '{source}'")
+    compiled = compile_file(src, _search(include_dir))
+    text = write_net(compiled.net)
+    target = Path(output) if output and output != "-" else src.with_suffix(".net")
+    if stats:
+        _print_stats(compiled)
+    if check:
+        try:
+            old = target.read_text(encoding="utf-8")
+        except OSError:
+            click.echo(f"{target}: missing (compile it with: elevesc compile {source})", err=True)
+            raise SystemExit(1) from None
+        if old == text:
+            click.echo(f"{target}: up to date")
+            return
+        diff = difflib.unified_diff(old.splitlines(True), text.splitlines(True),
+                                    f"{target} (committed)", f"{target} (compiled)")
+        sys.stdout.writelines(diff)
+        click.echo(f"{target}: stale", err=True)
+        raise SystemExit(1)
+    if output == "-":
+        sys.stdout.write(text)
+        return
+    atomic_write(target, text)
+    net = compiled.net
+    if not stats:
+        click.echo(f"wrote {target}: {len(net.places)} places, {len(net.transitions)} transitions, "
+                   f"{len(net.arcs)} arcs, {len(net.modes)} modes, {len(net.events)} events")
+
+
+def _print_stats(compiled) -> None:
+    from collections import Counter
+    click.echo(f"{'no.':>5}  {'instance':<28} {'component':<22} flow lines")
+    for k, inst in enumerate(compiled.instances, start=1):
+        click.echo(f"{k:>5}  {inst.path:<28} {inst.type_name:<22} {inst.flow_lines}")
+    counts = Counter(i.type_name for i in compiled.instances)
+    lines = Counter()
+    for i in compiled.instances:
+        lines[i.type_name] += i.flow_lines
+    click.echo("")
+    click.echo(f"{'component':<22} {'instances':>9} {'flow lines':>10}")
+    for name in sorted(counts):
+        click.echo(f"{name:<22} {counts[name]:>9} {lines[name]:>10}")
+    click.echo(f"{'total':<22} {sum(counts.values()):>9} {sum(lines.values()):>10}")
+
+
+# ---------------------------------------------------------------------------------------------
+def _parse_sets(sets: tuple[str, ...], net) -> dict[str, float]:
+    from . import expr as E
+    from .parser import parse_expr
+    from .units import UnitError, convert
+    units = {p.name: p.unit for p in net.params}
+    out = {}
+    for item in sets:
+        name, eq, value = item.partition("=")
+        name = name.strip()
+        if not eq or not name:
+            raise UsageError(f"--set '{item}': write NAME=VALUE")
+        try:
+            tree = parse_expr(value.strip(), "--set")
+        except ModelError as exc:
+            raise UsageError(f"--set {item}: {exc.diagnostics[0].message}") from None
+        if isinstance(tree, E.Num) and tree.unit is not None:
+            try:
+                tree = E.Num(convert(tree.value, tree.unit, units.get(name)))
+            except UnitError as exc:
+                raise UsageError(f"--set {item}: {exc}") from None
+        try:
+            out[name] = E.evaluate(E.fold(tree), {})
+        except E.ExprError as exc:
+            raise UsageError(f"--set {item}: the value must be a constant ({exc})") from None
+    return out
+
+
+class _Progress:
+    """A progress bar on standard error, shown once a run has taken more than a second."""
+
+    def __init__(self, enabled: bool):
+        self.enabled = enabled
+        self.start = time.perf_counter()
+        self.shown = False
+
+    def __call__(self, fraction: float) -> None:
+        if not self.enabled:
+            return
+        elapsed = time.perf_counter() - self.start
+        if elapsed < 1.0 and not self.shown:
+            return
+        self.shown = True
+        width = 30
+        done = int(width * fraction)
+        eta = elapsed / fraction * (1 - fraction) if fraction > 0 else 0
+        sys.stderr.write(f"\r[{'#' * done}{'.' * (width - done)}] {100 * fraction:5.1f}%  "
+                         f"{elapsed:6.1f} s, about {eta:5.1f} s left ")
+        sys.stderr.flush()
+
+    def close(self) -> None:
+        if self.shown:
+            sys.stderr.write("\n")
+
+
+@main.command("run")
+@click.argument("model", type=click.Path(dir_okay=False))
+@click.option("-o", "--output", help="result file: .csv, .npz or .mat (default: MODEL's name "
+              "with .csv, in the current folder)")
+@click.option("--set", "sets", multiple=True, metavar="NAME=VALUE",
+              help="override a parameter (repeatable), e.g. --set M1.R=0.2 or --set V=24")
+@click.option("--stop", type=float, help="stop time [s] (overrides .tran)")
+@click.option("--step", type=float, help="time step [s] (overrides .tran)")
+@click.option("--interval", type=float, help="output interval [s] (overrides .tran)")
+@click.option("--backend", type=click.Choice(["numpy", "numba"]), default="numba",
+              show_default=True, help="numba: compiled kernels (cached); numpy: the reference")
+@click.option("--progress/--no-progress", default=None,
+              help="progress bar (default: on a terminal, after one second)")
+@click.option("--plot", "plot_dir", type=click.Path(file_okay=False),
+              help="also draw the result's figures into this folder")
+@click.option("-I", "--include-dir", multiple=True, help="extra folder searched by .include")
+def run_cmd(model, output, sets, stop, step, interval, backend, progress, plot_dir, include_dir):
+    """Simulate MODEL (a .net, or a .cir compiled on the fly) and write its result."""
+    from .results import SUFFIXES, write_result
+    from .solver import run_options, simulate
+    out = Path(output) if output else Path(Path(model).stem + ".csv")
+    if out.suffix.lower() not in SUFFIXES:
+        raise UsageError(f"-o {out}: the output's suffix must be one of {', '.join(SUFFIXES)}")
+    for v, nm in ((stop, "--stop"), (step, "--step"), (interval, "--interval")):
+        if v is not None and not v > 0:
+            raise UsageError(f"{nm} must be positive")
+    net = _load_net(model, include_dir)
+    overrides = _parse_sets(sets, net)
+    opts = run_options(net, step=step, stop=stop, interval=interval, backend=backend)
+    bar = _Progress(sys.stderr.isatty() if progress is None else progress)
+    try:
+        result = simulate(net, overrides, opts, progress=bar)
+    except RunError as err:
+        bar.close()
+        if err.partial is not None:
+            write_result(err.partial, out)
+            click.echo(f"wrote the result up to t = {err.partial.meta['t_end']:.9g} s to {out} "
+                       "(marked incomplete)", err=True)
+        _fail(err)
+    bar.close()
+    write_result(result, out)
+    n = len(result.columns["time"])
+    click.echo(f"wrote {out}: {n} samples of {len(result.names) - 1} columns, t = "
+               f"{opts.start:g} to {result.meta['t_end']:g} s, {result.meta['steps']} steps in "
+               f"{result.meta['wall_time_s']:.3g} s")
+    if plot_dir:
+        from .plot import plot_result
+        for f in plot_result(result, Path(plot_dir)):
+            click.echo(f"wrote {f}")
+
+
+# ---------------------------------------------------------------------------------------------
+@main.command("check")
+@click.argument("source", type=click.Path(dir_okay=False))
+@click.option("-I", "--include-dir", multiple=True, help="extra folder searched by .include")
+def check_cmd(source: str, include_dir: tuple[str, ...]) -> None:
+    """Report every problem of SOURCE (.cir or .net) without running it."""
+    net = _load_net(source, include_dir)
+    from .structure import structural_problems
+    problems = structural_problems(net)
+    if problems:
+        from .errors import Diagnostic
+        raise ModelError([Diagnostic(m, None, notes=n) for m, n in problems])
+    click.echo(f"{source}: ok ({len(net.places)} places, {len(net.transitions)} transitions, "
+               f"{len(net.modes)} modes)")
+
+
+# ---------------------------------------------------------------------------------------------
+@main.command("lib")
+@click.argument("name", required=False)
+def lib_cmd(name: str | None) -> None:
+    """List the component library, or show the component NAME."""
+    from .library import describe, list_components
+    comps = list_components()
+    if name is None:
+        width = max((len(c.name) for c in comps), default=10)
+        for c in comps:
+            first = c.doc.splitlines()[0] if c.doc else ""
+            click.echo(f"{c.name:<{width}}  {c.file:<18} {first}")
+        return
+    click.echo(describe(name, comps))
+
+
+# ---------------------------------------------------------------------------------------------
+@main.command("plot")
+@click.argument("result", type=click.Path(exists=True, dir_okay=False))
+@click.option("-o", "--output", required=True, help="a .png or .svg file, or a folder for the "
+              "standard figures")
+@click.option("-y", "columns", multiple=True, help="columns to draw against time (repeatable); "
+              "without -y and with a folder: the standard figures")
+def plot_cmd(result: str, output: str, columns: tuple[str, ...]) -> None:
+    """Draw columns of a result file (CSV, NPZ or MAT)."""
+    from .plot import plot_columns, plot_result
+    from .results import read_result
+    res = read_result(result)
+    if columns:
+        f = plot_columns(res, list(columns), Path(output))
+        click.echo(f"wrote {f}")
+        return
+    for f in plot_result(res, Path(output)):
+        click.echo(f"wrote {f}")
+
+
+if __name__ == "__main__":  # pragma: no cover
+    main()
