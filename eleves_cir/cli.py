@@ -64,8 +64,9 @@ def _load_net(model: str, include_dirs: tuple[str, ...]):
 @click.option("--check", is_flag=True, help="do not write: exit 1 with a diff if the .net is stale")
 @click.option("--stats", is_flag=True, help="print each component instance with its number and "
               "its count of flow lines")
+@click.option("--no-origins", is_flag=True, help="leave out the '; file:line' origin fields")
 @click.option("-I", "--include-dir", multiple=True, help="extra folder searched by .include")
-def compile_cmd(source: str, output: str | None, check: bool, stats: bool,
+def compile_cmd(source: str, output: str | None, check: bool, stats: bool, no_origins: bool,
                 include_dir: tuple[str, ...]) -> None:
     """Compile SOURCE (.cir) to its flattened, canonical .net."""
     from .compiler import compile_file
@@ -74,7 +75,7 @@ def compile_cmd(source: str, output: str | None, check: bool, stats: bool,
     if not src.exists():
         raise UsageError(f"no such file: '{source}'")
     compiled = compile_file(src, _search(include_dir))
-    text = write_net(compiled.net)
+    text = write_net(compiled.net, origins=not no_origins)
     target = Path(output) if output and output != "-" else src.with_suffix(".net")
     if stats:
         _print_stats(compiled)

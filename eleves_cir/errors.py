@@ -31,21 +31,34 @@ class SourceRegistry:
     """Texts of the files read in this process, so a diagnostic can quote its line."""
 
     _texts: dict[str, str] = {}
+    _lines: dict[str, list[str]] = {}
 
     @classmethod
     def add(cls, name: str, text: str) -> None:
         cls._texts[name] = text
+        cls._lines.pop(name, None)
 
     @classmethod
-    def line(cls, name: str, lineno: int) -> str | None:
+    def lines(cls, name: str) -> list[str] | None:
+        """All lines of ``name`` (split once and cached: big files quote many lines)."""
+        cached = cls._lines.get(name)
+        if cached is not None:
+            return cached
         text = cls._texts.get(name)
         if text is None:
             try:
                 text = Path(name).read_text(encoding="utf-8")
-            except OSError:
+            except (OSError, ValueError):
                 return None
-        lines = text.splitlines()
-        if 1 <= lineno <= len(lines):
+        # the grammar's newline is \n (or \r\n): split on those only, as the parser does
+        out = [ln[:-1] if ln.endswith("\r") else ln for ln in text.split("\n")]
+        cls._lines[name] = out
+        return out
+
+    @classmethod
+    def line(cls, name: str, lineno: int) -> str | None:
+        lines = cls.lines(name)
+        if lines is not None and 1 <= lineno <= len(lines):
             return lines[lineno - 1]
         return None
 

@@ -6,17 +6,20 @@ The grammar is ``grammar/cir.lark`` (LALR, strict).  Parse errors become a
 
 from __future__ import annotations
 
+import decimal
 import functools
+import math
 import os
+import re
 from dataclasses import dataclass
 from decimal import Decimal
 from pathlib import Path
 
 import lark
-from lark import Token, Transformer, v_args
+from lark import Token, Transformer_NonRecursive, v_args
 
-from . import expr as E
-from . import syntax as S
+from . import expr as E  # noqa: N812
+from . import syntax as S  # noqa: N812
 from .errors import Diagnostic, ModelError, SourceRegistry, Span, did_you_mean
 from .paths import grammar_dir, library_dir
 from .units import UnitError, split_suffix
@@ -31,47 +34,82 @@ def _lark() -> lark.Lark:
 
 # terminal names as a person would say them
 _WORDS = {
-    "NAME": "a name", "NUMBER": "a number", "STRING": "a quoted string", "UNIT": "a unit in brackets",
-    "_NL": "the end of the line", "$END": "the end of the file", "EQUAL": "'='", "LPAR": "'('",
-    "RPAR": "')'", "COMMA": "','", "COLON": "':'", "PLUS": "'+'", "MINUS": "'-'", "STAR": "'*'",
-    "SLASH": "'/'", "CIRCUMFLEX": "'^'", "COMPARE": "a comparison", "WHEN": "'when'",
-    "__ANON_0": "'->'",
+    "NAME": "a name", "NUMBER": "a number", "STRING": 'a quoted string ("...")',
+    "UNIT": "a unit in brackets ([V])", "_NL": "the end of the line", "$END": "the end of the file",
+    "COMPARE": "a comparison (<, <=, >, >=, ==, !=)", "WHEN": "'when'",
 }
+_OPERAND = {"NAME", "NUMBER", "LPAR"}
+_OPERATORS = {"PLUS", "MINUS", "STAR", "SLASH", "CIRCUMFLEX", "COMPARE"}
+DIRECTIVES = (".include", ".param", ".state", ".var", ".mode", ".fire", ".in", ".component", ".ends",
+              ".output", ".table", ".tran", ".options")
+
+
+def _terminal_word(name: str) -> str:
+    w = _WORDS.get(name)
+    if w is not None:
+        return w
+    if name.startswith("_KW_"):
+        return "'." + name[4:].lower() + "'"
+    try:
+        pat = _lark().get_terminal(name).pattern
+    except KeyError:
+        return name.lower()
+    return "'" + pat.value + "'" if pat.type == "str" else name.lower()
+
+
+def _join_or(words: list[str]) -> str:
+    if len(words) <= 1:
+        return "".join(words)
+    return ", ".join(words[:-1]) + " or " + words[-1]
 
 
 def _expected_words(expected) -> str:
-    words = []
-    for name in sorted(expected):
-        w = _WORDS.get(name)
-        if w is None:
-            try:
-                w = "'" + _lark().get_terminal(name).pattern.value + "'"
-            except KeyError:
-                w = name.lower()
+    """What the parser would have accepted, in words, grouped (an expression, an operator...)."""
+    exp = set(expected)
+    words: list[str] = []
+    if _OPERAND <= exp:
+        exp -= _OPERAND | {"MINUS"}
+        words.append("an expression")
+    ops = _OPERATORS & exp
+    if len(ops) >= 3:
+        exp -= ops
+        words.append("an operator (+ - * / ^)")
+    kws = {n for n in exp if n.startswith("_KW_")}
+    if len(kws) >= 4:
+        exp -= kws
+        words.append("a statement")
+    end = bool({"_NL", "$END"} & exp)
+    exp -= {"_NL", "$END"}
+    for w in sorted(_terminal_word(n) for n in exp):
         if w not in words:
             words.append(w)
-    if len(words) > 6:
-        words = words[:6] + ["..."]
-    return ", ".join(words)
+    if end:
+        words.append("the end of the line")
+    return _join_or(words)
 
 
-class _ToAst(Transformer):
+class _ToAst(Transformer_NonRecursive):
     """Lark tree -> frozen dataclasses, keeping spans (line numbers shifted by the lead newline)."""
 
-    def __init__(self, file: str):
+    def __init__(self, file: str, shift: int = 1):
         super().__init__()
         self.file = file
+        self.shift = shift  # parse_text puts a newline in front of the text
+        self.diags: list[Diagnostic] = []
+
+    def _error(self, message: str, span: Span, hint: str | None = None) -> None:
+        self.diags.append(Diagnostic(message, span, hint))
 
     def _span(self, meta_or_token) -> Span:
         m = meta_or_token
-        line = getattr(m, "line", 1)
-        col = getattr(m, "column", 1)
-        end_line = getattr(m, "end_line", line)
-        end_col = getattr(m, "end_column", col + 1)
-        return Span(self.file, line - 1, col, end_line - 1, end_col)
+        line = getattr(m, "line", None) or 1 + self.shift
+        col = getattr(m, "column", None) or 1
+        end_line = getattr(m, "end_line", None) or line
+        end_col = getattr(m, "end_column", None) or col + 1
+        return Span(self.file, max(1, line - self.shift), col, max(1, end_line - self.shift), end_col)
 
     def _tok(self, t: Token) -> Span:
-        return Span(self.file, t.line - 1, t.column, t.end_line - 1, t.end_column)
+        return self._span(t)
 
     # ----- expressions
     def number(self, children):
@@ -85,9 +123,16 @@ class _ToAst(Transformer):
         try:
             mult, unit = split_suffix(suffix)
         except UnitError as exc:
-            raise ModelError(str(exc), self._tok(tok)) from None
+            self._error(str(exc), self._tok(tok))
+            mult, unit = 1.0, None
         # decimal arithmetic keeps 10u exactly 1e-05 (float(10)*1e-6 is not)
-        value = float(Decimal(mantissa) * Decimal(repr(mult)))
+        try:
+            value = float(Decimal(mantissa) * Decimal(repr(mult)))
+        except (decimal.DecimalException, ValueError):
+            value = math.inf
+        if not math.isfinite(value):
+            self._error(f"number '{text}' is too large", self._tok(tok))
+            value = 0.0
         return E.Num(value, unit, span=self._tok(tok))
 
     def name(self, children):
@@ -100,13 +145,15 @@ class _ToAst(Transformer):
         args = tuple(a for a in args if a is not None)
         span = self._span(meta)
         if str(fn) not in E.FUNCTIONS:
-            raise ModelError(f"unknown function '{fn}'", self._tok(fn),
-                             did_you_mean(str(fn), E.FUNCTIONS))
+            self._error(f"unknown function '{fn}'", self._tok(fn),
+                        did_you_mean(str(fn), E.FUNCTIONS)
+                        or "functions: " + ", ".join(sorted(E.FUNCTIONS)))
+            return E.Call(str(fn), args, span=span)
         lo, hi = E.FUNCTIONS[str(fn)]
         if not lo <= len(args) <= hi:
             want = str(lo) if lo == hi else f"{lo} to {hi}"
-            raise ModelError(f"{fn}() takes {want} argument{'s' if hi > 1 else ''}, "
-                             f"{len(args)} given", span)
+            self._error(f"{fn}() takes {want} argument{'s' if hi > 1 else ''}, "
+                        f"{len(args)} given", span)
         return E.Call(str(fn), args, span=span)
 
     def _bin(op):  # noqa: N805 - a factory of methods
@@ -175,7 +222,7 @@ class _ToAst(Transformer):
 
     @v_args(meta=True)
     def fire(self, meta, children):
-        ins, outs, _when, guard = children
+        ins, outs, guard = children[0], children[1], children[-1]
         return S.Fire(ins, outs, guard, self._span(meta))
 
     @v_args(meta=True)
@@ -210,7 +257,8 @@ class _ToAst(Transformer):
             else:
                 body.append(c)
         if end_name is not None and str(end_name) != str(name):
-            raise ModelError(f"'.ends {end_name}' closes component '{name}'", self._tok(end_name))
+            self._error(f"'.ends {end_name}' closes component '{name}'", self._tok(end_name),
+                        f"write '.ends {name}' (or a bare '.ends')")
         return S.ComponentDef(str(name), tuple(ports), tuple(body), self._span(meta), "", self.file)
 
     @v_args(meta=True)
@@ -262,62 +310,222 @@ class _ToAst(Transformer):
         return list(children)
 
 
-def _syntax_error(exc: lark.exceptions.UnexpectedInput, file: str) -> ModelError:
-    line = max(exc.line - 1, 1) if exc.line and exc.line > 0 else 1
-    col = exc.column if exc.column and exc.column > 0 else 1
+def _token_words(tok: Token) -> str:
+    """A token as a person would name it: "name 'x'", "number '1u'", "end of the line"."""
+    kind = tok.type
+    if kind == "$END":
+        return "end of the file"
+    if kind == "_NL":
+        return "end of the line"
+    text = _printable(str(tok))
+    if kind == "NAME":
+        return f"name '{text}'"
+    if kind == "NUMBER":
+        return f"number '{text}'"
+    if kind == "STRING":
+        return f"string {text}"
+    if kind == "UNIT":
+        return f"unit {text}"
+    return f"'{text}'"
+
+
+def _printable(text: str) -> str:
+    return "".join(c if c.isprintable() else f"U+{ord(c):04X}" for c in text)
+
+
+_COMPONENT_RE = re.compile(r"\s*\.component(?![A-Za-z0-9_])\s*([A-Za-z_][A-Za-z0-9_]*)?", re.I)
+_ENDS_RE = re.compile(r"\s*\.ends(?![A-Za-z0-9_])", re.I)
+
+
+def _open_components(lines: list[str], before: int) -> list[tuple[str, int]]:
+    """The component definitions still open before line ``before`` (1-based): (name, line)."""
+    stack: list[tuple[str, int]] = []
+    for k in range(min(before - 1, len(lines))):
+        ln = lines[k]
+        m = _COMPONENT_RE.match(ln)
+        if m:
+            stack.append((m.group(1) or "?", k + 1))
+        elif _ENDS_RE.match(ln) and stack:
+            stack.pop()
+    return stack
+
+
+def _statement_start(lines: list[str], line: int) -> int:
+    """The first physical line of the statement that holds ``line`` (``+`` continues a line)."""
+    while line > 1 and line - 1 < len(lines) and lines[line - 1].lstrip().startswith("+"):
+        line -= 1
+    return line
+
+
+def _statement_word(lines: list[str], line: int) -> str | None:
+    """The directive that opens the statement holding ``line`` (``.param``), or None."""
+    start = _statement_start(lines, line)
+    if not 1 <= start <= len(lines):
+        return None
+    m = re.match(r"\s*(\.[A-Za-z]+)", lines[start - 1])
+    return m.group(1).lower() if m and m.group(1).lower() in DIRECTIVES else None
+
+
+def _syntax_error(exc: lark.exceptions.UnexpectedInput, file: str, lines: list[str],
+                  shift: int = 1) -> tuple[Diagnostic, bool]:
+    """A lark error as a diagnostic in words; the flag says whether recovery should stop."""
+    def clamp(n) -> int:
+        return n if isinstance(n, int) and n > 0 else 1
+
+    line = clamp((exc.line or 0) - shift if isinstance(exc.line, int) else 1)
+    col = clamp(exc.column)
     span = Span(file, line, col, line, col + 1)
+    where = _statement_word(lines, line)
+    ctx = f" in '{where}'" if where else ""
     if isinstance(exc, lark.exceptions.UnexpectedCharacters):
-        char = exc.char if exc.char != "\n" else "end of line"
-        return ModelError(f"syntax error: unexpected character '{char}'", span)
+        text = lines[line - 1] if 1 <= line <= len(lines) else ""
+        rest = text[col - 1:]
+        ch = exc.char if isinstance(exc.char, str) else rest[:1]
+        if ch == '"':
+            return Diagnostic("syntax error: string not closed: the closing '\"' is missing", span,
+                              'a string ends on its own line: "like this"'), False
+        if ch == "[":
+            return Diagnostic("syntax error: unit not closed: the closing ']' is missing", span,
+                              "a unit is written in brackets on one line: [V*s/rad]"), False
+        m = re.match(r"\.[A-Za-z_][A-Za-z0-9_]*", rest)
+        if m and (col == 1 or not text[:col - 1].strip()):
+            word = m.group(0)
+            span = Span(file, line, col, line, col + len(word))
+            return Diagnostic(f"unknown directive '{word}'", span,
+                              did_you_mean(word.lower(), DIRECTIVES)
+                              or "directives: " + " ".join(DIRECTIVES)), False
+        shown = _printable(ch) if ch not in ("\n", "\r", "") else "end of line"
+        allowed = getattr(exc, "allowed", None) or ()
+        hint = f"expected {_expected_words(allowed)}" if allowed else None
+        return Diagnostic(f"syntax error{ctx}: unexpected character '{shown}'", span, hint), False
     if isinstance(exc, lark.exceptions.UnexpectedToken):
         tok = exc.token
+        expected = set(exc.expected or ())
         if tok.type == "$END":
-            what = "end of file"
+            el, ec = getattr(tok, "end_line", None), getattr(tok, "end_column", None)
+            if isinstance(el, int) and el - shift >= 1 and isinstance(ec, int) and ec > 0:
+                line, col = el - shift, ec
+            else:
+                line = max(1, len(lines) - (1 if lines and not lines[-1] else 0))
+                col = len(lines[line - 1]) + 1 if 1 <= line <= len(lines) else 1
+            span = Span(file, line, col, line, col + 1)
+            open_ = _open_components(lines, len(lines) + 1)
+            if open_:
+                name, at = open_[-1]
+                head = lines[at - 1] if at <= len(lines) else ""
+                start = len(head) - len(head.lstrip()) + 1
+                return Diagnostic(f"component '{name}' is not closed: '.ends' is missing",
+                                  Span(file, at, start, at, start + len(".component")),
+                                  f"end the definition with '.ends {name}'",
+                                  (f"the file ends at line {line}",)), True
         elif tok.type == "_NL":
-            what = "end of line"
-            # point at the end of the line rather than the next one
+            span = Span(file, line, col, line, col + 1)
         else:
-            what = f"'{tok}'"
-        expected = _expected_words(exc.expected)
-        if tok.type == "_NL":
-            prev = SourceRegistry.line(file, line)
-            if prev is not None and tok.line - 1 == line:
-                span = Span(file, line, len(prev) + 1, line, len(prev) + 2)
-        msg = f"syntax error: unexpected {what}"
-        hint = None
-        if tok.type == "$END" and _open_component(file):
-            msg = "syntax error: component definition not closed: '.ends' is missing"
-        else:
-            hint = f"expected {expected}"
-        return ModelError(msg, span, hint)
-    return ModelError(f"syntax error: {exc}", span)
+            span = Span(file, line, col, line, col + max(1, len(str(tok).split("\n")[0])))
+        if tok.type == "_KW_COMPONENT":
+            open_ = _open_components(lines, line)
+            if open_:
+                name, at = open_[-1]
+                return Diagnostic(f"'.component' inside the definition of '{name}' (line {at}): "
+                                  "definitions do not nest", span,
+                                  f"is '.ends' missing? close '{name}' with '.ends {name}' first"), True
+        if tok.type == "_KW_ENDS" and "_KW_ENDS" not in expected:
+            if not _open_components(lines, line):
+                return Diagnostic("'.ends' without a '.component' to close", span,
+                                  "remove it, or open the definition with '.component NAME (ports)'"
+                                  ), False
+        msg = f"syntax error{ctx}: unexpected {_token_words(tok)}"
+        hint = f"expected {_expected_words(expected)}" if expected else None
+        if where in (".tran", ".options", ".table") and expected == {"EQUAL"}:
+            hint = "expected '=': settings are written name=value, for instance step=10u"
+        elif where == ".include" and "STRING" in expected:
+            hint = 'expected the file name in double quotes: .include "file.cir"'
+        elif where == ".fire" and "WHEN" in expected:
+            hint = f"expected {_expected_words(expected)}: .fire from -> to when condition"
+        elif expected == {"EQUAL"} or expected == {"EQUAL", "_NL", "$END"}:
+            pass
+        return Diagnostic(msg, span, hint), False
+    return Diagnostic(f"syntax error: {_printable(str(exc))}", span), False
 
 
-def _open_component(file: str) -> bool:
-    """Whether the file ends inside a component definition (a missing ``.ends``)."""
-    depth = 0
-    n = 1
-    while (ln := SourceRegistry.line(file, n)) is not None:
-        word = ln.strip().split(" ")[0].lower() if ln.strip() else ""
-        depth += word == ".component"
-        depth -= word == ".ends"
-        n += 1
-    return depth > 0
+def _blank_statement(lines: list[str], line: int) -> list[str]:
+    """Lines with the statement holding ``line`` made harmless, so parsing can go on past it.
+
+    Line numbers stay the same; a broken ``.component`` line becomes an empty definition's
+    header and a broken ``.ends`` a bare ``.ends``, so that nesting is kept.
+    """
+    out = list(lines)
+    start = _statement_start(out, line)
+    end = min(line, len(out))
+    while end < len(out) and out[end].lstrip().startswith("+"):
+        end += 1
+    if not 1 <= start <= len(out):
+        return out
+    first = out[start - 1]
+    if _COMPONENT_RE.match(first):
+        out[start - 1] = ".component _ ()"
+    elif _ENDS_RE.match(first):
+        out[start - 1] = ".ends"
+    else:
+        out[start - 1] = ""
+    for k in range(start, end):
+        out[k] = ""
+    return out
+
+
+_MAX_SYNTAX_ERRORS = 20
+_RECOVERY_BUDGET = 4_000_000  # characters re-parsed to find further syntax errors
+
+
+def _parse_tree(text: str, file: str):
+    """Parse a whole file, collecting up to 20 syntax errors (one re-parse past each)."""
+    lines = text.split("\n")
+    lines = [ln[:-1] if ln.endswith("\r") else ln for ln in lines]
+    work = text
+    diags: list[Diagnostic] = []
+    seen: set[int] = set()
+    budget = _RECOVERY_BUDGET
+    while True:
+        try:
+            tree = _lark().parse("\n" + work, start="start")
+        except lark.exceptions.UnexpectedInput as exc:
+            diag, stop = _syntax_error(exc, file, lines)
+            diags.append(diag)
+            line = diag.span.line if diag.span else 0
+            budget -= len(work)
+            if stop or line in seen or len(diags) >= _MAX_SYNTAX_ERRORS or budget <= 0:
+                break
+            seen.add(line)
+            new_lines = _blank_statement(lines, line)
+            if new_lines == lines:
+                break
+            lines = new_lines
+            work = "\n".join(lines)
+            continue
+        if not diags:
+            return tree
+        break
+    raise ModelError(diags)
+
+
+def _transform(tree, file: str, shift: int):
+    t = _ToAst(file, shift)
+    try:
+        out = t.transform(tree)
+    except lark.exceptions.VisitError as exc:
+        if isinstance(exc.orig_exc, ModelError):
+            raise ModelError(t.diags + list(exc.orig_exc.diagnostics)) from None
+        raise
+    if t.diags:
+        raise ModelError(t.diags)
+    return out
 
 
 def parse_text(text: str, file: str) -> list:
     """Parse one file's text into a list of statements (component definitions included)."""
     SourceRegistry.add(file, text)
-    try:
-        tree = _lark().parse("\n" + text, start="start")
-    except lark.exceptions.UnexpectedInput as exc:
-        raise _syntax_error(exc, file) from None
-    try:
-        stmts = _ToAst(file).transform(tree)
-    except lark.exceptions.VisitError as exc:
-        if isinstance(exc.orig_exc, ModelError):
-            raise exc.orig_exc from None
-        raise
+    tree = _parse_tree(text, file)
+    stmts = _transform(tree, file, 1)
     lines = text.splitlines()
     out = []
     for s in stmts:
@@ -332,14 +540,9 @@ def parse_expr(text: str, file: str = "<expr>") -> E.Expr:
     try:
         tree = _lark().parse(text, start="expr")
     except lark.exceptions.UnexpectedInput as exc:
-        exc.line += 1  # parse_text's lead newline shift does not apply here
-        raise _syntax_error(exc, file) from None
-    try:
-        return _ToAst(file).transform(tree)
-    except lark.exceptions.VisitError as exc:
-        if isinstance(exc.orig_exc, ModelError):
-            raise exc.orig_exc from None
-        raise
+        lines = [ln.rstrip("\r") for ln in text.split("\n")]
+        raise ModelError(_syntax_error(exc, file, lines, shift=0)[0]) from None
+    return _transform(tree, file, 0)
 
 
 def _doc_after(lines: list[str], header_line: int) -> str:

@@ -172,7 +172,7 @@ def convert(value: float, word: str, declared: str | None) -> float:
     if declared is None:
         raise UnitError(f"unit '{word}' given, but the parameter declares no unit; declare it "
                         f"(for instance [{word}]) or drop the unit word")
-    ws, wd = UNITS[word]
+    ws, wd = word_unit(word)
     du = parse_unit(declared)
     if wd != du.dim:
         raise UnitError(f"unit '{word}' does not match the parameter's unit [{declared}]")

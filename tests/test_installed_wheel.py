@@ -1,0 +1,56 @@
+"""A non-editable install works: build the wheel, install it into a fresh virtual environment,
+and from a folder outside the repository compile and run a netlist that includes the library."""
+
+import os
+import subprocess
+import sys
+import venv
+
+import pytest
+
+from .conftest import ROOT
+
+NETLIST = """* a netlist outside the repository, using the installed library
+.include "electrical.cir"
+.include "motor_dc.cir"
+.include "rotational.cir"
+V1 s gnd vstep V1=12
+M1 s gnd sh dc_motor R=0.5 L=1.5mH K=0.05
+J1 sh inertia J=2.5e-4
+G0 gnd ground
+.output w = sh.w
+.tran step=1m stop=0.05
+"""
+
+
+@pytest.mark.slow
+def test_wheel_installs_and_runs_outside_the_repo(tmp_path):
+    dist = tmp_path / "dist"
+    subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "-q", "-w", str(dist), str(ROOT)],
+                   check=True)
+    wheels = list(dist.glob("eleves_cir-*.whl"))
+    assert len(wheels) == 1
+    env_dir = tmp_path / "venv"
+    venv.EnvBuilder(with_pip=True).create(env_dir)
+    py = env_dir / ("Scripts" if os.name == "nt" else "bin") / "python"
+    subprocess.run([str(py), "-m", "pip", "install", "-q", str(wheels[0])], check=True)
+    work = tmp_path / "elsewhere"
+    work.mkdir()
+    (work / "motor.cir").write_text(NETLIST)
+    env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "ELEVES_PATH")}
+    where = subprocess.run([str(py), "-c", "import eleves_cir; print(eleves_cir.__file__)"], cwd=work,
+                           env=env, check=True, capture_output=True, text=True).stdout
+    assert str(env_dir) in where and str(ROOT) not in where
+    elevesc = env_dir / "bin" / "elevesc"
+    c = subprocess.run([str(elevesc), "compile", "motor.cir"], cwd=work, env=env, capture_output=True,
+                       text=True)
+    assert c.returncode == 0, c.stderr
+    assert "lib/motor_dc.cir" in (work / "motor.net").read_text()
+    r = subprocess.run([str(elevesc), "run", "motor.net", "-o", "out.csv", "--backend", "numpy"], cwd=work,
+                       env=env, capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    rows = (work / "out.csv").read_text().splitlines()
+    assert rows[1] == "time,w"
+    assert len(rows) == 2 + 51
+    w_end = float(rows[-1].split(",")[1])
+    assert 0 < w_end < 0.05 * 12 / (0.05 * 0.05)
