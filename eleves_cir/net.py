@@ -167,18 +167,20 @@ def _write(n: Net, origins: bool) -> str:
         out.append(f"[{title}]")
         out.extend(lines)
 
-    section("params", [_line([p.name, _fmt(p.expr), p.unit or "-"], p.origin if origins else None) for p in n.params])
+    def org(x) -> str | None:
+        return x.origin if origins else None
+
+    section("params", [_line([p.name, _fmt(p.expr), p.unit or "-"], org(p)) for p in n.params])
     section("tables", [f"{t.name} | {E.format_number(x)} | {E.format_number(y)}"
                        for t in n.tables for x, y in zip(t.xs, t.ys)])
-    section("places", [_line([p.name, p.kind, _fmt(p.init), p.unit or "-"], p.origin if origins else None)
-                       for p in n.places])
-    section("modes", [_line([m.name, str(m.tokens)], m.origin if origins else None) for m in n.modes])
+    section("places", [_line([p.name, p.kind, _fmt(p.init), p.unit or "-"], org(p)) for p in n.places])
+    section("modes", [_line([m.name, str(m.tokens)], org(m)) for m in n.modes])
     section("transitions", [_line([t.name, ",".join(t.modes) or "*", _fmt(t.nonlinear),
-                                   _fmt(t.source)], t.origin if origins else None) for t in n.transitions])
+                                   _fmt(t.source)], org(t)) for t in n.transitions])
     section("arcs", [" | ".join([a.transition, a.place, a.kind, _fmt(a.weight)]) for a in n.arcs])
-    section("events", [_line([e.name, ",".join(e.inputs), ",".join(e.outputs), _fmt(e.guard)],
-                             e.origin if origins else None) for e in n.events])
-    section("outputs", [_line([o.name, _fmt(o.expr)], o.origin if origins else None) for o in n.outputs])
+    section("events", [_line([e.name, ",".join(e.inputs), ",".join(e.outputs), _fmt(e.guard)], org(e))
+                       for e in n.events])
+    section("outputs", [_line([o.name, _fmt(o.expr)], org(o)) for o in n.outputs])
     section("analysis", [f"{k} | {E.format_number(v)}" for k, v in n.analysis])
     return "\n".join(out) + "\n"
 

@@ -401,6 +401,13 @@ def _syntax_error(exc: lark.exceptions.UnexpectedInput, file: str, lines: list[s
     if isinstance(exc, lark.exceptions.UnexpectedToken):
         tok = exc.token
         expected = set(exc.expected or ())
+        ip = getattr(exc, "interactive_parser", None)
+        if ip is not None:
+            # LALR merges look-ahead sets: ask the parser what it really accepts here
+            try:
+                expected = set(ip.accepts()) or expected
+            except Exception:  # noqa: BLE001 - a better list is a nicety, never a new failure
+                pass
         if tok.type == "$END":
             el, ec = getattr(tok, "end_line", None), getattr(tok, "end_column", None)
             if isinstance(el, int) and el - shift >= 1 and isinstance(ec, int) and ec > 0:

@@ -7,8 +7,19 @@ Fixed-step trapezoidal rule (the paper's algorithm), with I' at the new point wr
 ``I'(n+1) = α·(I(n+1) - I(n)) - β·I'(n)``, α = 2/h, β = 1; each step solves
     (G + α·D)·I(n+1) + f(I(n+1)) = s(t(n+1)) + D·(α·I(n) + β·I'(n))
 by Newton's method with the symbolic Jacobian (one LU factorisation reused per marking for a
-linear net).  After a discrete firing, ``damp_steps`` steps use backward Euler (α = 1/h, β = 0), as
-SPICE does after a breakpoint, so that stiff modes do not ring.
+linear net).
+
+Damped steps after a firing (option ``damp_steps``, default 2; 0 turns them off): the
+``damp_steps`` steps that follow a step with a firing (a firing at t = 0 included) use backward
+Euler, α = 1/h, β = 0, as SPICE does after a breakpoint.  Why: a firing changes the topology and
+can leave a fast mode (time constant τ) far from its new equilibrium, the states being held.  Per
+step the trapezoidal rule multiplies that mode's deviation by (1 - h/2τ)/(1 + h/2τ), which tends to
+-1 for h >> τ (the deviation alternates in sign from step to step and barely decays), backward
+Euler by 1/(1 + h/τ), which tends to 0.  After a backward-Euler step the derivative kept for the
+history is (x(n+1) - x(n))/h, which satisfies the relations at the new point, so the trapezoidal
+steps that follow start from a consistent derivative.  The backward-Euler matrix G + D/h is
+factorised once per marking, like the trapezoidal one.  What is left of the deviation after the
+damped steps, a fraction (1 + h/τ)^-damp_steps, then decays under the trapezoidal rule.
 
 Initialisation at t = 0 (and after each firing) is consistent: the states keep their values and
 the algebraic places and the state derivatives are solved from all active relations at once.
@@ -19,6 +30,12 @@ an earlier firing of the same round took; then the algebraic places are re-solve
 marking (states unchanged) and the guards are evaluated again, up to ``max_firings`` firings a step
 (more is reported as chattering, naming the events).  The new marking holds from the next step.
 A recorded sample at a firing time holds the values after the firings (the right limit).
+A firing loses nothing: the states (inductor currents, capacitor voltages) keep their values to
+the bit.  ``simulate(..., on_fire=f)`` calls ``f(t, names, x_before, x_after)`` after the firings
+of a step (``names`` in firing order, ``x`` indexed like ``System.names``).
+Factorisations are cached by (kind, marking): ``Result.meta['factorisations']`` is bounded by three
+per marking met (consistent initialisation, trapezoidal step, backward-Euler step) whatever the
+number of steps; ``meta['markings']`` counts the distinct markings met.
 """
 
 from __future__ import annotations
@@ -253,10 +270,13 @@ class _Factor:
 # the run
 
 class _Run:
-    def __init__(self, system: System, opts: RunOptions, progress: Callable[[float], None] | None):
+    def __init__(self, system: System, opts: RunOptions, progress: Callable[[float], None] | None,
+                 on_fire: Callable | None = None):
         self.s = system
         self.o = opts
         self.progress = progress
+        self.on_fire = on_fire
+        self.markings: set[tuple] = set()
         n, m = system.n, len(system.transition_names)
         self.m = m
         self.fbuf = np.zeros(m)
@@ -355,6 +375,7 @@ class _Run:
     def set_marking(self, marking):
         self.marking = marking.copy()
         self.mkey = tuple(int(v) for v in marking)
+        self.markings.add(self.mkey)
         self.act = self.s.active(marking)
         n_act = int(self.act.sum())
         if n_act != self.n:
@@ -420,6 +441,7 @@ class _Run:
         if not s.event_names:
             return 0
         fired_names: list[str] = []
+        before = x.copy() if self.on_fire is not None else None
         while True:
             g = s.f_guard(x, t, self.gbuf)
             marking = self.marking.copy()
@@ -435,6 +457,8 @@ class _Run:
                     fired = True
                     fired_names.append(s.event_names[k])
             if not fired:
+                if fired_names and self.on_fire is not None:
+                    self.on_fire(t, tuple(fired_names), before, x.copy())
                 return len(fired_names)
             if len(fired_names) > self.o.max_firings:
                 names = sorted(set(fired_names[-2 * len(s.event_names):]))
@@ -473,11 +497,12 @@ class _Run:
         x = s.init.astype(float).copy()
         try:
             x, self.xd = self.consistent(x, o.start)
-            self.firings += self.fire(x, o.start)
+            fired0 = self.fire(x, o.start)
+            self.firings += fired0
             rec_t[0] = o.start
             rec_x[0] = x
             k_rec = 1
-            damp = 0
+            damp = int(o.damp_steps) if fired0 else 0
             report_every = max(nsteps // 200, 1)
             for n in range(1, nsteps + 1):
                 t1 = o.start + n * h
@@ -531,7 +556,8 @@ class _Run:
         meta = {"complete": complete, "steps": int(self.step_no), "step": self.o.step,
                 "stop": self.o.stop, "t_end": float(ts[-1]) if len(ts) else self.o.start,
                 "newton_iterations": int(self.newton_iters), "firings": int(self.firings),
-                "factorisations": len(self.factors), "wall_time_s": wall, "source": s.net.source_name}
+                "factorisations": len(self.factors), "markings": len(self.markings),
+                "wall_time_s": wall, "source": s.net.source_name}
         if reason:
             meta["error"] = reason
         return Result(cols, meta)
@@ -559,8 +585,11 @@ def run_options(net: Net, step: float | None = None, stop: float | None = None,
 
 def simulate(net: Net, overrides: Mapping[str, float] | None = None,
              options: RunOptions | None = None, progress: Callable[[float], None] | None = None,
-             system: System | None = None) -> Result:
-    """Run ``net`` (a pure function of the net, the overrides and the options)."""
+             system: System | None = None, on_fire: Callable | None = None) -> Result:
+    """Run ``net`` (a pure function of the net, the overrides and the options).
+
+    ``on_fire(t, names, x_before, x_after)``, if given, is called after the firings of each step.
+    """
     opts = options or run_options(net)
     sysm = system or build_system(net, overrides, opts.backend)
-    return _Run(sysm, opts, progress).run()
+    return _Run(sysm, opts, progress, on_fire).run()
