@@ -160,6 +160,10 @@ class System:
     f_out: Callable
     transition_names: list[str]
     transition_origins: list[str | None]
+    all_names: list[str]                 # every place of the net, eliminated ones included
+    f_all: Callable                      # all places from the kept ones
+    backend: str = "numpy"
+    kernel: Callable | None = None
 
     @property
     def n(self) -> int:
@@ -170,39 +174,59 @@ class System:
 
 
 def build_system(net: Net, overrides: Mapping[str, float] | None = None,
-                 backend: str = "numpy") -> System:
-    """Substitute parameter values, build the matrices and generate the functions."""
+                 backend: str = "numpy", reduce: bool = True) -> System:
+    """Substitute parameter values, reduce (alias elimination), build matrices, generate code."""
+    from .reduce import Row, eliminate_aliases
     pv = param_values(net, overrides)
     pnum = {k: E.Num(v) for k, v in pv.items()}
 
     def num(e: E.Expr) -> E.Expr:
         return E.substitute(e, lambda s: pnum.get(s.name))
 
-    names = [p.name for p in net.places]
-    index = {n: j for j, n in enumerate(names)}
-    tables = {t.name: k for k, t in enumerate(net.tables)}
-    n = len(names)
-    m = len(net.transitions)
-    tindex = {t.name: i for i, t in enumerate(net.transitions)}
-    G = np.zeros((m, n))
-    D = np.zeros((m, n))
+    all_names = [p.name for p in net.places]
+    states = {p.name for p in net.places if p.kind == "state"}
+    rows_by_name: dict[str, Row] = {}
+    rows: list[Row] = []
+    for t in net.transitions:
+        row = Row(t.name, t.modes, {}, {}, num(t.nonlinear), num(t.source), t.origin)
+        rows_by_name[t.name] = row
+        rows.append(row)
     for a in net.arcs:
         if a.kind == "nl":
             continue
-        i, j = tindex[a.transition], index[a.place]
         w = E.evaluate(num(a.weight), {}) if a.weight is not None else 0.0
-        (G if a.kind == "lin" else D)[i, j] += w
+        bucket = rows_by_name[a.transition].lin if a.kind == "lin" else rows_by_name[a.transition].der
+        bucket[a.place] = bucket.get(a.place, 0.0) + w
+    if reduce:
+        red = eliminate_aliases(rows, all_names, states)
+        rows, names, elim = red.rows, red.kept, red.eliminated
+    else:
+        names, elim = all_names, {}
+
+    def kept(e: E.Expr) -> E.Expr:
+        return E.substitute(num(e), lambda s: elim.get(s.name)) if elim else num(e)
+
+    index = {n: j for j, n in enumerate(names)}
+    tables = {t.name: k for k, t in enumerate(net.tables)}
+    n = len(names)
+    m = len(rows)
+    G = np.zeros((m, n))
+    D = np.zeros((m, n))
+    for i, row in enumerate(rows):
+        for p, w in row.lin.items():
+            G[i, index[p]] += w
+        for p, w in row.der.items():
+            D[i, index[p]] += w
     mode_names = [md.name for md in net.modes]
     mindex = {nm: k for k, nm in enumerate(mode_names)}
-    row_modes = [tuple(mindex[x] for x in t.modes) for t in net.transitions]
+    row_modes = [tuple(mindex[x] for x in row.modes) for row in rows]
     src_assign, nl_assign, jac_assign = [], [], []
     jr, jc = [], []
     nl_rows = []
-    for i, t in enumerate(net.transitions):
-        s = num(t.source)
-        if s != E.ZERO:
-            src_assign.append((i, s))
-        f = num(t.nonlinear)
+    for i, row in enumerate(rows):
+        if row.source != E.ZERO:
+            src_assign.append((i, row.source))
+        f = row.nonlinear
         if f != E.ZERO:
             nl_rows.append(i)
             nl_assign.append((i, f))
@@ -212,25 +236,31 @@ def build_system(net: Net, overrides: Mapping[str, float] | None = None,
                     jac_assign.append((len(jr), d))
                     jr.append(i)
                     jc.append(index[pname])
-    guards = [(k, num(ev.guard)) for k, ev in enumerate(net.events)]
-    outs = [(k, num(o.expr)) for k, o in enumerate(net.outputs)]
-    init = np.array([E.evaluate(num(p.init), {}) for p in net.places]) if n else np.zeros(0)
+    guards = [(k, kept(ev.guard)) for k, ev in enumerate(net.events)]
+    outs = [(k, kept(o.expr)) for k, o in enumerate(net.outputs)]
+    places_all = [(k, kept(E.Sym(nm))) for k, nm in enumerate(all_names)]
+    by_name = {p.name: p for p in net.places}
+    init = np.array([E.evaluate(num(by_name[nm].init), {}) for nm in names]) if n else np.zeros(0)
     src = codegen.HELPERS + codegen.table_source([(t.xs, t.ys) for t in net.tables])
     for fname, assign in (("f_src", src_assign), ("f_nl", nl_assign), ("f_jac", jac_assign),
-                          ("f_guard", guards), ("f_out", outs)):
+                          ("f_guard", guards), ("f_out", outs), ("f_all", places_all)):
         src += "\n" + codegen.function_source(fname, assign, index, tables)
     if backend == "numba":
-        src = _numba_wrap(src)
+        from .kernel import KERNEL_SOURCE
+        src = _numba_wrap(src) + KERNEL_SOURCE
+    elif backend != "numpy":
+        raise UsageError(f"unknown backend '{backend}'", hint="use numpy or numba")
     mod = codegen.load_module(src, backend)
     return System(
-        net, names, index, np.array([p.kind == "state" for p in net.places], bool), G, D,
+        net, names, index, np.array([nm in states for nm in names], bool), G, D,
         row_modes, np.array(nl_rows, int), np.array(jr, int), np.array(jc, int), mode_names,
         np.array([md.tokens for md in net.modes], int),
         [ev.name for ev in net.events], [tuple(mindex[x] for x in ev.inputs) for ev in net.events],
         [tuple(mindex[x] for x in ev.outputs) for ev in net.events],
         [ev.origin for ev in net.events], [o.name for o in net.outputs], init,
         mod.f_src, mod.f_nl, mod.f_jac, mod.f_guard, mod.f_out,
-        [t.name for t in net.transitions], [t.origin for t in net.transitions])
+        [row.name for row in rows], [row.origin for row in rows], all_names, mod.f_all, backend,
+        getattr(mod, "kernel", None))
 
 
 def _numba_wrap(src: str) -> str:
@@ -289,6 +319,7 @@ class _Run:
         self.n = n
         self.newton_iters = 0
         self.firings = 0
+        self.nfactor = 0
 
     # residual pieces ------------------------------------------------------------------------
     def f(self, x, t):
@@ -311,6 +342,7 @@ class _Run:
     def factor(self, key, A: np.ndarray, marking, t) -> _Factor:
         fac = self.factors.get(key) if key is not None else None
         if fac is None:
+            self.nfactor += 1
             try:
                 fac = _Factor(A)
             except (np.linalg.LinAlgError, RuntimeError, sla.LinAlgWarning):
@@ -471,8 +503,9 @@ class _Run:
             x[:], self.xd = self.consistent(x, t)
 
     # main loop ------------------------------------------------------------------------------
-    def run(self) -> Result:
-        o, s = self.o, self.s
+    def _grid(self) -> tuple[int, int, int]:
+        """Number of steps, steps per output sample, and number of samples."""
+        o = self.o
         h = o.step
         nsteps = int(round((o.stop - o.start) / h))
         if nsteps < 1 or abs(nsteps * h - (o.stop - o.start)) > 1e-9 * max(o.stop, h):
@@ -485,6 +518,12 @@ class _Run:
                 raise UsageError(f"the output interval {o.interval:g} s is not a whole number of "
                                  f"steps of {h:g} s")
         nrec = nsteps // every + 1 + (1 if nsteps % every else 0)
+        return nsteps, every, nrec
+
+    def run(self) -> Result:
+        o, s = self.o, self.s
+        h = o.step
+        nsteps, every, nrec = self._grid()
         rec_t = np.empty(nrec)
         rec_x = np.empty((nrec, self.n))
         k_rec = 0
@@ -551,13 +590,16 @@ class _Run:
             for j, nm in enumerate(s.output_names):
                 cols[nm] = outs[:, j].copy()
         else:
-            for j, nm in enumerate(s.names):
-                cols[nm] = xs[:, j].copy()
+            buf = np.zeros(len(s.all_names))
+            full = np.array([s.f_all(xs[k], ts[k], buf).copy() for k in range(len(ts))])
+            for j, nm in enumerate(s.all_names):
+                cols[nm] = full[:, j] if len(ts) else np.zeros(0)
         meta = {"complete": complete, "steps": int(self.step_no), "step": self.o.step,
                 "stop": self.o.stop, "t_end": float(ts[-1]) if len(ts) else self.o.start,
                 "newton_iterations": int(self.newton_iters), "firings": int(self.firings),
-                "factorisations": len(self.factors), "markings": len(self.markings),
-                "wall_time_s": wall, "source": s.net.source_name}
+                "factorisations": int(self.nfactor), "markings": len(self.markings),
+                "wall_time_s": wall, "source": s.net.source_name, "backend": s.backend,
+                "places_solved": s.n, "places": len(s.all_names)}
         if reason:
             meta["error"] = reason
         return Result(cols, meta)
@@ -592,4 +634,117 @@ def simulate(net: Net, overrides: Mapping[str, float] | None = None,
     """
     opts = options or run_options(net)
     sysm = system or build_system(net, overrides, opts.backend)
+    if sysm.kernel is not None and sysm.n > 0 and on_fire is None:
+        return _CompiledRun(sysm, opts, progress).run()
     return _Run(sysm, opts, progress, on_fire).run()
+
+
+def _csr(M: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    c = sp.csr_matrix(M)
+    c.sort_indices()
+    return c.indptr.astype(np.int64), c.indices.astype(np.int64), c.data.astype(float)
+
+
+def _ragged(lists) -> tuple[np.ndarray, np.ndarray]:
+    ptr = np.zeros(len(lists) + 1, np.int64)
+    for k, li in enumerate(lists):
+        ptr[k + 1] = ptr[k] + len(li)
+    idx = np.array([i for li in lists for i in li], np.int64)
+    return ptr, idx
+
+
+class _CompiledRun(_Run):
+    """The same run as :class:`_Run`, with its time loop in the compiled kernel. Steps run in
+    chunks, so that a progress bar and Ctrl-C get a word in between."""
+
+    def run(self) -> Result:
+        o, s = self.o, self.s
+        h = o.step
+        nsteps, every, nrec = self._grid()
+        n = s.n
+        rec_t = np.empty(nrec)
+        rec_x = np.empty((nrec, n))
+        Gp, Gc, Gv = _csr(s.G)
+        Dp, Dc, Dv = _csr(s.D)
+        rmp, rmi = _ragged(s.row_modes)
+        eip, eii = _ragged(s.event_in)
+        eop, eoi = _ragged(s.event_out)
+        has_nl = np.zeros(len(s.transition_names), np.bool_)
+        has_nl[s.nl_rows] = True
+        jr = s.jac_rows.astype(np.int64)
+        jc = s.jac_cols.astype(np.int64)
+        x = s.init.astype(float).copy()
+        xd = np.zeros(n)
+        marking = s.marking0.astype(np.int64).copy()
+        stats = np.zeros(4)
+        info = np.zeros(8)
+        fired_log = np.zeros(4096, np.int64)
+        nslots = 64 if s.mode_names else 4
+        t0_wall = _time.perf_counter()
+        krec = 0
+        done = 0
+        chunk = max(1, min(nsteps, 2000))
+        reason = None
+        self.t = o.start
+        try:
+            first = True
+            while first or done < nsteps:
+                todo = 0 if first else min(chunk, nsteps - done)
+                status, last, krec = s.kernel(
+                    x, xd, marking, s.is_state, Gp, Gc, Gv, Dp, Dc, Dv, rmp, rmi, has_nl, jr, jc,
+                    eip, eii, eop, eoi, h, o.start, done, todo, nsteps, first, every,
+                    int(o.damp_steps), o.rtol, o.atol, int(o.max_newton), int(o.max_firings), nslots,
+                    rec_t, rec_x, krec, stats, info, fired_log)
+                self.step_no = last
+                self.t = o.start + last * h
+                if status != 0:
+                    reason = self._kernel_error(status, info, fired_log, stats, marking, last)
+                    break
+                if not first:
+                    done += todo
+                    if self.progress is not None:
+                        self.progress(done / nsteps)
+                    # grow the chunks towards about 0.2 s of work each
+                    el = _time.perf_counter() - t0_wall
+                    if el > 0:
+                        chunk = int(min(max(chunk, done / el * 0.2), 10 ** 7))
+                first = False
+        except KeyboardInterrupt:
+            reason = RunError(f"interrupted at t = {self.t:.9g} s")
+        self.newton_iters = int(stats[0])
+        self.nfactor = int(stats[1])
+        self.firings = int(stats[2])
+        wall = _time.perf_counter() - t0_wall
+        result = self._result(rec_t[:krec], rec_x[:krec], reason is None, wall,
+                              reason.diagnostics[0].message if reason else None)
+        if reason is not None:
+            raise RunError(reason.diagnostics[0].message, partial=result,
+                           hint=reason.diagnostics[0].hint)
+        return result
+
+    def _kernel_error(self, status, info, fired_log, stats, marking, step) -> RunError:
+        s = self.s
+        t = float(info[0])
+        if status == 1:
+            row = int(info[1])
+            origin = s.transition_origins[row]
+            return RunError(
+                f"Newton did not converge at t = {t:.9g} s (step {step}, {int(info[3])} iterations, "
+                f"residual norm {info[2]:.3g}); largest residual in relation "
+                f"'{s.transition_names[row]}'" + (f" ({origin})" if origin else ""),
+                hint="try a smaller step, or check that relation for a discontinuity")
+        if status in (2, 5):
+            return self._singular(marking, t)
+        if status == 3:
+            return RunError(f"the value of place '{s.names[int(info[4])]}' became non-finite at "
+                            f"t = {t:.9g} s (step {step})",
+                            hint="a division by zero or an unstable model; try a smaller step")
+        k = int(stats[2])
+        ne = len(s.event_names)
+        recent = [int(fired_log[i % len(fired_log)]) for i in range(max(0, k - 2 * ne - 2), k)]
+        names = sorted({s.event_names[e] for e in recent})
+        desc = ", ".join(f"{nm} ({s.event_origin[s.event_names.index(nm)]})" for nm in names)
+        return RunError(f"the discrete net keeps firing at t = {t:.9g} s (chattering): more than "
+                        f"{self.o.max_firings} firings in one step, among: {desc}",
+                        hint="the guards of these transitions re-enable each other; add hysteresis "
+                        "or make them exclusive")

@@ -1,0 +1,128 @@
+"""Structural reduction before stepping: alias elimination of junction equalities and other
+trivial relations.
+
+With the parameters in, a relation that holds in every marking, has no derivative and no
+nonlinear part, and involves one or two places linearly (``a = b``, ``a = -b``, ``i1 + i2 = 0``,
+``gnd.v = 0``, ``v = V0 + ramp(t)``), gives one place as an affine function of the other place
+and time. That place is eliminated: the solver never sees it. It is computed back from the kept
+places wherever it is needed: outputs, guards, and a full-state dump. Junction laws from flow
+lines are mostly of this kind, so the system that Newton solves shrinks a lot. States are never
+eliminated, since their history carries the integration.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from . import expr as E
+
+
+@dataclass
+class Row:
+    """One relation with numbers in: Σ lin·p + Σ der·p' + nonlinear = source (paper G·I = H·S)."""
+
+    name: str
+    modes: tuple[str, ...]
+    lin: dict[str, float]
+    der: dict[str, float]
+    nonlinear: E.Expr
+    source: E.Expr
+    origin: str | None = None
+
+
+@dataclass(frozen=True)
+class Reduction:
+    rows: list[Row]
+    kept: list[str]
+    eliminated: dict[str, E.Expr]  # place -> expression of kept places and time
+    removed_rows: list[str]
+
+
+def _residual(row: Row) -> E.Expr:
+    e: E.Expr = E.ZERO
+    for p, w in sorted(row.lin.items()):
+        e = E.binop("+", e, E.binop("*", E.Num(w), E.Sym(p)))
+    for p, w in sorted(row.der.items()):
+        e = E.binop("+", e, E.binop("*", E.Num(w), E.Call("der", (E.Sym(p),))))
+    e = E.binop("+", e, row.nonlinear)
+    return E.binop("-", e, row.source)
+
+
+def _numeric(split: E.Split) -> tuple[dict[str, float], dict[str, float]]:
+    lin = {p: E.evaluate(w, {}) for p, w in split.lin.items()}
+    der = {p: E.evaluate(w, {}) for p, w in split.der.items()}
+    return {p: w for p, w in lin.items() if w != 0}, {p: w for p, w in der.items() if w != 0}
+
+
+def eliminate_aliases(rows: list[Row], places: list[str], states: set[str],
+                      protected: set[str] | None = None) -> Reduction:
+    """Eliminate places fixed by trivial relations; return the reduced rows.
+
+    ``protected`` places (for instance those that a guard or an output reads) may still be
+    eliminated. Their values are reconstructed, so the parameter is only a hook for callers
+    that want to keep a place in the solved system.
+    """
+    protected = protected or set()
+    sub: dict[str, E.Expr] = {}
+    removed: set[int] = set()
+    for k, row in enumerate(rows):
+        if row.modes or row.der or row.nonlinear != E.ZERO or not 1 <= len(row.lin) <= 2:
+            continue
+        # express the row through what is already eliminated
+        expr = _residual(row)
+        if any(p in sub for p in row.lin):
+            expr = E.substitute(expr, lambda s: _resolve(s.name, sub))
+        sp = E.split_relation(expr, lambda n: n in places)
+        if sp.der or sp.nonlinear != E.ZERO:
+            continue
+        lin, _ = _numeric(sp)
+        candidates = [p for p in sorted(lin) if p not in states and p not in protected and p not in sub]
+        if not candidates or len(lin) > 2:
+            continue
+        # eliminate the place with the largest coefficient (the better-conditioned solve)
+        target = max(candidates, key=lambda p: (abs(lin[p]), p))
+        c = lin[target]
+        rest: E.Expr = sp.source
+        for p, w in lin.items():
+            if p != target:
+                rest = E.binop("-", rest, E.binop("*", E.Num(w), E.Sym(p)))
+        sub[target] = E.binop("/", rest, E.Num(c))
+        removed.add(k)
+    # resolve chains once: every eliminated place in terms of kept places only
+    final: dict[str, E.Expr] = {}
+    for p in sub:
+        final[p] = _resolve(p, sub, final)
+    kept = [p for p in places if p not in final]
+    kept_set = set(kept)
+    out_rows = []
+    for k, row in enumerate(rows):
+        if k in removed:
+            continue
+        if not (set(row.lin) | set(row.der) | E.symbols(row.nonlinear)) & final.keys():
+            out_rows.append(row)
+            continue
+        expr = E.substitute(_residual(row), lambda s: final.get(s.name))
+        sp = E.split_relation(expr, kept_set.__contains__)
+        lin, der = _numeric(sp)
+        out_rows.append(Row(row.name, row.modes, lin, der, sp.nonlinear, sp.source, row.origin))
+    return Reduction(out_rows, kept, final, [rows[k].name for k in sorted(removed)])
+
+
+def _resolve(name: str, sub: dict[str, E.Expr], memo: dict[str, E.Expr] | None = None) -> E.Expr | None:
+    """The expression of ``name`` in kept places (iterative: long chains do not recurse)."""
+    if name not in sub:
+        return None
+    memo = {} if memo is None else memo
+    if name in memo:
+        return memo[name]
+    # depth-first over the chain, resolving the deepest first
+    stack = [name]
+    while stack:
+        top = stack[-1]
+        pending = [s for s in E.symbols(sub[top]) if s in sub and s not in memo]
+        if pending:
+            stack.extend(pending)
+            continue
+        memo[top] = E.substitute(sub[top], lambda s: memo.get(s.name))
+        stack.pop()
+    return memo[name]
