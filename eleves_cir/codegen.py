@@ -110,7 +110,7 @@ def emit(e: E.Expr, places: Mapping[str, int], tables: Mapping[str, int]) -> str
         if fn == "step":
             return f"(1.0 if {args[0]} >= 0.0 else 0.0)"
         if fn == "mod":
-            return f"math.fmod({args[0]}, {args[1]})"
+            return f"np.fmod({args[0]}, {args[1]})"
         raise CodegenError(f"no code for {fn}()")
     raise CodegenError(f"cannot generate code for {e!r}")
 

@@ -214,6 +214,8 @@ def kernel(x, xd, marking, is_state, Gp, Gc, Gv, Dp, Dc, Dv, row_mode_ptr, row_m
     slot_mark = np.full((nslots, nm + 1), -1, np.int64)
     slot_used = np.zeros(nslots, np.bool_)
     next_slot = 0
+    last_slot = np.full(3, -1, np.int64)
+    force_fresh = False
     k_act = _select(marking, row_mode_ptr, row_mode_idx, act, actpos)
     if k_act != n:
         info[0] = tstart
@@ -264,7 +266,9 @@ def kernel(x, xd, marking, is_state, Gp, Gc, Gv, Dp, Dc, Dv, row_mode_ptr, row_m
                     c = Dc[q]
                     acc += Dv[q] * (alpha * x[c] + beta * xd[c])
                 hist[k] = acc
-        # find (or make) the factorisation slot of this marking and step kind
+        # the factorisation slot of this marking and step kind; without one, borrow the last
+        # slot of this step kind as a chord approximation (a marking change often leaves the
+        # matrix nearly the same), and factorise anew only if Newton then contracts slowly
         slot = -1
         for s in range(nslots):
             if slot_used[s] and slot_mark[s, nm] == kind:
@@ -276,9 +280,12 @@ def kernel(x, xd, marking, is_state, Gp, Gc, Gv, Dp, Dc, Dv, row_mode_ptr, row_m
                 if same:
                     slot = s
                     break
+        exact = slot >= 0
+        if slot < 0 and not force_fresh and last_slot[kind] >= 0 and slot_used[last_slot[kind]]:
+            slot = last_slot[kind]
         fresh = False
-        if slot < 0 or (kind == 0 and nl_active):
-            if slot < 0:
+        if slot < 0 or force_fresh or (kind == 0 and nl_active):
+            if not exact:
                 slot = next_slot
                 next_slot = (next_slot + 1) % nslots
             _point(z, x, kind == 0, is_state, xx)
@@ -293,6 +300,9 @@ def kernel(x, xd, marking, is_state, Gp, Gc, Gv, Dp, Dc, Dv, row_mode_ptr, row_m
             slot_mark[slot, nm] = kind
             slot_used[slot] = True
             fresh = True
+            exact = True
+        force_fresh = False
+        last_slot[kind] = slot
         converged = False
         it = 0
         prev = 0.0
@@ -316,14 +326,17 @@ def kernel(x, xd, marking, is_state, Gp, Gc, Gv, Dp, Dc, Dv, row_mode_ptr, row_m
             stats[0] += 1
             if not ok:
                 break
-            if not nl_active:
-                converged = True
+            if not nl_active and exact:
+                converged = True  # a linear net with its own factorisation: one solve is exact
                 break
             if size <= 1.0:
                 converged = True
                 break
             if it > 1 and size > 0.25 * prev and not fresh:
-                # chord stalls: refresh the Jacobian at the current point
+                # chord stalls: refresh the Jacobian at the current point, in this marking's slot
+                if not exact:
+                    slot = next_slot
+                    next_slot = (next_slot + 1) % nslots
                 _point(z, x, kind == 0, is_state, xx)
                 _jacobian(xx, t, alpha, kind == 0, is_state, Gp, Gc, Gv, Dp, Dc, Dv, act, actpos, jr, jc,
                           jbuf, J)
@@ -333,14 +346,20 @@ def kernel(x, xd, marking, is_state, Gp, Gc, Gv, Dp, Dc, Dv, row_mode_ptr, row_m
                     info[0] = t
                     status = 2
                     break
+                for i in range(nm):
+                    slot_mark[slot, i] = marking[i]
+                slot_mark[slot, nm] = kind
+                slot_used[slot] = True
+                last_slot[kind] = slot
                 fresh = True
+                exact = True
             prev = size
         if status != 0:
             break
         if not converged:
             if not fresh:
                 # one retry from the start of the step with a fresh Jacobian
-                slot_used[slot] = False
+                force_fresh = True
                 if phase != 0:
                     step -= 1
                 continue
