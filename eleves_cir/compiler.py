@@ -24,7 +24,7 @@ from pathlib import Path
 
 from . import expr as E
 from . import syntax as S
-from .errors import DiagnosticBag, ModelError, Span, did_you_mean
+from .errors import DiagnosticBag, ModelError, SourceRegistry, Span, did_you_mean
 from .net import Net, NetArc, NetEvent, NetMode, NetOutput, NetParam, NetPlace, NetTable, NetTransition
 from .parser import Program, load_program
 from .units import TABLE_UNIT, UnitError, convert, parse_unit
@@ -59,6 +59,7 @@ class Node:
     span: Span | None = None
     fixed: E.Expr | None = None  # an open port's declared default: across = value, no KCL
     domain: str | None = None
+    composite_uses: list[PortUse] = field(default_factory=list)  # ports of composites bound here
 
 
 @dataclass
@@ -93,8 +94,11 @@ class IR:
     outputs: list[NetOutput] = field(default_factory=list)
     analysis: dict[str, float] = field(default_factory=dict)
     instances: list[InstanceInfo] = field(default_factory=list)
-    deferred: list[tuple[E.Expr, str]] = field(default_factory=list)  # (expr, what) to check
+    # names left for the check pass: (global symbol, what, local name, scope it was written in)
+    deferred: list[tuple[E.Sym, str, str, _Scope]] = field(default_factory=list)
     diags: DiagnosticBag = field(default_factory=DiagnosticBag)
+    spans: dict[str, Span] = field(default_factory=dict)  # place/param/relation -> where declared
+    checked_types: set[str] = field(default_factory=set)  # components whose ports were checked
 
     def origin(self, span: Span | None) -> str | None:
         if span is None:
@@ -123,20 +127,47 @@ class _Scope:
     composite: bool = False
 
 
+def _written_suffix(n: E.Num) -> str:
+    """The letters the user wrote after a literal (``mH`` in ``10mH``), from the source text."""
+    sp = n.span
+    if sp is not None and sp.end_line == sp.line and sp.end_col > sp.col:
+        text = SourceRegistry.line(sp.file, sp.line)
+        if text is not None:
+            lit = text[sp.col - 1:sp.end_col - 1]
+            i = len(lit)
+            while i > 0 and (lit[i - 1].isalpha() or lit[i - 1] in "µΩ"):
+                i -= 1
+            if lit[i:].endswith(n.unit or ""):
+                return lit[i:]
+    return n.unit or ""
+
+
 def _literal_value(ir: IR, value: E.Expr, unit: str | None, what: str) -> E.Expr:
     """A parameter value: a bare literal with a unit word is converted; elsewhere unit words fail."""
     if isinstance(value, E.Num) and value.unit is not None:
         try:
-            return E.Num(convert(value.value, value.unit, unit), span=value.span)
+            converted = convert(value.value, value.unit, unit)
+            if not math.isfinite(converted):
+                raise UnitError(f"the value is too large in [{unit}]")
+            return E.Num(converted, span=value.span)
         except UnitError as exc:
-            ir.diags.error(f"{what}: {exc}", value.span)
+            msg = str(exc)
+            written = _written_suffix(value)
+            if written != value.unit:
+                msg = msg.replace(f"unit '{value.unit}'", f"unit '{written}'", 1)
+            ir.diags.error(f"{what}: {msg}", value.span)
             return E.Num(value.value)
+    _no_unit_words(ir, value, what)
+    return value
+
+
+def _no_unit_words(ir: IR, value: E.Expr, what: str) -> None:
+    """Unit words are allowed only as the whole value of a parameter with a declared unit."""
     for n in E.walk(value):
         if isinstance(n, E.Num) and n.unit is not None:
-            ir.diags.error(f"{what}: a unit word ('{n.unit}') is allowed only on a bare value",
-                           n.span, "write the number without its unit, or the whole value as "
-                           "one literal")
-    return value
+            ir.diags.error(f"{what}: a unit word ('{_written_suffix(n)}') is allowed only on a bare "
+                           "value", n.span, "write the number without its unit (values are in the "
+                           "declared unit), or give the whole value as one literal such as 10mH")
 
 
 def _resolver(ir: IR, scope: _Scope, what: str):
@@ -158,10 +189,13 @@ def _resolver(ir: IR, scope: _Scope, what: str):
         if head in scope.ports:
             node = scope.ports[head]
             dom = _port(scope.comp, head).domain
-            across, through, _, _ = DOMAINS.get(dom, DOMAINS["signal"])
+            if dom not in DOMAINS:
+                return E.Sym(n, s.span)  # reported once, at the port's declaration
+            across, through, _, _ = DOMAINS[dom]
             if dom == "signal":
                 if tail:
-                    ir.diags.error(f"{what}: signal port '{head}' is a value; write '{head}'", s.span)
+                    ir.diags.error(f"{what}: signal port '{head}' is a value; write '{head}', "
+                                   f"not '{n}'", s.span)
                 return E.Sym(node, s.span)
             if tail == across:
                 return E.Sym(f"{node}.{across}", s.span)
@@ -171,11 +205,12 @@ def _resolver(ir: IR, scope: _Scope, what: str):
                                    "component; it is defined only for leaf components", s.span)
                 return E.Sym(f"{_join(scope.path, head)}.{through}", s.span)
             ir.diags.error(f"{what}: port '{head}' ({dom}) has variables '{across}' and "
-                           f"'{through}', not '{tail}'", s.span,
-                           did_you_mean(tail, [across, through]))
+                           f"'{through}', not '{tail or ''}'", s.span,
+                           did_you_mean(tail, [across, through])
+                           or f"write {head}.{across} or {head}.{through}")
             return E.Sym(n, s.span)
         full = _join(scope.path, n)
-        ir.deferred.append((E.Sym(full, s.span), what))
+        ir.deferred.append((E.Sym(full, s.span), what, n, scope))
         return E.Sym(full, s.span)
 
     return resolve
@@ -210,10 +245,12 @@ def instantiate(ir: IR) -> None:
         _elaborate_params(ir, scope, overrides, inst_span, parent_tables)
         _declare_locals(ir, scope)
         body_relations = 0
+        inst_names: dict[str, Span] = {}
         for stmt in comp.body:
             if isinstance(stmt, S.Equation):
                 body_relations += 1
                 rel_name = _join(path, f"e{body_relations}")
+                ir.spans[rel_name] = stmt.span
                 modes = ()
                 if stmt.modes:
                     for m in stmt.modes:
@@ -224,11 +261,21 @@ def instantiate(ir: IR) -> None:
                                                             if v in ir.modes]))
                     modes = tuple(scope.places.get(m, m) for m in stmt.modes)
                 what = f"in {_describe(path, comp)}"
+                _no_unit_words(ir, stmt.lhs, what)
+                _no_unit_words(ir, stmt.rhs, what)
                 ir.relations.append(Relation(rel_name, _resolve(ir, scope, stmt.lhs, what),
                                              _resolve(ir, scope, stmt.rhs, what), modes, stmt.span))
             elif isinstance(stmt, S.Fire):
                 _declare_event(ir, scope, stmt)
             elif isinstance(stmt, S.Instance):
+                first = inst_names.get(stmt.name)
+                if first is not None:
+                    ir.diags.error(f"instance name '{stmt.name}' is used twice in "
+                                   f"{_describe(path, comp)}", stmt.span,
+                                   "give each instance its own name",
+                                   notes=(f"first used at {first}",))
+                    continue
+                inst_names[stmt.name] = stmt.span
                 item = _bind_instance(ir, scope, stmt, chain)
                 if item is not None:
                     work.append(item)
@@ -236,6 +283,7 @@ def instantiate(ir: IR) -> None:
                 if path:
                     ir.diags.error("'.output' belongs to the top level of a system", stmt.span)
                     continue
+                _no_unit_words(ir, stmt.expr, f"output '{stmt.name}'")
                 ir.outputs.append(NetOutput(stmt.name, _resolve(ir, scope, stmt.expr,
                                                                 f"output '{stmt.name}'"),
                                             ir.origin(stmt.span)))
@@ -305,6 +353,7 @@ def _elaborate_params(ir: IR, scope: _Scope, overrides: dict[str, tuple[E.Expr, 
             if isinstance(n, E.Sym) and n.name == E.TIME:
                 ir.diags.error(f"{what} depends on time; a parameter is a constant", n.span)
         ir.params[gname] = NetParam(gname, value, d.unit, ir.origin(span))
+        ir.spans[gname] = span
         ir.param_units[gname] = d.unit
         scope.params[d.name] = gname
 
@@ -336,12 +385,14 @@ def _declare_locals(ir: IR, scope: _Scope) -> None:
             gname = scope.places[stmt.name]
             init = _resolve(ir, scope, _literal_value(ir, stmt.init, stmt.unit, what), what)
             ir.places[gname] = NetPlace(gname, "state", init, stmt.unit, ir.origin(stmt.span))
+            ir.spans[gname] = stmt.span
             ir.states.add(gname)
         elif isinstance(stmt, S.VarDecl):
             gname = scope.places[stmt.name]
             guess = (_resolve(ir, scope, _literal_value(ir, stmt.guess, stmt.unit, what), what)
                      if stmt.guess is not None else E.ZERO)
             ir.places[gname] = NetPlace(gname, "var", guess, stmt.unit, ir.origin(stmt.span))
+            ir.spans[gname] = stmt.span
 
 
 def _declare_event(ir: IR, scope: _Scope, stmt: S.Fire) -> None:
@@ -373,9 +424,17 @@ def _bind_instance(ir: IR, scope: _Scope, stmt: S.Instance, chain: tuple[str, ..
                        "is its '.include' missing?")
         return None
     if stmt.type_name in chain:
-        ir.diags.error(f"component '{stmt.type_name}' contains itself: "
-                       + " -> ".join(chain + (stmt.type_name,)), stmt.span)
+        key = f"cycle {stmt.span}"
+        if key in ir.checked_types:
+            return None  # one error per instance line, not per path that reaches it
+        ir.checked_types.add(key)
+        cycle = chain[chain.index(stmt.type_name):] + (stmt.type_name,)
+        ir.diags.error(f"component '{stmt.type_name}' contains itself: " + " -> ".join(cycle),
+                       stmt.span, f"instance '{gname}' of '{stmt.type_name}' inside "
+                       f"'{scope.comp.name}' closes the loop; a hierarchy must end in leaf "
+                       "components")
         return None
+    _check_ports(ir, comp)
     if stmt.name in scope.places or stmt.name in scope.params:
         ir.diags.error(f"instance name '{stmt.name}' is already used in "
                        f"{_describe(scope.path, scope.comp)}", stmt.span)
@@ -406,58 +465,111 @@ def _bind_instance(ir: IR, scope: _Scope, stmt: S.Instance, chain: tuple[str, ..
                                f"definition ({port.name} : {port.domain} = value)")
             ref = None
         bindings[port.name] = node_id
+        use = PortUse(gname, port, ref.span if ref else stmt.span)
         if leaf:
-            node.uses.append(PortUse(gname, port, ref.span if ref else stmt.span))
-        elif port.domain != "signal" or True:
-            # a composite's port is its inner node; record the domain for the check pass
-            node.uses.append(PortUse(gname, port, ref.span if ref else stmt.span)) if False else None
-            if node.domain is None:
-                node.domain = port.domain
+            node.uses.append(use)
+        else:
+            # a composite's port is its inner node: keep its domain for the connect pass
+            node.composite_uses.append(use)
     overrides: dict[str, tuple[E.Expr, S.Override]] = {}
+    decls = {d.name: d for d in comp.of_type(S.ParamDecl)}
     for ov in stmt.overrides:
         if ov.name in overrides:
-            ir.diags.error(f"parameter '{ov.name}' given twice", ov.span)
-        decl = next((d for d in comp.of_type(S.ParamDecl) if d.name == ov.name), None)
+            ir.diags.error(f"parameter '{ov.name}' given twice (instance '{gname}')", ov.span,
+                           notes=(f"first given at {overrides[ov.name][1].span}",))
+            continue
+        decl = decls.get(ov.name)
         if decl is not None and decl.unit == TABLE_UNIT:
             overrides[ov.name] = (ov.value, ov)
             continue
         value = ov.value
         if not (isinstance(value, E.Num) and value.unit is not None):
-            value = _resolve(ir, scope, value, f"parameter '{gname}.{ov.name}'")
+            what = f"parameter '{gname}.{ov.name}'"
+            _no_unit_words(ir, value, what)
+            value = _resolve(ir, scope, value, what)
         overrides[ov.name] = (value, ov)
     parent_tables = dict(scope.tables)
     return (comp, gname, bindings, overrides, stmt.span, chain + (stmt.type_name,), parent_tables)
+
+
+def _check_ports(ir: IR, comp: S.ComponentDef) -> None:
+    """A component's port declarations, checked once per component type."""
+    if comp.name in ir.checked_types:
+        return
+    ir.checked_types.add(comp.name)
+    seen: dict[str, Span] = {}
+    for p in comp.ports:
+        if p.name in seen:
+            ir.diags.error(f"component '{comp.name}' declares port '{p.name}' twice", p.span,
+                           notes=(f"first declared at {seen[p.name]}",))
+        seen.setdefault(p.name, p.span)
+        if p.domain not in DOMAINS:
+            ir.diags.error(f"port '{p.name}' of component '{comp.name}' has unknown domain "
+                           f"'{p.domain}'", p.span, did_you_mean(p.domain, DOMAINS)
+                           or "domains: " + ", ".join(DOMAINS))
+            continue
+        if p.direction is not None and p.direction not in ("in", "out"):
+            ir.diags.error(f"port '{p.name}' of component '{comp.name}': the direction is 'in' or "
+                           f"'out', not '{p.direction}'", p.span,
+                           did_you_mean(p.direction, ("in", "out")))
+        elif p.domain == "signal" and p.direction is None:
+            ir.diags.error(f"signal port '{p.name}' of component '{comp.name}' needs a direction: "
+                           "'in' or 'out'", p.span, f"write '{p.name} : signal in' or "
+                           f"'{p.name} : signal out'")
+        elif p.domain != "signal" and p.direction is not None:
+            ir.diags.error(f"port '{p.name}' of component '{comp.name}': only signal ports have a "
+                           "direction", p.span, f"write '{p.name} : {p.domain}'")
 
 
 def _declare_tables(ir: IR, top: S.ComponentDef) -> None:
     base = Path(ir.program.root).parent
     for stmt in top.of_type(S.TableDecl):
         if stmt.name in ir.tables:
-            ir.diags.error(f"table '{stmt.name}' is defined twice", stmt.span)
+            ir.diags.error(f"table '{stmt.name}' is defined twice", stmt.span,
+                           notes=(f"first defined at {ir.spans.get(stmt.name)}",))
             continue
+        where: list[str] = []
+        spans: list[Span | None] = []
         if stmt.points:
             xs, ys = [], []
-            for px, py in stmt.points:
+            ok = True
+            for k, (px, py) in enumerate(stmt.points, start=1):
+                for v in (px, py):
+                    _no_unit_words(ir, v, f"table '{stmt.name}'")
                 try:
-                    xs.append(_const(ir, px))
-                    ys.append(_const(ir, py))
+                    x, y = _const(ir, px), _const(ir, py)
                 except E.ExprError as exc:
-                    ir.diags.error(f"table '{stmt.name}': {exc}", exc.span or stmt.span)
-                    return
+                    ir.diags.error(f"table '{stmt.name}', point {k}: {exc}", exc.span or stmt.span)
+                    ok = False
+                    continue
+                if not (math.isfinite(x) and math.isfinite(y)):
+                    ir.diags.error(f"table '{stmt.name}', point {k} is not finite ({x:g}, {y:g})",
+                                   getattr(px, "span", None) or stmt.span)
+                    ok = False
+                    continue
+                xs.append(x)
+                ys.append(y)
+                where.append(f"point {k}")
+                spans.append(getattr(px, "span", None) or stmt.span)
+            if not ok:
+                continue
         else:
-            xs, ys = _read_csv_table(ir, stmt, base)
+            xs, ys, where = _read_csv_table(ir, stmt, base)
             if xs is None:
                 continue
+            spans = [stmt.span] * len(xs)
         bad = next((i for i in range(1, len(xs)) if not xs[i] > xs[i - 1]), None)
         if bad is not None:
-            ir.diags.error(f"table '{stmt.name}' is not increasing in x: point {bad + 1} "
-                           f"(x = {E.format_number(xs[bad])}) does not follow x = "
-                           f"{E.format_number(xs[bad - 1])}", stmt.span)
+            ir.diags.error(f"table '{stmt.name}' is not increasing in time (its x values): "
+                           f"{where[bad]} has x = {E.format_number(xs[bad])} after x = "
+                           f"{E.format_number(xs[bad - 1])}", spans[bad] or stmt.span,
+                           "the x values of a table must increase strictly from point to point")
             continue
         if len(xs) < 1:
             ir.diags.error(f"table '{stmt.name}' has no points", stmt.span)
             continue
         ir.tables[stmt.name] = NetTable(stmt.name, tuple(xs), tuple(ys), ir.origin(stmt.span))
+        ir.spans[stmt.name] = stmt.span
 
 
 def _const(ir: IR, e: E.Expr) -> float:
@@ -472,18 +584,21 @@ def _const(ir: IR, e: E.Expr) -> float:
 
 
 def _read_csv_table(ir: IR, stmt: S.TableDecl, base: Path):
+    """Columns ``x=`` and ``y=`` of a CSV file: (xs, ys, "row N" of each point) or Nones."""
+    fail = (None, None, [])
     settings = {s.name: s for s in stmt.settings}
     allowed = ("file", "x", "y", "xscale", "yscale")
     for s in stmt.settings:
         if s.name not in allowed:
             ir.diags.error(f"table '{stmt.name}': unknown setting '{s.name}'", s.span,
-                           did_you_mean(s.name, allowed))
-            return None, None
+                           did_you_mean(s.name, allowed) or f"settings: {', '.join(allowed)}")
+            return fail
     for key in ("file", "x", "y"):
         if key not in settings:
             ir.diags.error(f"table '{stmt.name}': '{key}=' is required for a table read from a "
-                           "file", stmt.span)
-            return None, None
+                           "file", stmt.span, 'for instance: .table drive file="cycle.csv" x=time '
+                           "y=speed")
+            return fail
 
     def text(s: S.Setting) -> str:
         v = s.value
@@ -493,18 +608,27 @@ def _read_csv_table(ir: IR, stmt: S.TableDecl, base: Path):
     path = Path(text(settings["file"]))
     src_dir = Path(span.file).parent
     full = path if path.is_absolute() else src_dir / path
-    if not full.is_file() and (base / path).is_file():
-        full = base / path
     try:
-        rows = list(csv.reader(full.read_text(encoding="utf-8").splitlines()))
-    except OSError:
-        ir.diags.error(f"table '{stmt.name}': cannot read CSV file '{path}'", settings["file"].span)
-        return None, None
-    rows = [r for r in rows if r and not r[0].lstrip().startswith("#")]
+        if not full.is_file() and (base / path).is_file():
+            full = base / path
+        raw = full.read_text(encoding="utf-8")
+    except (OSError, ValueError):  # ValueError: not UTF-8, or a NUL in the name
+        ir.diags.error(f"table '{stmt.name}': cannot read CSV file '{path}'", settings["file"].span,
+                       f"looked in {display_dir(src_dir)}" + (
+                           f" and {display_dir(base)}" if base != src_dir else ""))
+        return fail
+    rows: list[tuple[int, list[str]]] = []
+    for lineno, line in enumerate(raw.splitlines(), start=1):
+        try:
+            row = next(csv.reader([line]), [])
+        except csv.Error:
+            row = [line]
+        if row and "".join(row).strip() and not row[0].lstrip().startswith("#"):
+            rows.append((lineno, row))
     if not rows:
         ir.diags.error(f"table '{stmt.name}': CSV file '{path}' is empty", settings["file"].span)
-        return None, None
-    header = [h.strip() for h in rows[0]]
+        return fail
+    header = [h.strip() for h in rows[0][1]]
     cols = []
     for key in ("x", "y"):
         col = text(settings[key])
@@ -512,28 +636,41 @@ def _read_csv_table(ir: IR, stmt: S.TableDecl, base: Path):
             ir.diags.error(f"table '{stmt.name}': CSV file '{path}' has no column '{col}' "
                            f"(columns: {', '.join(header)})", settings[key].span,
                            did_you_mean(col, header))
-            return None, None
+            return fail
         cols.append(header.index(col))
     scales = []
     for key in ("xscale", "yscale"):
-        if key in settings and not isinstance(settings[key].value, str):
-            try:
-                scales.append(_const(ir, settings[key].value))
-            except E.ExprError as exc:
-                ir.diags.error(f"table '{stmt.name}': {exc}", settings[key].span)
-                return None, None
-        else:
+        if key not in settings:
             scales.append(1.0)
-    xs, ys = [], []
-    for k, row in enumerate(rows[1:], start=2):
+            continue
+        if isinstance(settings[key].value, str):
+            ir.diags.error(f"table '{stmt.name}': '{key}' takes a number", settings[key].span)
+            return fail
         try:
-            xs.append(float(row[cols[0]]) * scales[0])
-            ys.append(float(row[cols[1]]) * scales[1])
+            scales.append(_const(ir, settings[key].value))
+        except E.ExprError as exc:
+            ir.diags.error(f"table '{stmt.name}': {exc}", exc.span or settings[key].span)
+            return fail
+    xs, ys, where = [], [], []
+    for lineno, row in rows[1:]:
+        try:
+            x = float(row[cols[0]]) * scales[0]
+            y = float(row[cols[1]]) * scales[1]
         except (ValueError, IndexError):
-            ir.diags.error(f"table '{stmt.name}': row {k} of '{path}' is not two numbers in columns "
-                           f"'{header[cols[0]]}' and '{header[cols[1]]}'", stmt.span)
-            return None, None
-    return xs, ys
+            x = y = math.nan
+        if not (math.isfinite(x) and math.isfinite(y)):
+            ir.diags.error(f"table '{stmt.name}': row {lineno} of '{path}' is not two numbers in "
+                           f"columns '{header[cols[0]]}' and '{header[cols[1]]}'", stmt.span)
+            return fail
+        xs.append(x)
+        ys.append(y)
+        where.append(f"row {lineno} of '{path}'")
+    return xs, ys, where
+
+
+def display_dir(p: Path) -> str:
+    from .parser import display_path
+    return display_path(p) or "."
 
 
 def _analysis(ir: IR, scope: _Scope, stmt: S.Analysis) -> None:
@@ -564,19 +701,21 @@ def _analysis(ir: IR, scope: _Scope, stmt: S.Analysis) -> None:
 def connect(ir: IR) -> None:
     """Pass 2: nodes become across places; physical nodes get a junction relation (KCL)."""
     for node_id, node in sorted(ir.nodes.items()):
-        domains = {u.port.domain for u in node.uses}
-        if node.domain is not None:
-            domains.add(node.domain)
-        unknown = [u for u in node.uses if u.port.domain not in DOMAINS]
-        for u in unknown:
-            ir.diags.error(f"port '{u.port.name}' of '{u.instance}' has unknown domain "
-                           f"'{u.port.domain}'", u.port.span, did_you_mean(u.port.domain, DOMAINS))
-        if unknown:
-            continue
+        uses = node.uses + node.composite_uses
+        if any(u.port.domain not in DOMAINS for u in uses):
+            continue  # reported once, at the port's declaration
+        domains = {u.port.domain for u in uses}
         if len(domains) > 1:
-            desc = "; ".join(f"{u.instance}.{u.port.name} is {u.port.domain}" for u in node.uses)
-            ir.diags.error(f"node '{node_id}' connects ports of different domains: {desc}",
-                           node.span)
+            dom0 = uses[0].port.domain
+            odd = next(u for u in uses if u.port.domain != dom0)
+            same = [f"{u.instance}.{u.port.name}" for u in uses if u.port.domain == dom0]
+            ir.diags.error(f"node '{node_id}' connects ports of different domains: "
+                           f"{odd.instance}.{odd.port.name} is {odd.port.domain}, but "
+                           f"{', '.join(same)} {'is' if len(same) == 1 else 'are'} {dom0}",
+                           odd.span, "a flow line joins ports of one domain; put a component "
+                           "that converts (a motor, a sensor, a controlled source) between domains",
+                           notes=tuple(f"{u.instance}.{u.port.name} ({u.port.domain}) at {u.span}"
+                                       for u in uses[:10]))
             continue
         if not domains:
             continue
@@ -585,31 +724,45 @@ def connect(ir: IR) -> None:
         across, through, aunit, tunit = DOMAINS[dom]
         place = node_id if dom == "signal" else f"{node_id}.{across}"
         if place in ir.places:
-            ir.diags.error(f"node '{node_id}' has the name of a variable already declared", node.span)
+            ir.diags.error(f"node '{node_id}' has the name of a variable already declared",
+                           node.span, f"rename the node or the variable; the variable is declared "
+                           f"at {ir.spans.get(place, '?')}")
             continue
         ir.places[place] = NetPlace(place, "signal" if dom == "signal" else "across", E.ZERO, aunit)
+        if node.span is not None:
+            ir.spans.setdefault(place, node.span)
+        if not node.uses and node.fixed is None:
+            if dom != "signal":
+                names = ", ".join(f"'{u.port.name}' of instance '{u.instance}'"
+                                  for u in node.composite_uses)
+                ir.diags.error(f"node '{node_id}' reaches no leaf component: port {names} is "
+                               "connected to nothing inside its component", node.composite_uses[0].span)
+            continue
         if dom == "signal":
-            for u in node.uses:
-                if u.port.direction not in ("in", "out"):
-                    ir.diags.error(f"signal port '{u.port.name}' of '{u.instance}' needs a "
-                                   "direction: 'in' or 'out'", u.port.span)
             drivers = [u for u in node.uses if u.port.direction == "out"]
             if node.fixed is not None:
                 ir.relations.append(Relation(f"{node_id}.default", E.Sym(place), node.fixed, (),
                                              node.span))
-                drivers.append(None)  # type: ignore[arg-type]
+                if drivers:
+                    ir.diags.error(f"signal '{node_id}' is driven by {drivers[0].instance}."
+                                   f"{drivers[0].port.name} and has a default value", drivers[0].span)
+                continue
             if not drivers:
                 readers = ", ".join(f"{u.instance}.{u.port.name}" for u in node.uses)
-                ir.diags.error(f"signal '{node_id}' has no driver (read by {readers})", node.span,
-                               "connect an output port to it")
+                ir.diags.error(f"signal '{node_id}' has no driver (read by {readers})",
+                               node.uses[0].span if node.uses else node.span,
+                               "connect an output port ('signal out') to it")
             elif len(drivers) > 1:
-                names = ", ".join(f"{u.instance}.{u.port.name}" for u in drivers if u is not None)
+                names = ", ".join(f"{u.instance}.{u.port.name}" for u in drivers)
                 ir.diags.error(f"signal '{node_id}' is driven by several outputs: {names}",
-                               node.span)
+                               drivers[1].span, "a signal net has exactly one driver",
+                               notes=tuple(f"{u.instance}.{u.port.name} drives it at {u.span}"
+                                           for u in drivers[:10]))
             continue
         for u in node.uses:
             tname = f"{u.instance}.{u.port.name}.{through}"
             ir.places[tname] = NetPlace(tname, "through", E.ZERO, tunit, ir.origin(u.port.span))
+            ir.spans.setdefault(tname, u.span)
         if node.fixed is not None:
             ir.relations.append(Relation(f"{node_id}.default", E.Sym(place), node.fixed, (), node.span))
             continue
@@ -617,73 +770,228 @@ def connect(ir: IR) -> None:
         for u in sorted(node.uses, key=lambda u: u.instance):
             total = E.binop("+", total, E.Sym(f"{u.instance}.{u.port.name}.{through}"))
         ir.relations.append(Relation(f"{node_id}.kcl", total, E.ZERO, (), node.span))
+        if node.span is not None:
+            ir.spans.setdefault(f"{node_id}.kcl", node.span)
 
 
 # ---------------------------------------------------------------------------------------------
 # pass 3: check
 
 def check(ir: IR) -> None:
-    """Pass 3: names resolve, der() only of states, the system is square (matching)."""
-    known = set(ir.places) | set(ir.params) | set(ir.tables) | set(ir.modes) | {E.TIME}
-    reported: set[tuple[str, Span | None]] = set()
-    for sym, what in ir.deferred:
-        if sym.name not in known and (sym.name, sym.span) not in reported:
-            reported.add((sym.name, sym.span))
-            local = sym.name.rsplit(".", 1)[-1]
-            ir.diags.error(f"{what}: unknown name '{sym.name.split('.', 1)[-1] if False else local}'"
-                           if "." not in sym.name.split(".", 1)[-1] else
-                           f"{what}: unknown name '{sym.name}'", sym.span,
-                           did_you_mean(sym.name, known) or did_you_mean(local, {k.rsplit('.', 1)[-1]
-                                                                                  for k in known}))
+    """Pass 3: names resolve, der() only of states, parameters evaluate, no floating node."""
+    _check_names(ir)
+    paths = {i.path: i for i in ir.instances}
+
+    def where(rel: Relation) -> str:
+        path = rel.name.rpartition(".")[0]
+        info = paths.get(path)
+        return f"instance '{path}' ({info.type_name})" if info else "the top level"
+
+    def local(name: str, rel: Relation) -> str:
+        path = rel.name.rpartition(".")[0]
+        return name[len(path) + 1:] if path and name.startswith(path + ".") else name
+
+    under_der: set[str] = set()
     for rel in ir.relations:
         for side in (rel.lhs, rel.rhs):
             for n in E.walk(side):
                 if isinstance(n, E.Call) and n.fn == "der":
-                    for s in E.symbols(n.args[0]):
+                    targets = E.symbols(n.args[0])
+                    under_der |= targets
+                    for s in sorted(targets):
                         if s in ir.places and s not in ir.states:
-                            ir.diags.error(f"der({s}): '{s}' is not a state; declare it with "
-                                           "'.state'", n.span or rel.span)
+                            ls = local(s, rel)
+                            ir.diags.error(f"der({ls}) in {where(rel)}: '{ls}' is not a state",
+                                           n.span or rel.span,
+                                           f"declare it with '.state {ls} = initial value'"
+                                           if "." not in ls else
+                                           "der() applies to a state: declare '.state x', relate "
+                                           f"x = {ls}, and write der(x)")
+                        elif s in ir.params:
+                            ir.diags.error(f"der({local(s, rel)}) in {where(rel)}: a parameter is a "
+                                           "constant, its derivative is 0", n.span or rel.span)
                 if isinstance(n, E.Call) and n.fn in E.TABLE_FUNCTIONS:
                     head = n.args[0]
                     if not (isinstance(head, E.Sym) and head.name in ir.tables):
-                        ir.diags.error(f"{n.fn}(): the first argument must name a table",
-                                       n.span or rel.span, did_you_mean(getattr(head, "name", ""),
-                                                                        ir.tables))
-    for name in ir.params:
-        try:
-            _param_value(ir, name, {}, ())
-        except E.ExprError as exc:
-            ir.diags.error(f"parameter '{name}': {exc}", exc.span)
-        except _ParamCycle as exc:
-            ir.diags.error(f"parameters depend on each other: {' -> '.join(exc.chain)}", None)
-            break
-    for st in ir.states:
-        if not any(st in E.der_targets(r.lhs) | E.der_targets(r.rhs) for r in ir.relations):
-            p = ir.places[st]
-            ir.diags.error(f"state '{st}' never appears under der()", None,
-                           f"declared at {p.origin}; declare it with '.var' if it is algebraic")
+                        ir.diags.error(f"{n.fn}(): the first argument must name a table "
+                                       f"(in {where(rel)})", n.span or rel.span,
+                                       did_you_mean(local(getattr(head, "name", ""), rel),
+                                                    ir.tables) or
+                                       "declare one with '.table NAME (x, y) ...' at the top level")
+    _check_params(ir)
+    for st in sorted(ir.states - under_der):
+        ir.diags.error(f"state '{st}' never appears under der()", ir.spans.get(st),
+                       "a state is a place whose derivative enters a relation; declare it with "
+                       "'.var' if it is algebraic")
+    floating_nodes(ir)
 
 
-class _ParamCycle(Exception):
-    def __init__(self, chain):
-        self.chain = chain
+def _check_names(ir: IR) -> None:
+    """Names that resolved to no parameter, table or place: one error per written name."""
+    known = set(ir.places) | set(ir.params) | set(ir.tables) | set(ir.modes) | {E.TIME}
+    reported: set[tuple[str, Span | None]] = set()
+    for sym, what, written, scope in ir.deferred:
+        if sym.name in known or (written, sym.span) in reported:
+            continue
+        reported.add((written, sym.span))
+        where = what if what.startswith("in ") else f"in {what}"
+        ir.diags.error(f"unknown name '{written}' {where}", sym.span,
+                       did_you_mean(written, _scope_names(ir, scope, known))
+                       or (f"in a component, names are its parameters, states, variables, modes "
+                           f"and port variables ({_port_vars_text(scope.comp)})"
+                           if scope.path else None))
 
 
-def _param_value(ir: IR, name: str, cache: dict[str, float], chain: tuple[str, ...]) -> float:
-    if name in cache:
-        return cache[name]
-    if name in chain:
-        raise _ParamCycle(chain + (name,))
-    env = {}
-    for s in E.symbols(ir.params[name].expr):
-        if s in ir.params:
-            env[s] = _param_value(ir, s, cache, chain + (name,))
-    value = E.evaluate(ir.params[name].expr, env)
-    if not math.isfinite(value):
-        raise E.ExprError(f"evaluates to {value}", ir.params[name].expr.span
-                          if hasattr(ir.params[name].expr, "span") else None)
-    cache[name] = value
-    return value
+def _port_vars_text(comp: S.ComponentDef) -> str:
+    out = []
+    for p in comp.ports[:4]:
+        across, through, _, _ = DOMAINS.get(p.domain, DOMAINS["signal"])
+        out.append(p.name if p.domain == "signal" or p.domain not in DOMAINS
+                   else f"{p.name}.{across}, {p.name}.{through}")
+    return ", ".join(out) + (", ..." if len(comp.ports) > 4 else "") if out else "none"
+
+
+def _scope_names(ir: IR, scope: _Scope, known: set[str]) -> set[str]:
+    """The names one could write in ``scope``: local ones, plus global ones at the top level."""
+    names = set(scope.params) | set(scope.tables) | set(scope.places) | set(E.CONSTANTS) | {E.TIME}
+    for p in scope.comp.ports:
+        if p.domain == "signal":
+            names.add(p.name)
+        elif p.domain in DOMAINS:
+            across, through, _, _ = DOMAINS[p.domain]
+            names |= {f"{p.name}.{across}", f"{p.name}.{through}"}
+    if not scope.path:
+        names |= known
+    return names
+
+
+def _check_params(ir: IR) -> None:
+    """Every parameter evaluates to a finite number; no cycle (iterative: long chains are fine)."""
+    values: dict[str, float] = {}
+    state: dict[str, int] = {}  # 1: on the stack, 2: done (or failed)
+    deps = {name: sorted(s for s in E.symbols(p.expr) if s in ir.params)
+            for name, p in ir.params.items()}
+    cycles = 0
+    for root in ir.params:
+        if root in state:
+            continue
+        stack: list[tuple[str, int]] = [(root, 0)]
+        state[root] = 1
+        while stack:
+            name, k = stack[-1]
+            if k < len(deps[name]):
+                stack[-1] = (name, k + 1)
+                dep = deps[name][k]
+                st = state.get(dep)
+                if st is None:
+                    state[dep] = 1
+                    stack.append((dep, 0))
+                elif st == 1:
+                    chain = [n for n, _ in stack]
+                    chain = chain[chain.index(dep):] + [dep]
+                    if cycles < 5:
+                        ir.diags.error(f"parameters depend on each other: {' -> '.join(chain)}",
+                                       ir.spans.get(chain[0]), "break the cycle: give one of them "
+                                       "a value that does not depend on the others")
+                    cycles += 1
+                    for n in chain:
+                        state[n] = 2
+                    values.pop(dep, None)
+                continue
+            stack.pop()
+            state[name] = 2
+            if any(d not in values for d in deps[name]):
+                continue  # a dependency failed: reported there
+            expr = ir.params[name].expr
+            try:
+                v = E.evaluate(expr, {d: values[d] for d in deps[name]})
+            except E.ExprError as exc:
+                ir.diags.error(f"parameter '{name}': {exc}", exc.span or ir.spans.get(name))
+                continue
+            except (ArithmeticError, ValueError, TypeError) as exc:
+                ir.diags.error(f"parameter '{name}' cannot be evaluated: {exc}",
+                               getattr(expr, "span", None) or ir.spans.get(name))
+                continue
+            if not math.isfinite(v):
+                ir.diags.error(f"parameter '{name}' evaluates to {v}",
+                               getattr(expr, "span", None) or ir.spans.get(name))
+                continue
+            values[name] = v
+
+
+def floating_nodes(ir: IR) -> None:
+    """Electrical nodes with no path to a reference (a relation fixing one node's voltage).
+
+    Nodes are joined by every relation that involves the voltages of several nodes, and by every
+    leaf component (its electrical ports); a group of nodes none of which has a reference (a
+    ``ground`` instance: ``p.v = 0``; an open port's default) is floating: its voltages are
+    defined up to a constant, so the system is singular.
+    """
+    enodes = {f"{nid}.v": nid for nid, n in ir.nodes.items()
+              if n.domain == "electrical" and f"{nid}.v" in ir.places}
+    if not enodes:
+        return
+    parent = {nid: nid for nid in enodes.values()}
+
+    def find(x: str) -> str:
+        root = x
+        while parent[root] != root:
+            root = parent[root]
+        while parent[x] != root:
+            parent[x], x = root, parent[x]
+        return root
+
+    def union(a: str, b: str) -> None:
+        ra, rb = find(a), find(b)
+        if ra != rb:
+            parent[ra] = rb
+
+    by_instance: dict[str, str] = {}
+    for nid, node in ir.nodes.items():
+        if nid not in parent:
+            continue
+        for u in node.uses:
+            first = by_instance.setdefault(u.instance, nid)
+            if first != nid:
+                union(first, nid)
+    referenced: set[str] = set()
+    for rel in ir.relations:
+        if rel.name.endswith(".kcl"):
+            continue
+        syms = E.symbols(rel.lhs) | E.symbols(rel.rhs)
+        places = {s for s in syms if s in ir.places}
+        volts = [enodes[s] for s in places if s in enodes]
+        if not volts:
+            continue
+        for v in volts[1:]:
+            union(volts[0], v)
+        if len(places) == 1 and len(volts) == 1:
+            referenced.add(volts[0])
+    groups: dict[str, list[str]] = {}
+    for nid in parent:
+        groups.setdefault(find(nid), []).append(nid)
+    grounded = {find(n) for n in referenced}
+    for root, members in sorted(groups.items(), key=lambda kv: min(kv[1])):
+        if root in grounded:
+            continue
+        members.sort(key=lambda n: _span_key(ir.nodes[n].span) + (n,))
+        shown = ", ".join(f"'{n}'" for n in members[:10]) + (
+            f" and {len(members) - 10} more" if len(members) > 10 else "")
+        first = members[0]
+        notes = []
+        for n in members[:10]:
+            ports = ", ".join(f"{u.instance}.{u.port.name}" for u in ir.nodes[n].uses[:6])
+            notes.append(f"node '{n}': {ports or 'no leaf port'}")
+        ir.diags.error(f"floating electrical node{'s' if len(members) > 1 else ''} {shown}: "
+                       "no path to a ground or voltage reference", ir.nodes[first].span,
+                       f"connect one of them to a reference, for instance 'G0 {first} ground'",
+                       notes=notes)
+
+
+def _span_key(span: Span | None) -> tuple:
+    if span is None:
+        return ("\uffff", 0, 0)
+    return (span.file, span.line, span.col)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -706,7 +1014,7 @@ def lower(ir: IR) -> Net:
             arcs.append(NetArc(rel.name, p, "lin", w))
         for p, w in sp.der.items():
             arcs.append(NetArc(rel.name, p, "der", w))
-        for p in sorted(E.symbols(sp.nonlinear) & set(ir.places)):
+        for p in sorted(s for s in E.symbols(sp.nonlinear) if s in ir.places):
             arcs.append(NetArc(rel.name, p, "nl", None))
     analysis = dict(ir.analysis)
     return Net(tuple(ir.params.values()), tuple(ir.tables.values()), tuple(ir.places.values()),
@@ -716,10 +1024,56 @@ def lower(ir: IR) -> Net:
 
 
 def square_check(ir: IR, net: Net) -> None:
-    """Structural check: one relation per place in the initial marking (bipartite matching)."""
-    from .structure import structural_problems
-    for msg, notes in structural_problems(net):
-        ir.diags.error(msg, None, notes=notes)
+    """Structural check: one relation per place in the initial marking (bipartite matching).
+
+    Each problem is reported at a source line of the block involved (a line of the user's own
+    files rather than of the library when there is one), naming its places and relations.
+    """
+    from .structure import structural_issues
+    lib = {f for f, o in ir.program.origin_names.items() if o.startswith("lib/")}
+
+    def where(name: str) -> str:
+        sp = ir.spans.get(name)
+        return f"  ({sp})" if sp is not None else ""
+
+    def pick(names: list[str]) -> Span | None:
+        spans = [ir.spans[n] for n in names if n in ir.spans]
+        own = [sp for sp in spans if sp.file not in lib]
+        return min(own or spans, key=_span_key, default=None)
+
+    for issue in structural_issues(net):
+        places = [net.places[j].name for j in issue.places]
+        rels = [net.transitions[i].name for i in issue.relations]
+        if issue.kind == "under":
+            free = [net.places[j].name for j in issue.free_places]
+            if not free:
+                ir.diags.error(issue.message, Span(ir.program.root, 1, 1),
+                               "a system needs instances of components (or equations)")
+                continue
+            msg = (f"{issue.message}: {', '.join(free[:8])}" + (" ..." if len(free) > 8 else ""))
+            notes = [f"place {n}{where(n)}" for n in free[:12]]
+            others = [n for n in rels if n not in free]
+            if others:
+                notes.append(f"{len(rels)} relation(s) share these places: " + ", ".join(
+                    f"{n}{where(n)}" for n in others[:8]) + (" ..." if len(others) > 8 else ""))
+            span = pick(free) or pick(places) or pick(rels)
+            hint = ("every place needs a relation that determines it: add the missing equation, "
+                    "or remove the variable")
+        else:
+            free = [net.transitions[i].name for i in issue.free_relations]
+            msg = (f"{issue.message}: {', '.join(free[:8])}" + (" ..." if len(free) > 8 else ""))
+            block = sorted(set(rels) - set(free))
+            notes = [f"relation {n}{where(n)}" for n in free[:12]]
+            if block:
+                notes.append("competing with: " + ", ".join(f"{n}{where(n)}" for n in block[:8])
+                             + (" ..." if len(block) > 8 else ""))
+            if places:
+                notes.append(f"for the place(s) {', '.join(places[:12])}"
+                             + (" ..." if len(places) > 12 else ""))
+            span = pick(free) or pick(rels)
+            hint = ("these relations determine the same places twice: remove one, or turn a "
+                    "variable into a parameter")
+        ir.diags.error(msg, span or Span(ir.program.root, 1, 1), hint, notes=notes)
 
 
 PASSES = (("instantiate", instantiate), ("connect", connect), ("check", check))
@@ -737,6 +1091,7 @@ def compile_program(prog: Program) -> Compiled:
     ir = IR(prog)
     for _name, run in PASSES:
         run(ir)
+    ir.diags.sort()
     ir.diags.raise_if_any()
     net = lower(ir)
     ir.diags.raise_if_any()

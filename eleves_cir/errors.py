@@ -105,8 +105,13 @@ class ModelError(Exception):
         self.diagnostics: tuple[Diagnostic, ...] = tuple(diagnostics)
         super().__init__(self.render())
 
+    MAX_SHOWN = 50
+
     def render(self) -> str:
-        body = "\n".join(d.render() for d in self.diagnostics)
+        shown = self.diagnostics[:self.MAX_SHOWN]
+        body = "\n".join(d.render() for d in shown)
+        if len(self.diagnostics) > len(shown):
+            body += f"\n... and {len(self.diagnostics) - len(shown)} more"
         if len(self.diagnostics) > 1:
             body += f"\n{len(self.diagnostics)} errors"
         return body
@@ -147,13 +152,36 @@ class DiagnosticBag:
         if self.items:
             raise ModelError(self.items)
 
+    def sort(self) -> None:
+        """Order by position: files in the order they first appear, then line and column."""
+        files: dict[str, int] = {}
+        for d in self.items:
+            if d.span is not None:
+                files.setdefault(d.span.file, len(files))
+
+        def key(d: Diagnostic):
+            if d.span is None:
+                return (len(files), 0, 0)
+            return (files[d.span.file], d.span.line, d.span.col)
+
+        self.items.sort(key=key)
+
     def __bool__(self) -> bool:
         return bool(self.items)
 
 
 def did_you_mean(name: str, candidates: Iterable[str]) -> str | None:
     """A "did you mean 'x'?" hint for a misspelt name, or None when nothing is close."""
-    close = difflib.get_close_matches(name, sorted(set(candidates)), n=3, cutoff=0.6)
+    if not name:
+        return None
+    pool = sorted({c for c in candidates if isinstance(c, str) and c and c != name})
+    if len(pool) > 5000:  # difflib is quadratic-ish: keep hints cheap on huge netlists
+        pool = [c for c in pool if c[:1].lower() == name[:1].lower()][:5000]
+    folded = [c for c in pool if c.lower() == name.lower()]
+    cutoff = 0.5 if len(name) <= 3 else 0.6  # 'Rx' is close to 'Rs'
+    close = folded + [c for c in difflib.get_close_matches(name, pool, n=3, cutoff=cutoff)
+                      if c not in folded]
+    close = close[:3]
     if not close:
         return None
     return "did you mean " + " or ".join(f"'{c}'" for c in close) + "?"

@@ -145,24 +145,51 @@ def substitute(e: Expr, f: Callable[[Sym], Expr | None]) -> Expr:
 
 
 def _map(e: Expr, f: Callable[[Sym], Expr | None]) -> Expr:
-    if isinstance(e, Sym):
-        r = f(e)
-        return e if r is None else r
-    if isinstance(e, Num):
-        return e
-    if isinstance(e, Neg):
-        return neg(_map(e.a, f), e.span)
-    if isinstance(e, Bin):
-        return binop(e.op, _map(e.a, f), _map(e.b, f), e.span)
-    if isinstance(e, Call):
-        if e.fn in TABLE_FUNCTIONS:
-            head = e.args[0]
-            if isinstance(head, Sym):
-                r = f(head)
-                head = head if r is None else r
-            return call(e.fn, (head, _map(e.args[1], f)), e.span)
-        return call(e.fn, tuple(_map(a, f) for a in e.args), e.span)
-    raise TypeError(e)
+    """Rebuild ``e`` bottom-up with ``f`` applied to its symbols (iterative: deep trees are fine)."""
+    out: list[Expr] = []
+    stack: list[tuple[Expr, bool]] = [(e, False)]
+    while stack:
+        n, done = stack.pop()
+        if isinstance(n, Sym):
+            r = f(n)
+            out.append(n if r is None else r)
+            continue
+        if isinstance(n, Num):
+            out.append(n)
+            continue
+        if not done:
+            stack.append((n, True))
+            if isinstance(n, Neg):
+                stack.append((n.a, False))
+            elif isinstance(n, Bin):
+                stack.append((n.b, False))
+                stack.append((n.a, False))
+            elif isinstance(n, Call):
+                kids = n.args[1:] if n.fn in TABLE_FUNCTIONS and n.args else n.args
+                stack.extend((a, False) for a in reversed(kids))
+            else:
+                raise TypeError(n)
+            continue
+        if isinstance(n, Neg):
+            out.append(neg(out.pop(), n.span))
+        elif isinstance(n, Bin):
+            b = out.pop()
+            a = out.pop()
+            out.append(binop(n.op, a, b, n.span))
+        else:
+            assert isinstance(n, Call)
+            table = n.fn in TABLE_FUNCTIONS and bool(n.args)
+            k = len(n.args) - 1 if table else len(n.args)
+            args = tuple(out[len(out) - k:]) if k else ()
+            del out[len(out) - k:]
+            if table:
+                head = n.args[0]
+                if isinstance(head, Sym):
+                    r = f(head)
+                    head = head if r is None else r
+                args = (head, *args)
+            out.append(call(n.fn, args, n.span))
+    return out[0]
 
 
 def rename(e: Expr, mapping: Mapping[str, str]) -> Expr:
@@ -262,18 +289,64 @@ def fold(e: Expr) -> Expr:
 # symbolic differentiation
 
 def diff(e: Expr, x: str) -> Expr:
-    """d e / d x, folded.  ``der(y)`` is treated as an independent symbol (``der(y)`` of y)."""
-    if isinstance(e, Num):
-        return ZERO
-    if isinstance(e, Sym):
-        return ONE if e.name == x else ZERO
+    """d e / d x, folded.  ``der(y)`` is treated as an independent symbol (``der(y)`` of y).
+
+    Iterative (an explicit stack): the derivative of a very deep tree does not hit the recursion
+    limit.
+    """
+    out: list[Expr] = []
+    stack: list[tuple[Expr, bool]] = [(e, False)]
+    while stack:
+        n, done = stack.pop()
+        kids = _diff_children(n)
+        if kids is None:
+            out.append(ONE if isinstance(n, Sym) and n.name == x else ZERO)
+            continue
+        if not done:
+            stack.append((n, True))
+            stack.extend((k, False) for k in reversed(kids))
+            continue
+        ds = out[len(out) - len(kids):]
+        del out[len(out) - len(kids):]
+        out.append(_diff_combine(n, ds))
+    return out[0]
+
+
+_ZERO_DERIVATIVE = ("and", "or", "not", "sign", "floor", "step", "der", "lookup_slope")
+
+
+def _diff_children(e: Expr) -> tuple[Expr, ...] | None:
+    """The sub-trees whose derivatives :func:`_diff_combine` needs; None for a constant result
+    (or a symbol, whose derivative is 1 or 0)."""
+    if isinstance(e, (Num, Sym)):
+        return None
     if isinstance(e, Neg):
-        return neg(diff(e.a, x))
+        return (e.a,)
+    if isinstance(e, Bin):
+        return None if e.op in COMPARISONS else (e.a, e.b)
+    if isinstance(e, Call):
+        fn, args = e.fn, e.args
+        if fn in _ZERO_DERIVATIVE:
+            return None  # der(): the solver substitutes der() before differentiating
+        if fn == "lookup":
+            return (args[1],)
+        if fn == "if":
+            return (args[1], args[2])
+        if fn == "mod":
+            return (args[0],)
+        if len(args) == 0:
+            raise ExprError(f"cannot differentiate {fn}()", e.span)
+        return args
+    raise TypeError(e)
+
+
+def _diff_combine(e: Expr, ds: list[Expr]) -> Expr:
+    """The derivative of ``e`` from the derivatives ``ds`` of :func:`_diff_children` (e)."""
+    if isinstance(e, Neg):
+        return neg(ds[0])
     if isinstance(e, Bin):
         a, b, op = e.a, e.b, e.op
-        if op in COMPARISONS:
-            return ZERO
-        da, db = diff(a, x), diff(b, x)
+        da, db = ds
         if op == "+":
             return binop("+", da, db)
         if op == "-":
@@ -289,39 +362,35 @@ def diff(e: Expr, x: str) -> Expr:
                 return binop("*", binop("*", b, binop("^", a, binop("-", b, ONE))), da)
             return binop("*", e, binop("+", binop("*", db, call("log", (a,))),
                                         binop("/", binop("*", b, da), a)))
-    if isinstance(e, Call):
-        fn, args = e.fn, e.args
-        if fn == "der":
-            return ZERO  # the solver substitutes der() before differentiating
-        if fn in TABLE_FUNCTIONS:
-            if fn == "lookup":
-                return binop("*", call("lookup_slope", args), diff(args[1], x))
-            return ZERO  # piecewise-linear: the slope is piecewise constant
-        if fn == "if":
-            return call("if", (args[0], diff(args[1], x), diff(args[2], x)))
-        if fn in ("and", "or", "not", "sign", "floor", "step"):
-            return ZERO
-        if fn == "atan2":
-            y, xx = args
-            return binop("/", binop("-", binop("*", xx, diff(y, x)), binop("*", y, diff(xx, x))),
-                         binop("+", binop("*", xx, xx), binop("*", y, y)))
-        if fn in ("min", "max"):
-            a, b = args
-            cmp = "<=" if fn == "min" else ">="
-            return call("if", (binop(cmp, a, b), diff(a, x), diff(b, x)))
-        if fn in ("clamp", "limit"):
-            v, lo, hi = args
-            return call("if", (binop("<", v, lo), diff(lo, x),
-                               call("if", (binop(">", v, hi), diff(hi, x), diff(v, x)))))
-        if fn == "mod":
-            return diff(args[0], x)
-        (a,) = args
-        da = diff(a, x)
-        if da == ZERO:
-            return ZERO
-        outer = _outer_derivative(fn, a)
-        return binop("*", outer, da)
-    raise TypeError(e)
+        raise ExprError(f"cannot differentiate the operator '{op}'", e.span)
+    assert isinstance(e, Call)
+    fn, args = e.fn, e.args
+    if fn == "lookup":
+        return binop("*", call("lookup_slope", args), ds[0])
+    if fn == "if":
+        return call("if", (args[0], ds[0], ds[1]))
+    if fn == "mod":
+        return ds[0]
+    if fn == "atan2":
+        y, xx = args
+        dy, dxx = ds
+        return binop("/", binop("-", binop("*", xx, dy), binop("*", y, dxx)),
+                     binop("+", binop("*", xx, xx), binop("*", y, y)))
+    if fn in ("min", "max"):
+        a, b = args
+        cmp = "<=" if fn == "min" else ">="
+        return call("if", (binop(cmp, a, b), ds[0], ds[1]))
+    if fn in ("clamp", "limit"):
+        v, lo, hi = args
+        dv, dlo, dhi = ds
+        return call("if", (binop("<", v, lo), dlo, call("if", (binop(">", v, hi), dhi, dv))))
+    if len(args) != 1:
+        raise ExprError(f"cannot differentiate {fn}()", e.span)
+    (a,) = args
+    da = ds[0]
+    if da == ZERO:
+        return ZERO
+    return binop("*", _outer_derivative(fn, a), da)
 
 
 def _outer_derivative(fn: str, a: Expr) -> Expr:
@@ -476,25 +545,47 @@ def to_text(e: Expr) -> str:
 
 
 def _text(e: Expr, ctx: int) -> str:
-    if isinstance(e, Num):
-        s = format_number(e.value)
-        return f"({s})" if e.value < 0 and ctx > 0 else s
-    if isinstance(e, Sym):
-        return e.name
-    if isinstance(e, Neg):
-        s = "-" + _text(e.a, 4)
-        return f"({s})" if ctx > 2 else s
-    if isinstance(e, Bin):
-        p = _PREC[e.op]
-        if e.op == "^":
-            s = f"{_text(e.a, 6)}^{_text(e.b, 4)}"
+    """Emit the pieces in order from an explicit stack: linear time, no recursion limit."""
+    parts: list[str] = []
+    stack: list[str | tuple[Expr, int]] = [(e, ctx)]
+    while stack:
+        item = stack.pop()
+        if isinstance(item, str):
+            parts.append(item)
+            continue
+        n, c = item
+        if isinstance(n, Num):
+            s = format_number(n.value)
+            parts.append(f"({s})" if n.value < 0 and c > 0 else s)
+            continue
+        if isinstance(n, Sym):
+            parts.append(n.name)
+            continue
+        seq: list[str | tuple[Expr, int]]
+        if isinstance(n, Neg):
+            seq = ["-", (n.a, 4)]
+            if c > 2:
+                seq = ["(", *seq, ")"]
+        elif isinstance(n, Bin):
+            p = _PREC[n.op]
+            if n.op == "^":
+                seq = [(n.a, 6), "^", (n.b, 4)]
+            else:
+                # left-associative: the right operand needs brackets at equal precedence
+                seq = [(n.a, p), _sep(n.op), (n.b, p + 1)]
+            if p < c or (p == 1 and c == 1):
+                seq = ["(", *seq, ")"]
+        elif isinstance(n, Call):
+            seq = [f"{n.fn}("]
+            for k, a in enumerate(n.args):
+                if k:
+                    seq.append(", ")
+                seq.append((a, 0))
+            seq.append(")")
         else:
-            # left-associative: the right operand needs brackets at equal precedence
-            s = f"{_text(e.a, p)}{_sep(e.op)}{_text(e.b, p + 1)}"
-        return f"({s})" if p < ctx or (p == 1 and ctx == 1) else s
-    if isinstance(e, Call):
-        return f"{e.fn}(" + ", ".join(_text(a, 0) for a in e.args) + ")"
-    raise TypeError(e)
+            raise TypeError(n)
+        stack.extend(reversed(seq))
+    return "".join(parts)
 
 
 def _sep(op: str) -> str:
@@ -502,31 +593,85 @@ def _sep(op: str) -> str:
 
 
 def evaluate(e: Expr, env: Mapping[str, float], tables: Mapping[str, tuple] | None = None) -> float:
-    """Reference (slow) evaluation of a tree, for elaboration and tests."""
-    if isinstance(e, Num):
-        return e.value
-    if isinstance(e, Sym):
-        if e.name in env:
-            return env[e.name]
-        raise ExprError(f"unknown name '{e.name}'", e.span)
-    if isinstance(e, Neg):
-        return -evaluate(e.a, env, tables)
-    if isinstance(e, Bin):
-        return BINARY[e.op](evaluate(e.a, env, tables), evaluate(e.b, env, tables))
-    if isinstance(e, Call):
-        if e.fn == "if":
-            c = evaluate(e.args[0], env, tables)
-            return evaluate(e.args[1] if c != 0 else e.args[2], env, tables)
-        if e.fn in TABLE_FUNCTIONS:
-            import numpy as np
-            assert tables is not None and isinstance(e.args[0], Sym)
-            xs, ys = tables[e.args[0].name]
-            xv = evaluate(e.args[1], env, tables)
-            if e.fn == "lookup":
-                return float(np.interp(xv, xs, ys))
-            return table_slope(xs, ys, xv)
-        return NUMERIC[e.fn](*(evaluate(a, env, tables) for a in e.args))
-    raise TypeError(e)
+    """Reference (slow) evaluation of a tree, for elaboration and tests.
+
+    Iterative, and lazy in ``if()`` as the generated code is.  Every failure (an unknown name, a
+    division by zero, a math domain error, a table without its values) is an :class:`ExprError`
+    carrying the span of the sub-expression at fault.
+    """
+    vals: list[float] = []
+    stack: list[tuple[Expr, int]] = [(e, 0)]
+    while stack:
+        n, phase = stack.pop()
+        if isinstance(n, Num):
+            vals.append(n.value)
+        elif isinstance(n, Sym):
+            if n.name not in env:
+                raise ExprError(f"unknown name '{n.name}'", n.span)
+            vals.append(env[n.name])
+        elif isinstance(n, Neg):
+            if phase == 0:
+                stack.append((n, 1))
+                stack.append((n.a, 0))
+            else:
+                vals[-1] = -vals[-1]
+        elif isinstance(n, Bin):
+            if phase == 0:
+                stack.append((n, 1))
+                stack.append((n.b, 0))
+                stack.append((n.a, 0))
+                continue
+            b = vals.pop()
+            a = vals.pop()
+            if n.op == "/" and b == 0:
+                raise ExprError("division by zero", n.span)
+            try:
+                v = BINARY[n.op](a, b)
+            except (ArithmeticError, ValueError, TypeError) as exc:
+                raise ExprError(f"cannot evaluate {a:g} {n.op} {b:g}: {exc}", n.span) from None
+            if isinstance(v, complex):
+                raise ExprError(f"cannot evaluate {a:g} {n.op} {b:g}: not a real number", n.span)
+            vals.append(v)
+        elif isinstance(n, Call):
+            fn, args = n.fn, n.args
+            if fn == "if":
+                if phase == 0:
+                    stack.append((n, 1))
+                    stack.append((args[0], 0))
+                else:
+                    c = vals.pop()
+                    stack.append((args[1] if c != 0 else args[2], 0))
+                continue
+            if fn in TABLE_FUNCTIONS:
+                if phase == 0:
+                    if tables is None or not isinstance(args[0], Sym) or args[0].name not in tables:
+                        raise ExprError(f"{fn}() of a table has no constant value here", n.span)
+                    stack.append((n, 1))
+                    stack.append((args[1], 0))
+                    continue
+                import numpy as np
+                xs, ys = tables[args[0].name]  # type: ignore[index, union-attr]
+                xv = vals.pop()
+                vals.append(float(np.interp(xv, xs, ys)) if fn == "lookup" else table_slope(xs, ys, xv))
+                continue
+            if fn not in NUMERIC:
+                raise ExprError(f"{fn}() has no value here", n.span)
+            if phase == 0:
+                stack.append((n, 1))
+                stack.extend((a, 0) for a in reversed(args))
+                continue
+            k = len(args)
+            xs_ = vals[len(vals) - k:] if k else []
+            del vals[len(vals) - k:]
+            try:
+                v = NUMERIC[fn](*xs_)
+            except (ArithmeticError, ValueError, TypeError) as exc:
+                shown = ", ".join(f"{a:g}" for a in xs_)
+                raise ExprError(f"cannot evaluate {fn}({shown}): {exc}", n.span) from None
+            vals.append(v)
+        else:
+            raise TypeError(n)
+    return vals[0]
 
 
 def table_slope(xs, ys, x: float) -> float:

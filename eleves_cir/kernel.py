@@ -18,7 +18,7 @@ The source text below is appended to the generated module of a net, so numba's o
 
 KERNEL_SOURCE = '''
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def _factor_into(J, slot, LUv, LUc, Lptr, Uptr, piv, diag):
     """Dense LU of J (destroyed) with partial pivoting, stored sparse in slot; False if singular."""
     n = J.shape[0]
@@ -74,7 +74,7 @@ def _factor_into(J, slot, LUv, LUc, Lptr, Uptr, piv, diag):
     return True
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def _solve_slot(slot, LUv, LUc, Lptr, Uptr, piv, diag, b):
     """Solve with the factors of slot, in place on b."""
     n = b.shape[0]
@@ -97,7 +97,7 @@ def _solve_slot(slot, LUv, LUc, Lptr, Uptr, piv, diag, b):
         b[i] = s / diag[slot, i]
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def _select(marking, row_mode_ptr, row_mode_idx, act, actpos):
     """Active rows of a marking into act (positions in actpos); returns their count."""
     m = actpos.shape[0]
@@ -119,7 +119,7 @@ def _select(marking, row_mode_ptr, row_mode_idx, act, actpos):
     return k
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def _point(z, x, mode_init, is_state, xx):
     """The full point: z itself for a step; for the initialisation, the held states of x with
     the algebraic places of z (z's state entries are then the states' derivatives)."""
@@ -127,7 +127,7 @@ def _point(z, x, mode_init, is_state, xx):
         xx[j] = x[j] if (mode_init and is_state[j]) else z[j]
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def _residual(z, xx, t, alpha, mode_init, Gp, Gc, Gv, Dp, Dc, Dv, act, fbuf, sbuf, hist, F):
     """F over the active rows: G·xx + D·z' + f(xx, t) - s(t), with z' = z (init: derivatives)
     or alpha·z - hist (a step)."""
@@ -150,7 +150,7 @@ def _residual(z, xx, t, alpha, mode_init, Gp, Gc, Gv, Dp, Dc, Dv, act, fbuf, sbu
         F[k] = acc + fbuf[r] - sbuf[r]
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def _jacobian(xx, t, alpha, mode_init, is_state, Gp, Gc, Gv, Dp, Dc, Dv, act, actpos, jr, jc, jbuf, J):
     """d F / d z at the point xx (initialisation: state columns are the derivatives' D)."""
     n = act.shape[0]
@@ -173,7 +173,7 @@ def _jacobian(xx, t, alpha, mode_init, is_state, Gp, Gc, Gv, Dp, Dc, Dv, act, ac
                     J[k, c] += jbuf[q]
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def kernel(x, xd, marking, is_state, Gp, Gc, Gv, Dp, Dc, Dv, row_mode_ptr, row_mode_idx, has_nl,
            jr, jc, ev_in_ptr, ev_in_idx, ev_out_ptr, ev_out_idx, h, tstart, step0, nsteps, nsteps_total,
            do_init, every, damp_steps, rtol, atol, max_newton, max_firings, nslots, rec_t, rec_x, krec0,
@@ -332,8 +332,18 @@ def kernel(x, xd, marking, is_state, Gp, Gc, Gv, Dp, Dc, Dv, row_mode_ptr, row_m
             if size <= 1.0:
                 converged = True
                 break
-            if it > 1 and size > 0.25 * prev and not fresh:
-                # chord stalls: refresh the Jacobian at the current point, in this marking's slot
+            if it > 1:
+                rho = size / prev
+                if rho < 0.9 and rho / (1.0 - rho) * size <= 1.0:
+                    converged = True  # the remaining error, estimated from the contraction
+                    break
+                if rho >= 0.5 and size <= 10.0:
+                    converged = True  # no more contraction this close: the rounding floor
+                    break
+            if kind == 0 or (it > 1 and size > 0.8 * prev) or it > 10:
+                # the initialisation takes full Newton steps (its first guess may be poor); a
+                # step's chord iteration that stalls refreshes the Jacobian at the current point,
+                # in this marking's own slot
                 if not exact:
                     slot = next_slot
                     next_slot = (next_slot + 1) % nslots

@@ -22,6 +22,7 @@ parameter changes the lines that carry it.  The ``; origin`` field names the sou
 
 from __future__ import annotations
 
+import math
 import os
 import tempfile
 from dataclasses import dataclass, field
@@ -272,9 +273,12 @@ def read_net(text: str, file: str = "<net>") -> Net:
 
         def num(i: int) -> float:
             try:
-                return float(fields[i])
+                v = float(fields[i])
             except ValueError:
                 raise ModelError(f"'{fields[i]}' is not a number", Span(file, lineno, cols[i])) from None
+            if not math.isfinite(v):
+                raise ModelError(f"'{fields[i]}' is not a finite number", Span(file, lineno, cols[i]))
+            return v
 
         def unit(i: int) -> str | None:
             return None if fields[i] == "-" else fields[i]

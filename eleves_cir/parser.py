@@ -7,6 +7,7 @@ The grammar is ``grammar/cir.lark`` (LALR, strict).  Parse errors become a
 from __future__ import annotations
 
 import decimal
+import difflib
 import functools
 import math
 import os
@@ -208,7 +209,7 @@ class _ToAst(Transformer_NonRecursive):
 
     @v_args(meta=True)
     def var_decl(self, meta, children):
-        guess = children[1] if isinstance(children[1], E.Expr) else None
+        guess = next((c for c in children[1:] if isinstance(c, E.Expr)), None)
         return S.VarDecl(str(children[0]), guess, self._unit(children), self._doc(children),
                          self._span(meta))
 
@@ -528,9 +529,22 @@ def _transform(tree, file: str, shift: int):
     return out
 
 
+_PARSED: dict[tuple[str, str], tuple] = {}  # (file, text) -> statements: the library is read often
+_PARSED_MAX_TEXT = 256_000
+_PARSED_MAX_ENTRIES = 64
+
+
 def parse_text(text: str, file: str) -> list:
-    """Parse one file's text into a list of statements (component definitions included)."""
+    """Parse one file's text into a list of statements (component definitions included).
+
+    Parsing is a pure function of (file, text); the results for small texts are kept, so that
+    compiling many systems (sweeps, tests) reads each library file once.
+    """
     SourceRegistry.add(file, text)
+    key = (file, text)
+    cached = _PARSED.get(key)
+    if cached is not None:
+        return list(cached)
     tree = _parse_tree(text, file)
     stmts = _transform(tree, file, 1)
     lines = text.splitlines()
@@ -539,6 +553,10 @@ def parse_text(text: str, file: str) -> list:
         if isinstance(s, S.ComponentDef):
             s = S.ComponentDef(s.name, s.ports, s.body, s.span, _doc_after(lines, s.span.line), s.file)
         out.append(s)
+    if len(text) <= _PARSED_MAX_TEXT:
+        if len(_PARSED) >= _PARSED_MAX_ENTRIES:
+            _PARSED.pop(next(iter(_PARSED)))
+        _PARSED[key] = tuple(out)
     return out
 
 
@@ -618,16 +636,26 @@ def load_program(path: str | Path, search_path: list[Path] | None = None,
         try:
             body = src_text if src_text is not None else p.read_text(encoding="utf-8")
         except OSError as exc:
-            raise ModelError(f"cannot read '{disp}': {exc.strerror}") from None
+            raise ModelError(f"cannot read '{disp}': {exc.strerror}", Span(disp, 1, 1)) from None
+        except UnicodeDecodeError as exc:
+            line = p.read_bytes()[:exc.start].count(b"\n") + 1
+            raise ModelError(f"'{disp}' is not UTF-8 text (byte {exc.start + 1})",
+                             Span(disp, line, 1), "save the file as UTF-8") from None
         stmts = parse_text(body, disp)
         top: list = []
         for s in stmts:
+            if isinstance(s, S.ComponentDef):
+                for inner in s.body:
+                    if isinstance(inner, S.Include):
+                        diags.append(Diagnostic(
+                            f"'.include' belongs to the top level of a file, not inside component "
+                            f"'{s.name}'", inner.span, "move it before the '.component' line"))
             if isinstance(s, S.Include):
                 target = _resolve_include(s, p, search)
                 if target is None:
+                    dirs = [p.parent, *search]
                     diags.append(Diagnostic(f"include file '{s.path}' not found", s.span,
-                                            "searched next to the including file, then: "
-                                            + ", ".join(display_path(d) for d in search)))
+                                            _include_hint(s.path, dirs)))
                     continue
                 rt = target.resolve()
                 if rt in chain:
@@ -664,7 +692,26 @@ def load_program(path: str | Path, search_path: list[Path] | None = None,
 
 def _resolve_include(inc: S.Include, including: Path, search: list[Path]) -> Path | None:
     for base in [including.parent, *search]:
-        cand = base / inc.path
-        if cand.is_file():
-            return cand
+        try:
+            cand = base / inc.path
+            if cand.is_file():
+                return cand
+        except (OSError, ValueError):  # a NUL in the name, a name too long
+            return None
     return None
+
+
+def _include_hint(name: str, dirs: list[Path]) -> str:
+    """A "did you mean" among the .cir files of the searched folders, and where we looked."""
+    files: set[str] = set()
+    for d in dirs:
+        try:
+            files |= {f.name for f in d.glob("*.cir")}
+        except OSError:
+            pass
+    close = difflib.get_close_matches(Path(name).name, sorted(files), n=2, cutoff=0.8) \
+        if "\x00" not in name else []
+    hint = "did you mean " + " or ".join(f"'{c}'" for c in close) + "?" if close else None
+    where = "searched next to the including file, then: " + ", ".join(display_path(d)
+                                                                         for d in dirs[1:])
+    return f"{hint} ({where})" if hint else where

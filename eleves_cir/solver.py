@@ -68,8 +68,8 @@ class RunOptions:
     interval: float | None = None
     start: float = 0.0
     damp_steps: int = 2
-    rtol: float = 1e-9
-    atol: float = 1e-9
+    rtol: float = 1e-8
+    atol: float = 1e-8
     max_newton: int = 50
     max_firings: int = 50
     backend: str = "numpy"
@@ -267,7 +267,7 @@ def _numba_wrap(src: str) -> str:
     out = ["import numba"]
     for line in src.splitlines():
         if line.startswith("def "):
-            out.append("@numba.njit(cache=True, fastmath=False)")
+            out.append("@numba.njit(cache=True, error_model="numpy")")
         out.append(line)
     return "\n".join(out) + "\n"
 
@@ -371,6 +371,7 @@ class _Run:
         """Solve residual(z) = 0; ``key`` caches the factorisation of a constant Jacobian."""
         o = self.o
         it = 0
+        prev = 0.0
         while it < o.max_newton:
             it += 1
             F = residual(z)
@@ -386,8 +387,16 @@ class _Run:
             self.newton_iters += 1
             if not np.all(np.isfinite(z)):
                 break
-            if np.all(np.abs(dz) <= o.atol + o.rtol * np.abs(z)):
+            size = float(np.max(np.abs(dz) / (o.atol + o.rtol * np.abs(z)))) if len(z) else 0.0
+            if size <= 1.0:
                 return z
+            if it > 1:
+                rho = size / prev
+                if rho < 0.9 and rho / (1.0 - rho) * size <= 1.0:
+                    return z  # the remaining error, estimated from the contraction
+                if rho >= 0.5 and size <= 10.0:
+                    return z  # no more contraction this close: the rounding floor
+            prev = size
         F = residual(z)
         self._newton_failed(F, t, it)
 
