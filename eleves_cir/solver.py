@@ -267,7 +267,7 @@ def _numba_wrap(src: str) -> str:
     out = ["import numba"]
     for line in src.splitlines():
         if line.startswith("def "):
-            out.append("@numba.njit(cache=True, error_model="numpy")")
+            out.append('@numba.njit(cache=True, error_model="numpy")')
         out.append(line)
     return "\n".join(out) + "\n"
 
