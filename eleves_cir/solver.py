@@ -160,6 +160,8 @@ class System:
     f_out: Callable
     transition_names: list[str]
     transition_origins: list[str | None]
+    nl_exprs: list                       # (row, expression) of the nonlinear parts
+    src_exprs: list                      # (row, expression) of the sources
     all_names: list[str]                 # every place of the net, eliminated ones included
     f_all: Callable                      # all places from the kept ones
     backend: str = "numpy"
@@ -259,8 +261,18 @@ def build_system(net: Net, overrides: Mapping[str, float] | None = None,
         [tuple(mindex[x] for x in ev.outputs) for ev in net.events],
         [ev.origin for ev in net.events], [o.name for o in net.outputs], init,
         mod.f_src, mod.f_nl, mod.f_jac, mod.f_guard, mod.f_out,
-        [row.name for row in rows], [row.origin for row in rows], all_names, mod.f_all, backend,
+        [row.name for row in rows], [row.origin for row in rows], nl_assign, src_assign, all_names,
+        mod.f_all,
+        backend,
         getattr(mod, "kernel", None))
+
+
+def codegen_eval(e: E.Expr, x: np.ndarray, t: float, system: System) -> float:
+    """Evaluate one expression of the system at the point x (slow path, for diagnostics)."""
+    env = {nm: float(x[j]) for j, nm in enumerate(system.names)}
+    env[E.TIME] = t
+    tables = {tb.name: (tb.xs, tb.ys) for tb in system.net.tables}
+    return E.evaluate(e, env, tables)
 
 
 def _numba_wrap(src: str) -> str:
@@ -324,16 +336,47 @@ class _Run:
     # residual pieces ------------------------------------------------------------------------
     def f(self, x, t):
         self.fbuf[:] = 0.0
-        return self.s.f_nl(x, t, self.fbuf)
+        try:
+            return self.s.f_nl(x, t, self.fbuf)
+        except (ArithmeticError, ValueError):
+            # as numba's error model does: a domain error or a division by zero is a NaN/Inf,
+            # which the Newton loop then reports with the relation that produced it
+            return self._nan_rows(x, t)
+
+    def _nan_rows(self, x, t):
+        out = np.zeros(self.m)
+        for k, e in self.s.nl_exprs:
+            try:
+                out[k] = codegen_eval(e, x, t, self.s)
+            except (ArithmeticError, ValueError):
+                out[k] = np.nan
+        self.fbuf[:] = out
+        return self.fbuf
 
     def src(self, t):
         self.sbuf[:] = 0.0
-        return self.s.f_src(self.fbuf, t, self.sbuf)
+        try:
+            return self.s.f_src(self.fbuf, t, self.sbuf)
+        except (ArithmeticError, ValueError):
+            for k, e in self.s.src_exprs:
+                try:
+                    self.sbuf[k] = codegen_eval(e, self.fbuf, t, self.s)
+                except (ArithmeticError, ValueError):
+                    self.sbuf[k] = np.nan
+            bad = int(np.flatnonzero(~np.isfinite(self.sbuf))[0])
+            name, origin = self.s.transition_names[bad], self.s.transition_origins[bad]
+            raise RunError(f"the residual of relation '{name}'" + (f" ({origin})" if origin else "")
+                           + f" is not a number at t = {t:.9g} s (step {self.step_no}): a division "
+                           "by zero, or a function outside its domain (sqrt or log of a negative "
+                           "value)", hint="guard the expression with if() or max()") from None
 
     def jac(self, x, t, base: np.ndarray, rows_active: np.ndarray) -> np.ndarray:
         J = base.copy()
         if len(self.jbuf):
-            vals = self.s.f_jac(x, t, self.jbuf)
+            try:
+                vals = self.s.f_jac(x, t, self.jbuf)
+            except (ArithmeticError, ValueError):
+                vals = np.full(len(self.jbuf), np.nan)
             full = np.zeros((self.m, self.n))
             np.add.at(full, (self.s.jac_rows, self.s.jac_cols), vals)
             J += full[rows_active]
@@ -406,6 +449,11 @@ class _Run:
         row = act[k] if len(act) else 0
         name = self.s.transition_names[row]
         origin = self.s.transition_origins[row]
+        if not np.isfinite(F[k]):
+            raise RunError(f"the residual of relation '{name}'" + (f" ({origin})" if origin else "")
+                           + f" is not a number at t = {t:.9g} s (step {self.step_no}): a division "
+                           "by zero, or a function outside its domain (sqrt or log of a negative "
+                           "value)", hint="guard the expression with if() or max()")
         raise RunError(
             f"Newton did not converge at t = {t:.9g} s (step {self.step_no}, {iters} iterations, "
             f"residual norm {np.linalg.norm(F):.3g}); largest residual {abs(F[k]):.3g} in relation "
@@ -737,6 +785,12 @@ class _CompiledRun(_Run):
         if status == 1:
             row = int(info[1])
             origin = s.transition_origins[row]
+            if not np.isfinite(info[2]):
+                return RunError(f"the residual of relation '{s.transition_names[row]}'"
+                                + (f" ({origin})" if origin else "")
+                                + f" is not a number at t = {t:.9g} s (step {step}): a division by "
+                                "zero, or a function outside its domain (sqrt or log of a negative "
+                                "value)", hint="guard the expression with if() or max()")
             return RunError(
                 f"Newton did not converge at t = {t:.9g} s (step {step}, {int(info[3])} iterations, "
                 f"residual norm {info[2]:.3g}); largest residual in relation "
