@@ -12,11 +12,34 @@ It implements exactly what :class:`eleves_cir.solver._Run` does in Python (the r
 
 Linear algebra is a dense LU with partial pivoting. The factors are then stored row-compressed,
 keeping only their non-zeros, so each chord iteration costs O(non-zeros) and not O(n²).
-The source text below is appended to the generated module of a net, so numba's on-disk cache
-(keyed by that module's content hash) makes a second run of the same net compile nothing.
+The kernel is compiled once for all nets (numba's on-disk cache, explicit signature): the net's
+own functions (sources, nonlinear parts, their Jacobian, guards) come in as first-class function
+arguments, so a new net only compiles its own small functions.
 """
 
-KERNEL_SOURCE = '''
+import numba
+import numpy as np
+from numba import types
+
+_f64 = types.float64
+_i64 = types.int64
+_v = _f64[::1]
+_iv = _i64[::1]
+_bv = types.boolean[::1]
+# the generated functions of a net: (x, t, out) -> out
+MODEL_SIGNATURE = _v(_v, _f64, _v)
+_fn = types.FunctionType(MODEL_SIGNATURE)
+KERNEL_SIGNATURE = types.UniTuple(_i64, 3)(
+    _fn, _fn, _fn, _fn,                          # f_src, f_nl, f_jac, f_guard
+    _v, _v, _iv, _bv,                            # x, xd, marking, is_state
+    _iv, _iv, _v, _iv, _iv, _v,                  # G and D, row-compressed
+    _iv, _iv, _bv, _iv, _iv,                     # row modes, has_nl, jacobian rows and columns
+    _iv, _iv, _iv, _iv,                          # event inputs and outputs
+    _f64, _f64, _i64, _i64, _i64, types.boolean, _i64, _i64,  # h .. every, damp_steps
+    _f64, _f64, _i64, _i64, _i64,                # rtol, atol, max_newton, max_firings, nslots
+    _v, _f64[:, ::1], _i64,                      # records
+    _v, _v, _iv, types.boolean, _v)              # stats, info, fired_log, predict, xprev
+
 
 @numba.njit(cache=True, error_model="numpy")
 def _factor_into(J, slot, LUv, LUc, Lptr, Uptr, piv, diag):
@@ -128,7 +151,7 @@ def _point(z, x, mode_init, is_state, xx):
 
 
 @numba.njit(cache=True, error_model="numpy")
-def _residual(z, xx, t, alpha, mode_init, Gp, Gc, Gv, Dp, Dc, Dv, act, fbuf, sbuf, hist, F):
+def _residual(f_nl, z, xx, t, alpha, mode_init, Gp, Gc, Gv, Dp, Dc, Dv, act, fbuf, sbuf, hist, F):
     """F over the active rows: G·xx + D·z' + f(xx, t) - s(t), with z' = z (init: derivatives)
     or alpha·z - hist (a step)."""
     n = act.shape[0]
@@ -151,7 +174,8 @@ def _residual(z, xx, t, alpha, mode_init, Gp, Gc, Gv, Dp, Dc, Dv, act, fbuf, sbu
 
 
 @numba.njit(cache=True, error_model="numpy")
-def _jacobian(xx, t, alpha, mode_init, is_state, Gp, Gc, Gv, Dp, Dc, Dv, act, actpos, jr, jc, jbuf, J):
+def _jacobian(f_jac, xx, t, alpha, mode_init, is_state, Gp, Gc, Gv, Dp, Dc, Dv, act, actpos, jr, jc,
+              jbuf, J):
     """d F / d z at the point xx (initialisation: state columns are the derivatives' D)."""
     n = act.shape[0]
     J[:, :] = 0.0
@@ -173,11 +197,12 @@ def _jacobian(xx, t, alpha, mode_init, is_state, Gp, Gc, Gv, Dp, Dc, Dv, act, ac
                     J[k, c] += jbuf[q]
 
 
-@numba.njit(cache=True, error_model="numpy")
-def kernel(x, xd, marking, is_state, Gp, Gc, Gv, Dp, Dc, Dv, row_mode_ptr, row_mode_idx, has_nl,
+@numba.njit(KERNEL_SIGNATURE, cache=True, error_model="numpy")
+def kernel(f_src, f_nl, f_jac, f_guard, x, xd, marking, is_state, Gp, Gc, Gv, Dp, Dc, Dv,
+           row_mode_ptr, row_mode_idx, has_nl,
            jr, jc, ev_in_ptr, ev_in_idx, ev_out_ptr, ev_out_idx, h, tstart, step0, nsteps, nsteps_total,
            do_init, every, damp_steps, rtol, atol, max_newton, max_firings, nslots, rec_t, rec_x, krec0,
-           stats, info, fired_log):
+           stats, info, fired_log, predict, xprev_in):
     """Run steps step0+1 .. step0+nsteps (after a consistent initialisation if do_init).
 
     Returns (status, last global step done, records written).  info[6] carries the number of
@@ -201,6 +226,8 @@ def kernel(x, xd, marking, is_state, Gp, Gc, Gv, Dp, Dc, Dv, row_mode_ptr, row_m
     F = np.zeros(n)
     hist = np.zeros(n)
     z = np.zeros(n)
+    xprev = np.zeros(n)
+    have_prev = False
     xx = np.zeros(n)
     xnew = np.zeros(n)
     # factorisation slots: exact marking + step kind (0 init, 1 trapezoidal, 2 backward Euler)
@@ -227,6 +254,10 @@ def kernel(x, xd, marking, is_state, Gp, Gc, Gv, Dp, Dc, Dv, row_mode_ptr, row_m
             nl_active = True
     krec = krec0
     damp = int(info[6])
+    if not do_init and info[7] > 0.5 and predict:
+        have_prev = True
+        for j in range(n):
+            xprev[j] = xprev_in[j]
     status = 0
     step = step0
     t = tstart + step0 * h
@@ -256,6 +287,8 @@ def kernel(x, xd, marking, is_state, Gp, Gc, Gv, Dp, Dc, Dv, row_mode_ptr, row_m
         for j in range(n):
             if kind == 0:
                 z[j] = 0.0 if is_state[j] else x[j]
+            elif have_prev:
+                z[j] = 2.0 * x[j] - xprev[j]  # linear extrapolation: a first guess one step ahead
             else:
                 z[j] = x[j]
         if kind != 0:
@@ -289,7 +322,8 @@ def kernel(x, xd, marking, is_state, Gp, Gc, Gv, Dp, Dc, Dv, row_mode_ptr, row_m
                 slot = next_slot
                 next_slot = (next_slot + 1) % nslots
             _point(z, x, kind == 0, is_state, xx)
-            _jacobian(xx, t, alpha, kind == 0, is_state, Gp, Gc, Gv, Dp, Dc, Dv, act, actpos, jr, jc, jbuf, J)
+            _jacobian(f_jac, xx, t, alpha, kind == 0, is_state, Gp, Gc, Gv, Dp, Dc, Dv, act, actpos, jr, jc,
+                      jbuf, J)
             stats[1] += 1
             if not _factor_into(J, slot, LUv, LUc, Lptr, Uptr, piv, diag):
                 info[0] = t
@@ -309,7 +343,7 @@ def kernel(x, xd, marking, is_state, Gp, Gc, Gv, Dp, Dc, Dv, row_mode_ptr, row_m
         while it < max_newton:
             it += 1
             _point(z, x, kind == 0, is_state, xx)
-            _residual(z, xx, t, alpha, kind == 0, Gp, Gc, Gv, Dp, Dc, Dv, act, fbuf, sbuf, hist, F)
+            _residual(f_nl, z, xx, t, alpha, kind == 0, Gp, Gc, Gv, Dp, Dc, Dv, act, fbuf, sbuf, hist, F)
             for k in range(n):
                 F[k] = -F[k]
             _solve_slot(slot, LUv, LUc, Lptr, Uptr, piv, diag, F)
@@ -348,8 +382,8 @@ def kernel(x, xd, marking, is_state, Gp, Gc, Gv, Dp, Dc, Dv, row_mode_ptr, row_m
                     slot = next_slot
                     next_slot = (next_slot + 1) % nslots
                 _point(z, x, kind == 0, is_state, xx)
-                _jacobian(xx, t, alpha, kind == 0, is_state, Gp, Gc, Gv, Dp, Dc, Dv, act, actpos, jr, jc,
-                          jbuf, J)
+                _jacobian(f_jac, xx, t, alpha, kind == 0, is_state, Gp, Gc, Gv, Dp, Dc, Dv, act, actpos,
+                          jr, jc, jbuf, J)
                 stats[1] += 1
                 stats[3] += 1
                 if not _factor_into(J, slot, LUv, LUc, Lptr, Uptr, piv, diag):
@@ -374,7 +408,7 @@ def kernel(x, xd, marking, is_state, Gp, Gc, Gv, Dp, Dc, Dv, row_mode_ptr, row_m
                     step -= 1
                 continue
             _point(z, x, kind == 0, is_state, xx)
-            _residual(z, xx, t, alpha, kind == 0, Gp, Gc, Gv, Dp, Dc, Dv, act, fbuf, sbuf, hist, F)
+            _residual(f_nl, z, xx, t, alpha, kind == 0, Gp, Gc, Gv, Dp, Dc, Dv, act, fbuf, sbuf, hist, F)
             worst = 0
             norm = 0.0
             for k in range(n):
@@ -389,6 +423,7 @@ def kernel(x, xd, marking, is_state, Gp, Gc, Gv, Dp, Dc, Dv, row_mode_ptr, row_m
             break
         # accept
         if kind == 0:
+            have_prev = False
             for j in range(n):
                 if is_state[j]:
                     xd[j] = z[j]
@@ -408,7 +443,9 @@ def kernel(x, xd, marking, is_state, Gp, Gc, Gv, Dp, Dc, Dv, row_mode_ptr, row_m
                 break
             for j in range(n):
                 xd[j] = alpha * (xnew[j] - x[j]) - beta * xd[j]
+                xprev[j] = x[j]
                 x[j] = xnew[j]
+            have_prev = predict
             if damp > 0:
                 damp -= 1
         # discrete part: fire enabled events, then re-solve with the states held
@@ -470,5 +507,7 @@ def kernel(x, xd, marking, is_state, Gp, Gc, Gv, Dp, Dc, Dv, row_mode_ptr, row_m
                 rec_x[krec, j] = x[j]
             krec += 1
     info[6] = damp
+    info[7] = 1.0 if have_prev else 0.0
+    for j in range(n):
+        xprev_in[j] = xprev[j]
     return status, min(step, last), krec
-'''

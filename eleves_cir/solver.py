@@ -73,6 +73,7 @@ class RunOptions:
     max_newton: int = 50
     max_firings: int = 50
     backend: str = "numpy"
+    predictor: bool = False  # linear extrapolation as the first Newton guess (numba backend)
 
 
 @dataclass(frozen=True)
@@ -246,10 +247,9 @@ def build_system(net: Net, overrides: Mapping[str, float] | None = None,
     src = codegen.HELPERS + codegen.table_source([(t.xs, t.ys) for t in net.tables])
     for fname, assign in (("f_src", src_assign), ("f_nl", nl_assign), ("f_jac", jac_assign),
                           ("f_guard", guards), ("f_out", outs), ("f_all", places_all)):
-        src += "\n" + codegen.function_source(fname, assign, index, tables)
+        src += "\n" + codegen.function_source(fname, assign, index, tables, eager=backend == "numba")
     if backend == "numba":
-        from .kernel import KERNEL_SOURCE
-        src = _numba_wrap(src) + KERNEL_SOURCE
+        src = _numba_wrap(src)
     elif backend != "numpy":
         raise UsageError(f"unknown backend '{backend}'", hint="use numpy or numba")
     mod = codegen.load_module(src, backend)
@@ -264,7 +264,7 @@ def build_system(net: Net, overrides: Mapping[str, float] | None = None,
         [row.name for row in rows], [row.origin for row in rows], nl_assign, src_assign, all_names,
         mod.f_all,
         backend,
-        getattr(mod, "kernel", None))
+        _kernel() if backend == "numba" else None)
 
 
 def codegen_eval(e: E.Expr, x: np.ndarray, t: float, system: System) -> float:
@@ -275,10 +275,20 @@ def codegen_eval(e: E.Expr, x: np.ndarray, t: float, system: System) -> float:
     return E.evaluate(e, env, tables)
 
 
+def _kernel():
+    """The compiled stepping kernel (compiled once per machine, then loaded from numba's cache)."""
+    from .kernel import kernel
+    return kernel
+
+
 def _numba_wrap(src: str) -> str:
-    out = ["import numba"]
+    """Decorate the generated functions for numba: the model functions with the kernel's
+    first-class function signature, the helpers as plain jitted functions."""
+    out = ["import numba", "from eleves_cir.kernel import MODEL_SIGNATURE"]
     for line in src.splitlines():
-        if line.startswith("def "):
+        if line.startswith("def f_"):
+            out.append('@numba.njit(MODEL_SIGNATURE, cache=True, error_model="numpy")')
+        elif line.startswith("def "):
             out.append('@numba.njit(cache=True, error_model="numpy")')
         out.append(line)
     return "\n".join(out) + "\n"
@@ -736,6 +746,7 @@ class _CompiledRun(_Run):
         stats = np.zeros(4)
         info = np.zeros(8)
         fired_log = np.zeros(4096, np.int64)
+        xprev = np.zeros(n)
         nslots = 64 if s.mode_names else 4
         t0_wall = _time.perf_counter()
         krec = 0
@@ -748,10 +759,11 @@ class _CompiledRun(_Run):
             while first or done < nsteps:
                 todo = 0 if first else min(chunk, nsteps - done)
                 status, last, krec = s.kernel(
-                    x, xd, marking, s.is_state, Gp, Gc, Gv, Dp, Dc, Dv, rmp, rmi, has_nl, jr, jc,
+                    s.f_src, s.f_nl, s.f_jac, s.f_guard, x, xd, marking, s.is_state, Gp, Gc, Gv, Dp, Dc,
+                    Dv, rmp, rmi, has_nl, jr, jc,
                     eip, eii, eop, eoi, h, o.start, done, todo, nsteps, first, every,
                     int(o.damp_steps), o.rtol, o.atol, int(o.max_newton), int(o.max_firings), nslots,
-                    rec_t, rec_x, krec, stats, info, fired_log)
+                    rec_t, rec_x, krec, stats, info, fired_log, bool(o.predictor), xprev)
                 self.step_no = last
                 self.t = o.start + last * h
                 if status != 0:
