@@ -368,9 +368,8 @@ def kernel(f_src, f_nl, f_jac, f_guard, x, xd, marking, is_state, Gp, Gc, Gv, Dp
                 break
             if it > 1:
                 rho = size / prev
-                if rho < 0.9 and rho / (1.0 - rho) * size <= 1.0:
-                    converged = True  # the remaining error, estimated from the contraction
-                    break
+                # (no acceptance on an error estimated from the contraction rate: a branch of
+                # if() that switches between two iterations breaks that estimate)
                 if rho >= 0.5 and size <= 10.0:
                     converged = True  # no more contraction this close: the rounding floor
                     break

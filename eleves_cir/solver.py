@@ -445,8 +445,6 @@ class _Run:
                 return z
             if it > 1:
                 rho = size / prev
-                if rho < 0.9 and rho / (1.0 - rho) * size <= 1.0:
-                    return z  # the remaining error, estimated from the contraction
                 if rho >= 0.5 and size <= 10.0:
                     return z  # no more contraction this close: the rounding floor
             prev = size

@@ -54,7 +54,7 @@ def test_cli_writes_the_partial_result_and_exits_1(tmp_path):
 @pytest.mark.parametrize("backend", ["numpy", "numba"])
 def test_ctrl_c_keeps_the_result_so_far(tmp_path, monkeypatch, backend):
     def interrupt(self, fraction):
-        if fraction > 0.3:
+        if fraction < 1.0:  # Ctrl-C at the first progress report before the end
             raise KeyboardInterrupt
 
     monkeypatch.setattr(cli._Progress, "__call__", interrupt)
