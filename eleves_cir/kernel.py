@@ -45,14 +45,14 @@ KERNEL_SIGNATURE = types.UniTuple(_i64, 3)(
 def _factor_into(J, slot, LUv, LUc, Lptr, Uptr, piv, diag):
     """Dense LU of J (destroyed) with partial pivoting, stored sparse in slot; False if singular."""
     n = J.shape[0]
-    scale = 0.0
+    # singularity is judged per column (a pivot lost to cancellation against its own column's
+    # size), so variables of very different units do not hide or fake a singular matrix
+    colmax = np.zeros(n)
     for i in range(n):
         for j in range(n):
             a = abs(J[i, j])
-            if a > scale:
-                scale = a
-    if scale == 0.0:
-        return False
+            if a > colmax[j]:
+                colmax[j] = a
     for k in range(n):
         p = k
         big = abs(J[k, k])
@@ -62,7 +62,7 @@ def _factor_into(J, slot, LUv, LUc, Lptr, Uptr, piv, diag):
                 big = v
                 p = i
         piv[slot, k] = p
-        if big <= 1e-14 * scale:
+        if big <= 1e-13 * colmax[k] or big == 0.0:
             return False
         if p != k:
             for j in range(n):
@@ -317,7 +317,8 @@ def kernel(f_src, f_nl, f_jac, f_guard, x, xd, marking, is_state, Gp, Gc, Gv, Dp
         if slot < 0 and not force_fresh and last_slot[kind] >= 0 and slot_used[last_slot[kind]]:
             slot = last_slot[kind]
         fresh = False
-        if slot < 0 or force_fresh or (kind == 0 and nl_active):
+        first_init = kind == 0 and step == 0
+        if slot < 0 or force_fresh or (first_init and nl_active):
             if not exact:
                 slot = next_slot
                 next_slot = (next_slot + 1) % nslots
@@ -373,8 +374,8 @@ def kernel(f_src, f_nl, f_jac, f_guard, x, xd, marking, is_state, Gp, Gc, Gv, Dp
                 if rho >= 0.5 and size <= 10.0:
                     converged = True  # no more contraction this close: the rounding floor
                     break
-            if kind == 0 or (it > 1 and size > 0.8 * prev) or it > 10:
-                # the initialisation takes full Newton steps (its first guess may be poor); a
+            if first_init or (it > 1 and size > 0.8 * prev) or it > 10:
+                # the initialisation at t0 takes full Newton steps (its first guess may be poor); a
                 # step's chord iteration that stalls refreshes the Jacobian at the current point,
                 # in this marking's own slot
                 if not exact:

@@ -307,7 +307,8 @@ class _Factor:
                 if np.any(np.diag(self.lu[0]) == 0) or not np.all(np.isfinite(self.lu[0])):
                     raise np.linalg.LinAlgError("singular")
                 piv = np.abs(np.diag(self.lu[0]))
-                if piv.min() <= 1e-14 * max(piv.max(), 1e-300):
+                colmax = np.max(np.abs(A), axis=0) if A.size else piv
+                if np.any((piv <= 1e-13 * colmax) | (piv == 0)):
                     raise np.linalg.LinAlgError("singular")
             else:
                 self.lu = spla.splu(sp.csc_matrix(A))
