@@ -189,8 +189,12 @@ class _Progress:
               help="progress bar (default: on a terminal, after one second)")
 @click.option("--plot", "plot_dir", type=click.Path(file_okay=False),
               help="also draw the result's figures into this folder")
+@click.option("--summary", is_flag=True, help="print the energy summary of a drive-cycle run "
+              "(distance, battery energy, Wh/km, state of charge, tracking, losses) and store it "
+              "in the result's metadata; see eleves_cir/summary.py for the output names it reads")
 @click.option("-I", "--include-dir", multiple=True, help="extra folder searched by .include")
-def run_cmd(model, output, sets, stop, step, interval, backend, progress, plot_dir, include_dir):
+def run_cmd(model, output, sets, stop, step, interval, backend, progress, plot_dir, include_dir,
+            summary=False):
     """Simulate MODEL (a .net, or a .cir compiled on the fly) and write its result."""
     from .results import SUFFIXES, write_result
     from .solver import run_options, simulate
@@ -214,11 +218,16 @@ def run_cmd(model, output, sets, stop, step, interval, backend, progress, plot_d
                        "(marked incomplete)", err=True)
         _fail(err)
     bar.close()
+    if summary:
+        from .summary import format_summary, summarize
+        result.meta["summary"] = summarize(result)
     write_result(result, out)
     n = len(result.columns["time"])
     click.echo(f"wrote {out}: {n} samples of {len(result.names) - 1} columns, t = "
                f"{opts.start:g} to {result.meta['t_end']:g} s, {result.meta['steps']} steps in "
                f"{result.meta['wall_time_s']:.3g} s")
+    if summary:
+        click.echo(format_summary(result.meta["summary"], f"summary of {model}"))
     if plot_dir:
         from .plot import plot_result
         for f in plot_result(result, Path(plot_dir)):

@@ -250,18 +250,8 @@ class _Temp(E.Sym):
 def _rename_shared(n: E.Expr, names: dict) -> E.Expr:
     """n with its already computed shared subtrees replaced by their temporaries."""
     def go(e: E.Expr) -> E.Expr:
-        if e in names:
-            return _Temp(names[e])
-        if isinstance(e, E.Neg):
-            return E.Neg(go(e.a))
-        if isinstance(e, E.Bin):
-            return E.Bin(e.op, go(e.a), go(e.b))
-        if isinstance(e, E.Call):
-            if e.fn in E.TABLE_FUNCTIONS:
-                return E.Call(e.fn, (e.args[0],) + tuple(go(a) for a in e.args[1:]))
-            return E.Call(e.fn, tuple(go(a) for a in e.args))
-        return e
-    return E.Call(n.fn, tuple(go(a) for a in n.args)) if False else _rebuild(n, go)
+        return _Temp(names[e]) if e in names else _rebuild(e, go)
+    return _rebuild(n, go)
 
 
 def _rebuild(n: E.Expr, go) -> E.Expr:

@@ -255,8 +255,8 @@ def instantiate(ir: IR) -> None:
                 if stmt.modes:
                     for m in stmt.modes:
                         if m not in scope.places or ir.places.get(scope.places[m]) is not None:
-                            ir.diags.error(f"'.in {m}': component '{comp.name or 'top level'}' "
-                                           f"has no mode '{m}'", stmt.span,
+                            owner = f"component '{comp.name}'" if comp.name else "the top level"
+                            ir.diags.error(f"'.in {m}': {owner} has no mode '{m}'", stmt.span,
                                            did_you_mean(m, [k for k, v in scope.places.items()
                                                             if v in ir.modes]))
                     modes = tuple(scope.places.get(m, m) for m in stmt.modes)
@@ -402,7 +402,8 @@ def _declare_event(ir: IR, scope: _Scope, stmt: S.Fire) -> None:
     ok = True
     for m in stmt.inputs + stmt.outputs:
         if scope.places.get(m) not in ir.modes:
-            ir.diags.error(f"'.fire': component '{comp.name or 'top level'}' has no mode '{m}'",
+            owner = f"component '{comp.name}'" if comp.name else "the top level"
+            ir.diags.error(f"'.fire': {owner} has no mode '{m}'",
                            stmt.span, did_you_mean(m, [k for k, v in scope.places.items()
                                                       if v in ir.modes]))
             ok = False
@@ -456,8 +457,8 @@ def _bind_instance(ir: IR, scope: _Scope, stmt: S.Instance, chain: tuple[str, ..
             node_id = _join(gname, port.name)
             node = ir.nodes.setdefault(node_id, Node(node_id, span=stmt.span))
             if port.default is not None:
-                node.fixed = _resolve(ir, scope, _literal_value(ir, port.default, None, "port default"),
-                                      "port default")
+                what = f"the default of port '{port.name}' of component '{comp.name}'"
+                node.fixed = _resolve(ir, scope, _literal_value(ir, port.default, None, what), what)
             elif not (port.domain == "signal" and port.direction == "out"):
                 ir.diags.error(f"port '{port.name}' of instance '{gname}' ({comp.name}) is not "
                                "connected", stmt.span,

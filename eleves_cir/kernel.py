@@ -98,6 +98,20 @@ def _factor_into(J, slot, LUv, LUc, Lptr, Uptr, piv, diag):
 
 
 @numba.njit(cache=True, error_model="numpy")
+def _singular_info(J, act, info):
+    """After a failed factorisation: name a non-finite entry of J (row, column) if there is one."""
+    n = J.shape[0]
+    info[2] = 0.0
+    for i in range(n):
+        for j in range(n):
+            if not np.isfinite(J[i, j]):
+                info[1] = act[i]
+                info[4] = j
+                info[2] = 1.0
+                return
+
+
+@numba.njit(cache=True, error_model="numpy")
 def _solve_slot(slot, LUv, LUc, Lptr, Uptr, piv, diag, b):
     """Solve with the factors of slot, in place on b."""
     n = b.shape[0]
@@ -195,6 +209,27 @@ def _jacobian(f_jac, xx, t, alpha, mode_init, is_state, Gp, Gc, Gv, Dp, Dc, Dv, 
                 c = jc[q]
                 if not (mode_init and is_state[c]):
                     J[k, c] += jbuf[q]
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _refresh(f_jac, z, x, t, alpha, kind, is_state, Gp, Gc, Gv, Dp, Dc, Dv, act, actpos, jr, jc, jbuf, J,
+             xx, slot, LUv, LUc, Lptr, Uptr, piv, diag, slot_mark, slot_used, marking, stats, info):
+    """Jacobian at the current point, factorised into slot (recorded for this marking and step
+    kind); False if it is singular or not finite (info then says where)."""
+    _point(z, x, kind == 0, is_state, xx)
+    _jacobian(f_jac, xx, t, alpha, kind == 0, is_state, Gp, Gc, Gv, Dp, Dc, Dv, act, actpos, jr, jc,
+              jbuf, J)
+    stats[1] += 1
+    _singular_info(J, act, info)
+    if info[2] > 0.5 or not _factor_into(J, slot, LUv, LUc, Lptr, Uptr, piv, diag):
+        info[0] = t
+        return False
+    nm = marking.shape[0]
+    for i in range(nm):
+        slot_mark[slot, i] = marking[i]
+    slot_mark[slot, nm] = kind
+    slot_used[slot] = True
+    return True
 
 
 @numba.njit(KERNEL_SIGNATURE, cache=True, error_model="numpy")
@@ -322,18 +357,11 @@ def kernel(f_src, f_nl, f_jac, f_guard, x, xd, marking, is_state, Gp, Gc, Gv, Dp
             if not exact:
                 slot = next_slot
                 next_slot = (next_slot + 1) % nslots
-            _point(z, x, kind == 0, is_state, xx)
-            _jacobian(f_jac, xx, t, alpha, kind == 0, is_state, Gp, Gc, Gv, Dp, Dc, Dv, act, actpos, jr, jc,
-                      jbuf, J)
-            stats[1] += 1
-            if not _factor_into(J, slot, LUv, LUc, Lptr, Uptr, piv, diag):
-                info[0] = t
+            if not _refresh(f_jac, z, x, t, alpha, kind, is_state, Gp, Gc, Gv, Dp, Dc, Dv, act, actpos,
+                            jr, jc, jbuf, J, xx, slot, LUv, LUc, Lptr, Uptr, piv, diag, slot_mark,
+                            slot_used, marking, stats, info):
                 status = 2
                 break
-            for i in range(nm):
-                slot_mark[slot, i] = marking[i]
-            slot_mark[slot, nm] = kind
-            slot_used[slot] = True
             fresh = True
             exact = True
         force_fresh = False
@@ -381,19 +409,12 @@ def kernel(f_src, f_nl, f_jac, f_guard, x, xd, marking, is_state, Gp, Gc, Gv, Dp
                 if not exact:
                     slot = next_slot
                     next_slot = (next_slot + 1) % nslots
-                _point(z, x, kind == 0, is_state, xx)
-                _jacobian(f_jac, xx, t, alpha, kind == 0, is_state, Gp, Gc, Gv, Dp, Dc, Dv, act, actpos,
-                          jr, jc, jbuf, J)
-                stats[1] += 1
                 stats[3] += 1
-                if not _factor_into(J, slot, LUv, LUc, Lptr, Uptr, piv, diag):
-                    info[0] = t
+                if not _refresh(f_jac, z, x, t, alpha, kind, is_state, Gp, Gc, Gv, Dp, Dc, Dv, act,
+                                actpos, jr, jc, jbuf, J, xx, slot, LUv, LUc, Lptr, Uptr, piv, diag,
+                                slot_mark, slot_used, marking, stats, info):
                     status = 2
                     break
-                for i in range(nm):
-                    slot_mark[slot, i] = marking[i]
-                slot_mark[slot, nm] = kind
-                slot_used[slot] = True
                 last_slot[kind] = slot
                 fresh = True
                 exact = True

@@ -395,9 +395,18 @@ def _syntax_error(exc: lark.exceptions.UnexpectedInput, file: str, lines: list[s
             return Diagnostic(f"unknown directive '{word}'", span,
                               did_you_mean(word.lower(), DIRECTIVES)
                               or "directives: " + " ".join(DIRECTIVES)), False
-        shown = _printable(ch) if ch not in ("\n", "\r", "") else "end of line"
-        allowed = getattr(exc, "allowed", None) or ()
-        hint = f"expected {_expected_words(allowed)}" if allowed else None
+        shown = _printable(ch) if ch not in ("\n", "") else "end of line"
+        allowed = set(getattr(exc, "allowed", None) or ())
+        if ch == "\r":
+            hint = "a carriage return without a line feed: save the file with LF or CRLF line ends"
+        elif ch.isalpha() and not ch.isascii():
+            hint = "names are made of ASCII letters, digits, '_' and '.'"
+        elif ch in "'`":
+            hint = 'strings are written in double quotes: "like this"'
+        elif allowed and len(allowed) <= 3:
+            hint = f"expected {_expected_words(allowed)}"
+        else:
+            hint = None
         return Diagnostic(f"syntax error{ctx}: unexpected character '{shown}'", span, hint), False
     if isinstance(exc, lark.exceptions.UnexpectedToken):
         tok = exc.token
@@ -444,7 +453,13 @@ def _syntax_error(exc: lark.exceptions.UnexpectedInput, file: str, lines: list[s
                                   ), False
         msg = f"syntax error{ctx}: unexpected {_token_words(tok)}"
         hint = f"expected {_expected_words(expected)}" if expected else None
-        if where in (".tran", ".options", ".table") and expected == {"EQUAL"}:
+        prev = lines[line - 1][col - 2] if 1 <= line <= len(lines) and 2 <= col <= len(
+            lines[line - 1]) + 1 else ""
+        if tok.type == "STAR" and prev == "*":
+            hint = "a power is written with '^': x^2"
+        elif tok.type == "EQUAL" and prev and prev in "<>!=":
+            hint = "comparisons are <, <=, >, >=, == and !=; they belong in conditions"
+        elif where in (".tran", ".options", ".table") and expected == {"EQUAL"}:
             hint = "expected '=': settings are written name=value, for instance step=10u"
         elif where == ".include" and "STRING" in expected:
             hint = 'expected the file name in double quotes: .include "file.cir"'
@@ -560,8 +575,19 @@ def parse_text(text: str, file: str) -> list:
     return out
 
 
+_PLAIN_NAME = re.compile(r"[A-Za-z_][A-Za-z0-9_]*(?:\.[A-Za-z_][A-Za-z0-9_]*)*")
+_PLAIN_NUMBER = re.compile(r"(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?")
+
+
 def parse_expr(text: str, file: str = "<expr>") -> E.Expr:
     """Parse one expression (used by the ``.net`` reader and ``--set``)."""
+    # most fields of a .net are one name or one plain number: the same tree, without the parser
+    if _PLAIN_NAME.fullmatch(text):
+        return E.Sym(text, span=Span(file, 1, 1, 1, len(text) + 1))
+    if _PLAIN_NUMBER.fullmatch(text):
+        value = float(text)
+        if math.isfinite(value):
+            return E.Num(value, None, span=Span(file, 1, 1, 1, len(text) + 1))
     try:
         tree = _lark().parse(text, start="expr")
     except lark.exceptions.UnexpectedInput as exc:

@@ -267,6 +267,14 @@ def build_system(net: Net, overrides: Mapping[str, float] | None = None,
         _kernel() if backend == "numba" else None)
 
 
+def _nan_error(name: str, origin: str | None, t: float, step: int) -> RunError:
+    """The error for a relation whose residual is not a number."""
+    return RunError(f"the residual of relation '{name}'" + (f" ({origin})" if origin else "")
+                    + f" is not a number at t = {t:.9g} s (step {step}): a division by zero, or a "
+                    "function outside its domain (sqrt or log of a negative value)",
+                    hint="guard the expression with if() or max()")
+
+
 def codegen_eval(e: E.Expr, x: np.ndarray, t: float, system: System) -> float:
     """Evaluate one expression of the system at the point x (slow path, for diagnostics)."""
     env = {nm: float(x[j]) for j, nm in enumerate(system.names)}
@@ -376,10 +384,7 @@ class _Run:
                     self.sbuf[k] = np.nan
             bad = int(np.flatnonzero(~np.isfinite(self.sbuf))[0])
             name, origin = self.s.transition_names[bad], self.s.transition_origins[bad]
-            raise RunError(f"the residual of relation '{name}'" + (f" ({origin})" if origin else "")
-                           + f" is not a number at t = {t:.9g} s (step {self.step_no}): a division "
-                           "by zero, or a function outside its domain (sqrt or log of a negative "
-                           "value)", hint="guard the expression with if() or max()") from None
+            raise _nan_error(name, origin, t, self.step_no) from None
 
     def jac(self, x, t, base: np.ndarray, rows_active: np.ndarray) -> np.ndarray:
         J = base.copy()
@@ -412,7 +417,10 @@ class _Run:
         for msg, ns in structural_problems(self.s.net, mk):
             notes.append(msg)
             notes.extend(ns)
-        msg = f"singular system at t = {t:g} s"
+        msg = f"singular system at t = {t:.9g} s"
+        if self.s.mode_names:
+            marked = [nm for k, nm in enumerate(self.s.mode_names) if marking[k] > 0]
+            msg += " in the marking " + ", ".join(marked)
         if not notes:
             notes.append("the structure is regular: the relations are numerically dependent "
                          "(for instance a loop of ideal voltage sources or capacitors, or a node "
@@ -459,10 +467,7 @@ class _Run:
         name = self.s.transition_names[row]
         origin = self.s.transition_origins[row]
         if not np.isfinite(F[k]):
-            raise RunError(f"the residual of relation '{name}'" + (f" ({origin})" if origin else "")
-                           + f" is not a number at t = {t:.9g} s (step {self.step_no}): a division "
-                           "by zero, or a function outside its domain (sqrt or log of a negative "
-                           "value)", hint="guard the expression with if() or max()")
+            raise _nan_error(name, origin, t, self.step_no)
         raise RunError(
             f"Newton did not converge at t = {t:.9g} s (step {self.step_no}, {iters} iterations, "
             f"residual norm {np.linalg.norm(F):.3g}); largest residual {abs(F[k]):.3g} in relation "
@@ -797,16 +802,20 @@ class _CompiledRun(_Run):
             row = int(info[1])
             origin = s.transition_origins[row]
             if not np.isfinite(info[2]):
-                return RunError(f"the residual of relation '{s.transition_names[row]}'"
-                                + (f" ({origin})" if origin else "")
-                                + f" is not a number at t = {t:.9g} s (step {step}): a division by "
-                                "zero, or a function outside its domain (sqrt or log of a negative "
-                                "value)", hint="guard the expression with if() or max()")
+                return _nan_error(s.transition_names[row], origin, t, step)
             return RunError(
                 f"Newton did not converge at t = {t:.9g} s (step {step}, {int(info[3])} iterations, "
                 f"residual norm {info[2]:.3g}); largest residual in relation "
                 f"'{s.transition_names[row]}'" + (f" ({origin})" if origin else ""),
                 hint="try a smaller step, or check that relation for a discontinuity")
+        if status == 2 and info[2] > 0.5:
+            row, col = int(info[1]), int(info[4])
+            origin = s.transition_origins[row]
+            return RunError(f"the derivative of relation '{s.transition_names[row]}'"
+                            + (f" ({origin})" if origin else "")
+                            + f" with respect to '{s.names[col]}' is not a number at t = {t:.9g} s "
+                            f"(step {step})", hint="a function used at a point where it has no "
+                            "derivative (sqrt at 0, a division by zero): guard it with if()")
         if status in (2, 5):
             return self._singular(marking, t)
         if status == 3:
