@@ -57,6 +57,7 @@ from .errors import RunError, UsageError, did_you_mean
 from .net import Net
 
 DENSE_LIMIT = 300  # below this many places dense LU is faster than sparse
+KERNEL_LIMIT = 600  # the compiled kernel factorises densely: larger systems take the sparse path
 
 
 @dataclass(frozen=True)
@@ -331,6 +332,7 @@ class _Factor:
 # the run
 
 class _Run:
+    STEPPING = "python loop, scipy LU"
     def __init__(self, system: System, opts: RunOptions, progress: Callable[[float], None] | None,
                  on_fire: Callable | None = None):
         self.s = system
@@ -670,7 +672,7 @@ class _Run:
                 "newton_iterations": int(self.newton_iters), "firings": int(self.firings),
                 "factorisations": int(self.nfactor), "markings": len(self.markings),
                 "wall_time_s": wall, "source": s.net.source_name, "backend": s.backend,
-                "places_solved": s.n, "places": len(s.all_names)}
+                "places_solved": s.n, "places": len(s.all_names), "stepping": self.STEPPING}
         if reason:
             meta["error"] = reason
         return Result(cols, meta)
@@ -705,7 +707,7 @@ def simulate(net: Net, overrides: Mapping[str, float] | None = None,
     """
     opts = options or run_options(net)
     sysm = system or build_system(net, overrides, opts.backend)
-    if sysm.kernel is not None and sysm.n > 0 and on_fire is None:
+    if sysm.kernel is not None and 0 < sysm.n <= KERNEL_LIMIT and on_fire is None:
         return _CompiledRun(sysm, opts, progress).run()
     return _Run(sysm, opts, progress, on_fire).run()
 
@@ -727,6 +729,8 @@ def _ragged(lists) -> tuple[np.ndarray, np.ndarray]:
 class _CompiledRun(_Run):
     """The same run as :class:`_Run`, with its time loop in the compiled kernel. Steps run in
     chunks, so that a progress bar and Ctrl-C get a word in between."""
+
+    STEPPING = "compiled kernel"
 
     def run(self) -> Result:
         o, s = self.o, self.s
@@ -751,7 +755,8 @@ class _CompiledRun(_Run):
         info = np.zeros(8)
         fired_log = np.zeros(4096, np.int64)
         xprev = np.zeros(n)
-        nslots = 64 if s.mode_names else 4
+        # each slot holds a dense n x n factorisation: bound the memory to about 200 MB
+        nslots = max(2, min(64 if s.mode_names else 4, int(2.5e7 // max(n * n, 1))))
         t0_wall = _time.perf_counter()
         krec = 0
         done = 0

@@ -1,5 +1,9 @@
 """The compiled backend (numba kernel) and the numpy reference give the same results: 1e-9 of
-each column's peak on every example (issue 6), on a horizon that keeps the suite short."""
+each column's peak on every example (issue 6), on a horizon that keeps the suite short.
+
+The kernel takes chord (modified) Newton steps and the reference full Newton steps: both stop
+within the Newton tolerance of the same discrete solution, so the nonlinear nets are run with a
+tolerance of 1e-11 here, well below the 1e-9 asked of the agreement."""
 
 import numpy as np
 import pytest
@@ -7,11 +11,41 @@ import pytest
 from eleves_cir.net import load_net
 from eleves_cir.solver import run_options, simulate
 
-from ..conftest import EXAMPLES
+from ..conftest import EXAMPLES, NETLISTS
 
 # example -> stop time [s] used here (the full runs are exercised by their own tests)
 CASES = {"rc_step": None, "rl_step": None, "rlc_series": None, "dc_motor": 0.1,
          "buck_switched": 2e-3, "buck_avg": 5e-3, "hysteresis_rl": 10e-3, "dc_motor_fault": 0.32}
+
+
+# nonlinear nets: path under netlists/ -> stop time [s]
+NONLINEAR = {"ev4wd_paper.net": 0.05, "ev4wd_paper_hysteresis.net": 2e-3,
+             **{f"examples/validation/{p.name}": 0.02
+                for p in sorted((NETLISTS / "examples" / "validation").glob("*.net"))}}
+
+
+def _compare(net, stop, **kw):
+    runs = {b: simulate(net, options=run_options(net, stop=stop, backend=b, **kw))
+            for b in ("numpy", "numba")}
+    return runs
+
+
+@pytest.mark.parametrize("name", sorted(NONLINEAR))
+def test_numba_agrees_with_numpy_on_nonlinear_nets(name):
+    net = load_net(NETLISTS / name)
+    step = net.analysis_dict.get("step")
+    stop = max(NONLINEAR[name], 20 * step)
+    stop = round(stop / step) * step
+    runs = _compare(net, stop, rtol=1e-11, atol=1e-11)
+    a, b = runs["numpy"], runs["numba"]
+    assert b.meta["stepping"] == "compiled kernel"
+    # columns that are zero in exact arithmetic (the lateral motion of a car driving straight,
+    # the star point of a symmetric machine) carry rounding only: 1e-12 of the largest column
+    floor = 1e-12 * max(np.max(np.abs(a[c])) for c in a.names if c != "time")
+    for col in a.names:
+        peak = max(np.max(np.abs(a[col])), 1e-300)
+        err = np.max(np.abs(a[col] - b[col]))
+        assert err <= 1e-9 * peak + floor, f"{name}.{col}: {err:.3g} vs peak {peak:.3g}"
 
 
 @pytest.mark.parametrize("name", sorted(CASES))
@@ -21,7 +55,7 @@ def test_numba_agrees_with_numpy(name):
         pytest.skip(f"{name}.net not present")
     net = load_net(path)
     stop = CASES[name]
-    runs = {b: simulate(net, options=run_options(net, stop=stop, backend=b)) for b in ("numpy", "numba")}
+    runs = _compare(net, stop)
     a, b = runs["numpy"], runs["numba"]
     assert a.meta["backend"] == "numpy" and b.meta["backend"] == "numba"
     assert a.names == b.names
