@@ -235,6 +235,35 @@ def run_cmd(model, output, sets, stop, step, interval, backend, progress, plot_d
 
 
 # ---------------------------------------------------------------------------------------------
+@main.command("new")
+@click.argument("target", type=click.Path(dir_okay=False))
+@click.option("--config", type=click.Choice(["integral", "traction", "propulsion"]),
+              default="traction", show_default=True,
+              help="driven wheels: all four (integral), the front (traction) or the rear (propulsion)")
+@click.option("--motor", type=click.Choice(["pmsm", "dc", "induction"]), default="pmsm",
+              show_default=True, help="the motor of each driven wheel, with its drive")
+@click.option("--supply", type=click.Choice(["battery", "fuel_cell", "ultracapacitor",
+                                             "fuel_cell+ultracapacitor"]),
+              default="battery", show_default=True, help="the energy supply on the DC bus")
+@click.option("--body", type=click.Choice(["planar", "longitudinal"]), default="longitudinal",
+              show_default=True, help="vehicle body: planar (with lateral and yaw motion) or "
+              "longitudinal")
+@click.option("--force", is_flag=True, help="overwrite TARGET if it exists")
+def new_cmd(target: str, config: str, motor: str, supply: str, body: str, force: bool) -> None:
+    """Write TARGET (.cir), a commented vehicle netlist built from the library."""
+    from .builder import build_netlist
+    from .net import atomic_write
+    path = Path(target)
+    if path.suffix != ".cir":
+        raise UsageError(f"'{target}': the netlist's name must end in .cir")
+    if path.exists() and not force:
+        raise UsageError(f"'{target}' exists", hint="give another name, or --force to overwrite it")
+    atomic_write(path, build_netlist(path.name, config, motor, supply, body))
+    click.echo(f"wrote {path} ({config}, {motor}, {supply}, {body}); run it with: "
+               f"elevesc run {path} --summary")
+
+
+# ---------------------------------------------------------------------------------------------
 @main.command("check")
 @click.argument("source", type=click.Path(dir_okay=False))
 @click.option("-I", "--include-dir", multiple=True, help="extra folder searched by .include")

@@ -126,3 +126,78 @@ def _resolve(name: str, sub: dict[str, E.Expr], memo: dict[str, E.Expr] | None =
         memo[top] = E.substitute(sub[top], lambda s: memo.get(s.name))
         stack.pop()
     return memo[name]
+
+
+def _size(e: E.Expr) -> int:
+    return sum(1 for _ in E.walk(e))
+
+
+def eliminate_explicit(red: Reduction, states: set[str], max_size: int = 30,
+                       max_uses: int = 2) -> Reduction:
+    """Second pass: eliminate places that a relation defines explicitly (``v = f(others)``).
+
+    A relation that holds in every marking, has no derivative, and has a place v that enters
+    only linearly with a constant coefficient defines v explicitly. When v is not a state, its
+    definition is small (at most ``max_size`` nodes), and few other relations use it (at most
+    ``max_uses``), v is computed from the others wherever it is needed, and the relation leaves
+    the Newton system. This is a limited form of block-triangular ordering: the places computed
+    in order never reach the linear solver, and the expression growth stays bounded.
+    """
+    rows, kept = red.rows, red.kept
+    uses: dict[str, int] = {}
+    for row in rows:
+        for p in set(row.lin) | set(row.der) | E.symbols(row.nonlinear):
+            uses[p] = uses.get(p, 0) + 1
+    kept_set = set(kept)
+    sub: dict[str, E.Expr] = {}
+    removed: set[int] = set()
+    for k, row in enumerate(rows):
+        if row.modes or row.der:
+            continue
+        expr = _residual(row)
+        if any(p in sub for p in set(row.lin) | E.symbols(row.nonlinear)):
+            expr = E.substitute(expr, lambda s: _resolve(s.name, sub))
+            sp = E.split_relation(expr, kept_set.__contains__)
+            if sp.der:
+                continue
+            lin, _ = _numeric(sp)
+            nonlinear, source = sp.nonlinear, sp.source
+        else:
+            lin, nonlinear, source = row.lin, row.nonlinear, row.source
+        nl_syms = E.symbols(nonlinear)
+        candidates = [p for p in sorted(lin) if p not in states and p not in nl_syms and p not in sub
+                      and uses.get(p, 0) - 1 <= max_uses]
+        if not candidates:
+            continue
+        target = max(candidates, key=lambda p: (abs(lin[p]), p))
+        rest = E.binop("-", source, nonlinear)
+        for p, w in lin.items():
+            if p != target:
+                rest = E.binop("-", rest, E.binop("*", E.Num(w), E.Sym(p)))
+        definition = E.binop("/", rest, E.Num(lin[target]))
+        if _size(definition) > max_size:
+            continue
+        sub[target] = definition
+        removed.add(k)
+    if not sub:
+        return red
+    final: dict[str, E.Expr] = {}
+    for p in sub:
+        final[p] = _resolve(p, sub, final)
+    new_kept = [p for p in kept if p not in final]
+    new_set = set(new_kept)
+    out_rows = []
+    for k, row in enumerate(rows):
+        if k in removed:
+            continue
+        if not (set(row.lin) | set(row.der) | E.symbols(row.nonlinear)) & final.keys():
+            out_rows.append(row)
+            continue
+        expr = E.substitute(_residual(row), lambda s: final.get(s.name))
+        sp = E.split_relation(expr, new_set.__contains__)
+        lin, der = _numeric(sp)
+        out_rows.append(Row(row.name, row.modes, lin, der, sp.nonlinear, sp.source, row.origin))
+    eliminated = {p: E.substitute(e, lambda s: final.get(s.name)) for p, e in red.eliminated.items()}
+    eliminated.update(final)
+    return Reduction(out_rows, new_kept, eliminated,
+                     red.removed_rows + [rows[k].name for k in sorted(removed)])

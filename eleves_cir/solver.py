@@ -165,6 +165,7 @@ class System:
     nl_exprs: list                       # (row, expression) of the nonlinear parts
     src_exprs: list                      # (row, expression) of the sources
     all_names: list[str]                 # every place of the net, eliminated ones included
+    elim_exprs: dict                     # eliminated place -> expression of the kept ones
     f_all: Callable                      # all places from the kept ones
     backend: str = "numpy"
     kernel: Callable | None = None
@@ -178,9 +179,9 @@ class System:
 
 
 def build_system(net: Net, overrides: Mapping[str, float] | None = None,
-                 backend: str = "numpy", reduce: bool = True) -> System:
+                 backend: str = "numpy", reduce: bool = True, explicit: bool = True) -> System:
     """Substitute parameter values, reduce (alias elimination), build matrices, generate code."""
-    from .reduce import Row, eliminate_aliases
+    from .reduce import Row, eliminate_aliases, eliminate_explicit
     pv = param_values(net, overrides)
     pnum = {k: E.Num(v) for k, v in pv.items()}
 
@@ -203,6 +204,8 @@ def build_system(net: Net, overrides: Mapping[str, float] | None = None,
         bucket[a.place] = bucket.get(a.place, 0.0) + w
     if reduce:
         red = eliminate_aliases(rows, all_names, states)
+        if explicit:
+            red = eliminate_explicit(red, states)
         rows, names, elim = red.rows, red.kept, red.eliminated
     else:
         names, elim = all_names, {}
@@ -263,7 +266,7 @@ def build_system(net: Net, overrides: Mapping[str, float] | None = None,
         [ev.origin for ev in net.events], [o.name for o in net.outputs], init,
         mod.f_src, mod.f_nl, mod.f_jac, mod.f_guard, mod.f_out,
         [row.name for row in rows], [row.origin for row in rows], nl_assign, src_assign, all_names,
-        mod.f_all,
+        {k: kept(E.Sym(k)) for k in elim}, mod.f_all,
         backend,
         _kernel() if backend == "numba" else None)
 
@@ -603,7 +606,6 @@ class _Run:
         self.t = o.start
         self.step_no = 0
         t0_wall = _time.perf_counter()
-        complete = True
         reason = None
         self.set_marking(s.marking0.astype(int))
         x = s.init.astype(float).copy()
@@ -640,31 +642,67 @@ class _Run:
                 if self.progress is not None and n % report_every == 0:
                     self.progress(n / nsteps)
         except RunError as exc:
-            complete = False
             reason = exc
         except KeyboardInterrupt:
-            complete = False
             reason = RunError(f"interrupted at t = {self.t:.9g} s")
-        wall = _time.perf_counter() - t0_wall
-        result = self._result(rec_t[:k_rec], rec_x[:k_rec], complete, wall,
-                              str(reason.diagnostics[0].message) if reason else None)
+        return self._finish(rec_t[:k_rec], rec_x[:k_rec], reason, _time.perf_counter() - t0_wall)
+
+    def _all_places(self, ts, xs) -> np.ndarray:
+        """Every place of the net (eliminated ones computed back) at the recorded samples."""
+        s = self.s
+        buf = np.zeros(len(s.all_names))
+        full = np.empty((len(ts), len(s.all_names)))
+        for k in range(len(ts)):
+            try:
+                full[k] = s.f_all(xs[k], ts[k], buf)
+            except (ArithmeticError, ValueError):
+                # the plain-Python path raises where numba gives NaN: find the place that failed
+                for j, nm in enumerate(s.all_names):
+                    e = s.elim_exprs.get(nm)
+                    try:
+                        full[k, j] = xs[k, s.index[nm]] if e is None else codegen_eval(e, xs[k], ts[k], s)
+                    except (ArithmeticError, ValueError):
+                        full[k, j] = np.nan
+        return full
+
+    def _finish(self, ts, xs, reason: RunError | None, wall: float) -> Result:
+        """Check every place at the recorded samples, then build (and raise) the result.
+
+        A place that the solver eliminated (computed back from the others) and that nothing
+        else uses can go bad without disturbing the solve: it is found here, and the result is
+        cut at its last good sample, as for a NaN in a solved place."""
+        full = self._all_places(ts, xs)
+        bad = np.flatnonzero(~np.all(np.isfinite(full), axis=1))
+        if len(bad):
+            k = int(bad[0])
+            j = int(np.flatnonzero(~np.isfinite(full[k]))[0])
+            name = self.s.all_names[j]
+            origin = next((p.origin for p in self.s.net.places if p.name == name), None)
+            reason = RunError(f"the value of place '{name}'" + (f" ({origin})" if origin else "")
+                              + f" became {full[k, j]} at t = {ts[k]:.9g} s", hint="a division by "
+                              "zero or a function outside its domain (sqrt or log of a negative "
+                              "value)")
+            ts, xs, full = ts[:k], xs[:k], full[:k]
+        result = self._result(ts, xs, reason is None, wall,
+                              str(reason.diagnostics[0].message) if reason else None, full)
         if reason is not None:
             raise RunError(reason.diagnostics[0].message, partial=result,
                            hint=reason.diagnostics[0].hint)
         return result
 
-    def _result(self, ts, xs, complete, wall, reason) -> Result:
+    def _result(self, ts, xs, complete, wall, reason, full) -> Result:
         s = self.s
         cols: dict[str, np.ndarray] = {"time": ts}
         if s.output_names:
             outs = np.empty((len(ts), len(s.output_names)))
             for k in range(len(ts)):
-                outs[k] = s.f_out(xs[k], ts[k], self.obuf)
+                try:
+                    outs[k] = s.f_out(xs[k], ts[k], self.obuf)
+                except (ArithmeticError, ValueError):
+                    outs[k] = np.nan
             for j, nm in enumerate(s.output_names):
                 cols[nm] = outs[:, j].copy()
         else:
-            buf = np.zeros(len(s.all_names))
-            full = np.array([s.f_all(xs[k], ts[k], buf).copy() for k in range(len(ts))])
             for j, nm in enumerate(s.all_names):
                 cols[nm] = full[:, j] if len(ts) else np.zeros(0)
         meta = {"complete": complete, "steps": int(self.step_no), "step": self.o.step,
@@ -792,13 +830,7 @@ class _CompiledRun(_Run):
         self.newton_iters = int(stats[0])
         self.nfactor = int(stats[1])
         self.firings = int(stats[2])
-        wall = _time.perf_counter() - t0_wall
-        result = self._result(rec_t[:krec], rec_x[:krec], reason is None, wall,
-                              reason.diagnostics[0].message if reason else None)
-        if reason is not None:
-            raise RunError(reason.diagnostics[0].message, partial=result,
-                           hint=reason.diagnostics[0].hint)
-        return result
+        return self._finish(rec_t[:krec], rec_x[:krec], reason, _time.perf_counter() - t0_wall)
 
     def _kernel_error(self, status, info, fired_log, stats, marking, step) -> RunError:
         s = self.s
