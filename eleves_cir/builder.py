@@ -255,9 +255,9 @@ def _supply_params(T: _Text, supply: str) -> None:
         T.param("A_fc", "300", "1", "active area of one cell [cm^2]")
         T.comment("the stack feeds the bus through an L-C filter (L_f, C_bus); the filter also keeps")
         T.comment("the stack's current a state, away from the flat start of its polarisation curve")
-        T.param("L_f", "100u", "H", "filter inductance")
+        T.param("L_f", "1m", "H", "filter inductance")
         T.param("C_bus", "2m", "F", "DC-link capacitor")
-        T.param("R_bleed", "10k", "ohm", "bleed resistor of the DC link: keeps the stack in its "
+        T.param("R_bleed", "1k", "ohm", "bleed resistor of the DC link: keeps the stack in its "
                 "forward region at rest")
         T.param("I_fc0", "10*0.00004*A_fc", "A", "initial stack current: ten times its exchange "
                 "current (fuel_cell i0 = 4e-5 A/cm^2)")

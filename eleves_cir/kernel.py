@@ -402,7 +402,7 @@ def kernel(f_src, f_nl, f_jac, f_guard, x, xd, marking, is_state, Gp, Gc, Gv, Dp
                 if rho >= 0.5 and size <= 10.0:
                     converged = True  # no more contraction this close: the rounding floor
                     break
-            if first_init or (it > 1 and size > 0.8 * prev) or it > 10:
+            if first_init or (it > 1 and size > 0.9 * prev) or it > 20:
                 # the initialisation at t0 takes full Newton steps (its first guess may be poor); a
                 # step's chord iteration that stalls refreshes the Jacobian at the current point,
                 # in this marking's own slot

@@ -710,7 +710,8 @@ class _Run:
                 "newton_iterations": int(self.newton_iters), "firings": int(self.firings),
                 "factorisations": int(self.nfactor), "markings": len(self.markings),
                 "wall_time_s": wall, "source": s.net.source_name, "backend": s.backend,
-                "places_solved": s.n, "places": len(s.all_names), "stepping": self.STEPPING}
+                "places_solved": s.n, "places": len(s.all_names), "stepping": self.STEPPING,
+                "jacobian_refreshes": int(getattr(self, "refreshes", 0))}
         if reason:
             meta["error"] = reason
         return Result(cols, meta)
@@ -830,6 +831,7 @@ class _CompiledRun(_Run):
         self.newton_iters = int(stats[0])
         self.nfactor = int(stats[1])
         self.firings = int(stats[2])
+        self.refreshes = int(stats[3])
         return self._finish(rec_t[:krec], rec_x[:krec], reason, _time.perf_counter() - t0_wall)
 
     def _kernel_error(self, status, info, fired_log, stats, marking, step) -> RunError:
