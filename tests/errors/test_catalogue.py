@@ -69,3 +69,15 @@ def test_case(case: Path):
     assert src is not None
     assert lines[1] == "    " + src.replace("\t", " ")
     assert lines[2].startswith("    " + " " * (first.span.col - 1) + "^")
+
+
+def test_independent_errors_are_all_reported_in_source_order():
+    """One run reports every independent problem (PyBaMM / Yosys ``check`` style), in order."""
+    for name, count in (("023_several_syntax_errors.cir", 3), ("109_many_independent_errors.cir", 5)):
+        with pytest.raises(ModelError) as info:
+            compile_file(CASES / name)
+        diags = info.value.diagnostics
+        assert len(diags) == count, info.value.render()
+        lines = [d.span.line for d in diags]
+        assert lines == sorted(lines) and len(set(lines)) == count
+        assert info.value.render().endswith(f"{count} errors")

@@ -60,7 +60,7 @@ def _payloads(sentinel: Path) -> list[str]:
         f"1; import os; os.system('touch {s}')",
         f"1\n__import__('os').system('touch {s}')",
         f"getattr(__builtins__, 'open')('{s}', 'w')",
-        f"[c for c in ().__class__.__base__.__subclasses__()]",
+        "[c for c in ().__class__.__base__.__subclasses__()]",
         "__import__",
         f"x' + open('{s}','w') + '",
     ]
@@ -85,7 +85,7 @@ def test_code_in_expressions_is_rejected(where, sentinel, tmp_path):
             "equation": f"a.v = {line}\n",
             "output": f".output o = {line}\n",
             "table": f".table t (0, {line}) (1, 2)\n",
-            "setting": f".tran step=1u stop={line}\n",
+            "setting": f".options rtol={line}\n",
         }[where]
         if "\n" in payload and where == "param":
             text = f".param k = {payload}\n"  # a newline ends the statement: two bad lines
@@ -137,27 +137,38 @@ G0 gnd ground
             assert word not in src, f"the netlist name {word!r} reached generated code"
 
 
-# what generated code may contain besides indices and numbers
-_ALLOWED = (set(re.findall(r"[A-Za-z_][A-Za-z0-9_]*", codegen.HELPERS))
-            | set(codegen._MATH) | {"def", "return", "out", "x", "t", "if", "else", "and", "or",
-                                   "not", "min", "max", "abs", "math", "fmod", "np", "array", "e",
-                                   "f_src", "f_nl", "f_jac", "f_guard", "f_out", "numba", "njit",
-                                   "cache", "fastmath", "True", "False", "import", "_sign",
-                                   "_slope", "_interp"})
+_NUMBER = re.compile(r"(?<![A-Za-z_])\d+\.?\d*(?:[eE][+-]?\d+)?")
+_CODE_WORDS = {"out", "abs", "min", "max", "def", "return", "math", "import", "numpy", "numba"}
+
+
+def _net_words(net) -> set[str]:
+    names = ([p.name for p in net.places] + [p.name for p in net.params]
+             + [t.name for t in net.transitions] + [o.name for o in net.outputs]
+             + [m.name for m in net.modes] + [t.name for t in net.tables])
+    words = set(names)
+    for n in names:
+        words |= {w for w in n.split(".") if len(w) >= 3 and w not in _CODE_WORDS}
+    return words
 
 
 def test_generated_code_holds_only_indices_and_numbers(generated):
-    for name in ("dc_motor.cir", "hysteresis_rl.cir", "buck_switched.cir"):
+    """No string literal and no name of the netlist in the generated code: indices and numbers."""
+    nets = []
+    for name in ("dc_motor.cir", "hysteresis_rl.cir", "buck_switched.cir", "rc_step.cir"):
         path = EXAMPLES / name
-        if not path.exists():
-            continue
-        build_system(compile_program(load_program(path)).net)
+        if path.exists():
+            nets.append(compile_program(load_program(path)).net)
+            build_system(nets[-1])
     assert generated
+    words = set().union(*(_net_words(n) for n in nets))
     for src in generated:
         body = src.replace(codegen.HELPERS, "")
-        for word in set(re.findall(r"[A-Za-z_][A-Za-z0-9_]*", body)):
-            assert word in _ALLOWED or re.fullmatch(r"T[XY]\d+", word), \
-                f"unexpected identifier {word!r} in generated code"
+        assert "'" not in body and '"' not in body, "a string literal in generated code"
+        idents = set(re.findall(r"[A-Za-z_][A-Za-z0-9_.]*", _NUMBER.sub(" ", body)))
+        leaked = {w for i in idents for w in (i, *i.split(".")) if w in words}
+        assert not leaked, f"netlist names in generated code: {sorted(leaked)[:5]}"
+        for sub in re.findall(r"\b(?:x|out)\[([^\]]*)\]", body):
+            assert sub.strip().isdigit(), f"a subscript that is not an index: [{sub}]"
 
 
 def test_hostile_net_file_is_rejected_or_inert(sentinel):

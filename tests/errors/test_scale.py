@@ -1,0 +1,155 @@
+"""Scale: deep hierarchies, long netlists and long expressions compile without recursion limits,
+in time linear in their size.
+
+The checks run under a recursion limit only a little above the current stack depth, so any pass
+that recursed once per level of the hierarchy, per term of a sum or per line would fail here.
+Timing is compared between two sizes with a loose ratio (linear: about 4 for 4 times the lines);
+no absolute wall-time target is asserted.
+"""
+
+from __future__ import annotations
+
+import gc
+import sys
+import time
+from contextlib import contextmanager
+from pathlib import Path
+
+from eleves_cir import expr as E
+from eleves_cir.compiler import compile_program
+from eleves_cir.net import read_net, write_net
+from eleves_cir.parser import _lark, load_program
+
+HERE = Path(__file__).resolve().parent
+
+
+def _frames() -> int:
+    f, n = sys._getframe(), 0
+    while f is not None:
+        f, n = f.f_back, n + 1
+    return n
+
+
+@contextmanager
+def shallow_stack(extra: int = 150):
+    """Allow only ``extra`` Python frames above the caller's."""
+    old = sys.getrecursionlimit()
+    sys.setrecursionlimit(_frames() + extra)
+    try:
+        yield
+    finally:
+        sys.setrecursionlimit(old)
+
+
+def _compile(text: str, name: str = "scale.cir"):
+    return compile_program(load_program(HERE / name, text=text))
+
+
+def deep_hierarchy(depth: int) -> str:
+    """c0 is a resistor; c{k} contains one c{k-1}, passing its parameter down."""
+    out = ['.include "electrical.cir"', ".component c0 (p n : electrical)", "  .param R = 1 [ohm]",
+           "  p.v - n.v = R*p.i", "  n.i = -p.i", ".ends"]
+    for k in range(1, depth + 1):
+        out += [f".component c{k} (p n : electrical)", "  .param R = 1 [ohm]",
+                f"  X p n c{k - 1} R=R", ".ends"]
+    out += ["V1 a gnd vsource V=1", f"X a gnd c{depth} R=2", "G0 gnd ground", ".output i = V1.p.i",
+            ".tran step=1u stop=10u"]
+    return "\n".join(out) + "\n"
+
+
+def ladder(lines: int) -> str:
+    """A resistor ladder of about ``lines`` lines: per section a comment, a series and a shunt."""
+    out = ["* resistor ladder", '.include "electrical.cir"', "V1 n0 gnd vsource V=1", "G0 gnd ground"]
+    for k in range(1, max(1, lines // 3) + 1):
+        out.append(f"* section {k}")
+        out.append(f"R{k} n{k - 1} n{k} resistor R=1")
+        out.append(f"S{k} n{k} gnd resistor R=1k")
+    out.append(".tran step=1u stop=10u")
+    return "\n".join(out) + "\n"
+
+
+def test_depth_500_hierarchy_compiles_on_a_shallow_stack():
+    _lark()  # build the parser outside the limit
+    text = deep_hierarchy(500)
+    with shallow_stack():
+        compiled = _compile(text)
+        net_text = write_net(compiled.net)
+        again = read_net(net_text)
+    leaf = ".".join(["X"] * 501)
+    names = {p.name for p in compiled.net.places}
+    assert f"{leaf}.p.i" in names
+    assert f"{leaf}.R" in {p.name for p in compiled.net.params}
+    assert write_net(again) == net_text
+    assert len(compiled.instances) == 503  # X and its 500 nested levels, V1, G0
+
+
+def test_self_containing_hierarchy_at_depth_is_an_error_not_a_crash():
+    text = deep_hierarchy(300).replace("  X p n c0 R=R", "  X p n c300 R=R")
+    with shallow_stack():
+        try:
+            _compile(text)
+        except Exception as exc:  # noqa: BLE001 - checked just below
+            err = exc
+    assert type(err).__name__ == "ModelError"
+    assert "contains itself: c300 -> c299" in str(err)
+
+
+def test_long_expressions_and_big_junctions_on_a_shallow_stack():
+    _lark()
+    terms = 5000
+    long_sum = " + ".join(f"{k}*x" for k in range(1, terms + 1))
+    nested = "(" * 2000 + "x" + ")" * 2000
+    text = "\n".join([
+        '.include "electrical.cir"',
+        ".component sink (p : electrical)",
+        "  .var x = 0 [1]",
+        f"  x = {long_sum}",
+        f"  p.i = {nested} + " + " + ".join(["sin(x)"] * 300),
+        ".ends",
+        "V1 hub gnd vsource V=1",
+        "G0 gnd ground",
+        *[f"R{k} hub gnd resistor R=1k" for k in range(3000)],  # a 3000-port junction
+        "K1 hub sink",
+        ".output s = K1.x",
+    ]) + "\n"
+    with shallow_stack():
+        compiled = _compile(text)
+        net_text = write_net(compiled.net)
+        again = read_net(net_text)
+        assert write_net(again) == net_text
+        deep = E.Sym("y")
+        for k in range(20000):  # a tree 20000 levels deep, as a long KCL sum makes
+            deep = E.Bin("+", deep, E.Sym(f"z{k}"))
+        assert E.to_text(E.fold(E.diff(deep, "y"))) == "1"
+        assert E.evaluate(deep, {"y": 1.0, **{f"z{k}": 1.0 for k in range(20000)}}) == 20001.0
+        assert len(E.to_text(deep)) > 20000
+    kcl = [a for a in compiled.net.arcs if a.transition == "hub.kcl"]
+    assert len(kcl) == 3000 + 2
+
+
+def _time_compile(text: str) -> float:
+    """CPU time to compile and write ``text``, with the garbage collector paused (its full
+    collections would add noise that grows with the heap, not with the algorithm)."""
+    gc.collect()
+    gc.disable()
+    try:
+        t0 = time.process_time()
+        compiled = _compile(text)
+        write_net(compiled.net)
+        return time.process_time() - t0
+    finally:
+        gc.enable()
+
+
+def test_long_netlist_compiles_in_linear_time():
+    """5,000 and 20,000 lines (about 3,300 and 13,300 resistors, one 6,700-port ground node)."""
+    _lark()
+    _compile(ladder(300))  # warm caches (the library parse, imports)
+    # a different first line each run: the parse cache must not serve a repeated text
+    small = [f"* run {k}\n" + ladder(5_000) for k in range(2)]
+    large = [f"* run {k}\n" + ladder(20_000) for k in range(2)]
+    with shallow_stack(300):
+        t_small = min(_time_compile(t) for t in small)
+        t_large = min(_time_compile(t) for t in large)
+    ratio = t_large / max(t_small, 1e-3)
+    assert ratio < 6, f"compile time grows faster than linear: {t_small:.2f}s -> {t_large:.2f}s"
