@@ -17,9 +17,15 @@ own functions (sources, nonlinear parts, their Jacobian, guards) come in as firs
 arguments, so a new net only compiles its own small functions.
 """
 
+import warnings
+
 import numba
 import numpy as np
 from numba import types
+from numba.core.errors import NumbaExperimentalFeatureWarning
+
+# first-class function arguments are what let one compiled kernel serve every net
+warnings.filterwarnings("ignore", category=NumbaExperimentalFeatureWarning)
 
 _f64 = types.float64
 _i64 = types.int64
