@@ -248,7 +248,8 @@ def _supply_params(T: _Text, supply: str) -> None:
         T.param("C_uc", "100" if supply == "ultracapacitor" else "30", "F", "capacitance")
         T.param("Rs_uc", "10m", "ohm", "equivalent series resistance")
         T.param("Rleak_uc", "10k", "ohm", "leakage resistance")
-        T.param("V_uc", "390", "V", "initial (rated) voltage; soc = (vc/V_uc)^2")
+        T.param("V_uc", "390", "V", "initial voltage; soc = (vc/V_uc)^2, the stored energy "
+                "relative to the start")
     if supply == "fuel_cell":
         T.section("fuel cell stack on the bus (Larminie-Dicks polarisation curve, about 50 kW)")
         T.param("N_fc", "400", "1", "cells in series")
@@ -257,7 +258,7 @@ def _supply_params(T: _Text, supply: str) -> None:
         T.comment("the stack's current a state, away from the flat start of its polarisation curve")
         T.param("L_f", "1m", "H", "filter inductance")
         T.param("C_bus", "2m", "F", "DC-link capacitor")
-        T.param("R_bleed", "1k", "ohm", "bleed resistor of the DC link: keeps the stack in its "
+        T.param("R_bleed", "10k", "ohm", "bleed resistor of the DC link: keeps the stack in its "
                 "forward region at rest")
         T.param("I_fc0", "10*0.00004*A_fc", "A", "initial stack current: ten times its exchange "
                 "current (fuel_cell i0 = 4e-5 A/cm^2)")

@@ -92,7 +92,9 @@ def summarize(result: Result) -> dict[str, Any]:
     Keys (present when their columns are): ``duration_s``, ``distance_m``, ``battery_out_J``,
     ``battery_in_J``, ``battery_net_J``, ``Wh_per_km``, ``soc_start``, ``soc_end``,
     ``speed_error_max_mps``, ``speed_error_max_at_s``, ``wheel_out_J``, ``wheel_in_J``,
-    ``regen_of_braking`` (energy back into the battery over the braking energy at the tyres),
+    ``regen_of_braking`` (energy back into the battery over the braking energy at the tyres; the
+    rotating inertias give back their kinetic energy without passing the tyres, so it may exceed
+    the efficiency of the chain from the tyres to the battery),
     ``road_J``, ``kinetic_change_J``, ``losses_J`` (name -> J), ``balance_residual_J``,
     ``balance_residual_rel``, ``sources`` (how each energy was obtained).
     """
@@ -176,7 +178,7 @@ def format_summary(s: dict[str, Any], title: str | None = None) -> str:
         row("energy at the tyres, traction", _kwh(s["wheel_out_J"]))
         row("energy at the tyres, braking", _kwh(s["wheel_in_J"]))
     if "regen_of_braking" in s:
-        row("regenerated / braking energy", f"{100 * s['regen_of_braking']:9.2f} %")
+        row("energy back / braking at tyres", f"{100 * s['regen_of_braking']:9.2f} %")
     if "road_J" in s:
         row("road loads (drag, rolling)", _kwh(s["road_J"]))
     if "kinetic_change_J" in s:
