@@ -267,6 +267,7 @@ def kernel(f_src, f_nl, f_jac, f_guard, x, xd, marking, is_state, Gp, Gc, Gv, Dp
     F = np.zeros(n)
     hist = np.zeros(n)
     z = np.zeros(n)
+    z0 = np.zeros(n)
     xprev = np.zeros(n)
     have_prev = False
     xx = np.zeros(n)
@@ -375,6 +376,8 @@ def kernel(f_src, f_nl, f_jac, f_guard, x, xd, marking, is_state, Gp, Gc, Gv, Dp
         converged = False
         it = 0
         prev = 0.0
+        for j in range(n):
+            z0[j] = z[j]
         while it < max_newton:
             it += 1
             _point(z, x, kind == 0, is_state, xx)
@@ -405,10 +408,15 @@ def kernel(f_src, f_nl, f_jac, f_guard, x, xd, marking, is_state, Gp, Gc, Gv, Dp
                 rho = size / prev
                 # (no acceptance on an error estimated from the contraction rate: a branch of
                 # if() that switches between two iterations breaks that estimate)
-                if rho >= 0.5 and size <= 10.0:
+                if 0.5 <= rho <= 2.0 and size <= 10.0:
                     converged = True  # no more contraction this close: the rounding floor
                     break
             if first_init or (it > 1 and size > 0.9 * prev) or it > 20:
+                if it > 1 and size > prev and not first_init and not fresh:
+                    # a stale Jacobian that diverges: start again from the step's first guess,
+                    # with a Jacobian taken there (once: after that the Jacobian is fresh)
+                    for j in range(n):
+                        z[j] = z0[j]
                 # the initialisation at t0 takes full Newton steps (its first guess may be poor); a
                 # step's chord iteration that stalls refreshes the Jacobian at the current point,
                 # in this marking's own slot

@@ -459,7 +459,7 @@ class _Run:
                 return z
             if it > 1:
                 rho = size / prev
-                if rho >= 0.5 and size <= 10.0:
+                if 0.5 <= rho <= 2.0 and size <= 10.0:
                     return z  # no more contraction this close: the rounding floor
             prev = size
         F = residual(z)
