@@ -1,0 +1,728 @@
+"""Benchmarks of eleves-cir: compile, code generation + JIT, stepping; references; scaling.
+
+    python benchmarks/run.py            # default run (about 7-10 minutes on 2 CPUs)
+    python benchmarks/run.py --quick    # shorter horizons, N <= 64, no new-net process (about 3 minutes)
+    python benchmarks/run.py --full     # the hysteresis paper run over its whole 35 s (7 M steps)
+
+Everything is measured in this one run and printed as tables (docs/benchmarks.md explains them):
+
+1. Cases (netlists of the repository). Each case runs in three fresh subprocesses: cold (a new,
+   empty code cache ``ELEVES_CACHE`` and numba cache ``NUMBA_CACHE_DIR``: numba compiles the
+   package's stepping kernel and the net's generated module), warm (the same caches, now filled:
+   numba loads the machine code from disk) and new net (the filled numba cache but a new code
+   cache: the kernel is loaded, the net's module is compiled, as for a first run of a new or
+   edited net). Per process: compile (.cir -> net), code generation + JIT (``build_system`` and a
+   10-step run), then, in the warm process, the stepping of the whole horizon
+   (``result.meta['wall_time_s']``). "total" = compile + codegen+JIT + the stepping (with the
+   result's assembly), everything from the .cir to the result but the imports (shown in a note).
+2. References: scipy ``solve_ivp`` (LSODA, rtol 1e-6, atol 1e-6) on hand-written numba RHS
+   (benchmarks/handcoded.py), and ngspice (batch mode, trapezoidal, 10 ns maximum step) on the
+   RLC circuit when ``ngspice`` is on PATH.
+3. Scaling: two generated families (benchmarks/generate.py), N = 1 .. 256: compile time,
+   codegen + JIT time, time per step, and the log-log least-squares exponents; then the
+   compile time of a 10,000-component netlist.
+4. The targets of issue 6 next to the measured values (reported, never asserted).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import platform
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+ROOT = HERE.parent
+if str(HERE) not in sys.path:
+    sys.path.insert(0, str(HERE))
+
+
+# ---------------------------------------------------------------------------------------------
+# the cases
+
+
+@dataclass
+class Case:
+    name: str
+    path: str                       # relative to the repository
+    step: float | None = None       # None: the netlist's .tran
+    stop: float | None = None
+    horizon: float | None = None    # the horizon the figures are reported for (extrapolated)
+    note: str = ""
+    outputs: tuple[str, ...] = ()   # final values compared with the reference
+
+
+def cases(args) -> list[Case]:
+    hyst_stop = 35.0 if args.full else (0.2 if args.quick else 1.0)
+    out = [
+        Case("rlc_series", "netlists/examples/rlc_series.cir", step=1e-8, stop=1e-2,
+             note="1 M steps of 10 ns over the example's 10 ms", outputs=("il", "vc")),
+        Case("dc_motor", "netlists/examples/dc_motor.cir", outputs=("ia", "w")),
+        Case("buck_switched", "netlists/examples/buck_switched.cir"),
+        Case("paper_avg", "netlists/ev4wd_paper.cir", stop=7.0 if args.quick else None,
+             horizon=35.0 if args.quick else None, note="35 s at 1e-4", outputs=("vx", "vy", "r", "w1")),
+        Case("paper_hysteresis", "netlists/ev4wd_paper_hysteresis.cir", stop=hyst_stop,
+             horizon=35.0, note="35 s at 5e-6 = 7 M steps"),
+    ]
+    udds = ROOT / "netlists" / "ev_udds.cir"
+    if udds.exists():
+        out.append(Case("ev_udds", "netlists/ev_udds.cir", stop=100.0 if args.quick else None,
+                        horizon=1369.0 if args.quick else None, note="UDDS cycle, 1369 s"))
+    else:
+        print("skip: netlists/ev_udds.cir does not exist (no UDDS case)")
+    return out
+
+
+# ---------------------------------------------------------------------------------------------
+# the worker: one case in one process (its code cache given by ELEVES_CACHE)
+
+
+def worker(spec: dict) -> dict:
+    t0 = time.perf_counter()
+    from eleves_cir.compiler import compile_file
+    from eleves_cir.solver import build_system, run_options, simulate
+    out: dict = {"import_s": time.perf_counter() - t0}
+
+    t = time.perf_counter()
+    net = compile_file(ROOT / spec["path"]).net
+    out["compile_s"] = time.perf_counter() - t
+
+    t = time.perf_counter()
+    system = build_system(net, backend="numba")
+    out["codegen_s"] = time.perf_counter() - t
+    full = run_options(net, step=spec["step"], stop=spec["stop"], backend="numba")
+    tiny = run_options(net, step=full.step, stop=full.start + 10 * full.step, backend="numba")
+    t = time.perf_counter()
+    simulate(net, options=tiny, system=system)
+    out["jit_s"] = time.perf_counter() - t
+    out["codegen_jit_s"] = out["codegen_s"] + out["jit_s"]
+    out["places_solved"] = system.n
+    out["places"] = len(system.all_names)
+    out["step"] = full.step
+    out["path"] = _path(system)
+
+    if spec.get("run", True):
+        c, t = time.process_time(), time.perf_counter()
+        res = simulate(net, options=full, system=system)
+        out["run_s"] = time.perf_counter() - t
+        out["run_cpu_s"] = time.process_time() - c
+        m = res.meta
+        out["stepping_s"] = m["wall_time_s"]
+        for k in ("steps", "newton_iterations", "factorisations", "firings", "markings"):
+            out[k] = m[k]
+        out["final"] = {nm: float(res[nm][-1]) for nm in res.names if nm != "time"}
+        out["peak"] = {nm: float(abs(res[nm]).max()) for nm in res.names if nm != "time"}
+        out["total_s"] = out["compile_s"] + out["codegen_jit_s"] + out["run_s"]
+    return out
+
+
+def _path(system) -> str:
+    """Which stepping loop simulate() takes: the compiled kernel, or the Python reference loop
+    (above solver.KERNEL_LIMIT places the numba backend falls back to it, with sparse LU)."""
+    from eleves_cir import solver
+    limit = getattr(solver, "KERNEL_LIMIT", None)
+    if system.kernel is not None and system.n > 0 and (limit is None or system.n <= limit):
+        return "kernel"
+    return "python"
+
+
+def run_worker(spec: dict, cache: str, numba_cache: str | None = None, timeout: float = 3600) -> dict:
+    """Run a worker in a fresh process with the given code cache (ELEVES_CACHE) and numba cache
+    (NUMBA_CACHE_DIR: where numba keeps the machine code of the package's own kernel)."""
+    env = dict(os.environ, ELEVES_CACHE=cache, NUMBA_CACHE_DIR=numba_cache or os.path.join(cache, "numba"))
+    cmd = [sys.executable, str(Path(__file__).resolve()), "--worker", json.dumps(spec)]
+    p = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=timeout, cwd=ROOT)
+    if p.returncode != 0:
+        lines = [ln for ln in p.stderr.strip().splitlines() if ln.strip()]
+        raise RuntimeError(lines[-1] if lines else f"exit status {p.returncode}")
+    out = json.loads(p.stdout.strip().splitlines()[-1])
+    if "error" in out:
+        raise RuntimeError(out["error"])
+    return out
+
+
+# ---------------------------------------------------------------------------------------------
+# formatting
+
+
+def fmt_s(v: float | None) -> str:
+    if v is None or (isinstance(v, float) and math.isnan(v)):
+        return "-"
+    if v >= 100:
+        return f"{v:.0f}"
+    if v >= 10:
+        return f"{v:.1f}"
+    if v >= 0.1:
+        return f"{v:.2f}"
+    return f"{v:.3f}"
+
+
+def fmt_us(v: float) -> str:
+    return f"{v:.3g}"
+
+
+def table(head: list[str], rows: list[list[str]]) -> str:
+    """A Markdown table, columns padded so that it also reads as plain text."""
+    w = [max(len(h), *(len(r[k]) for r in rows)) if rows else len(h) for k, h in enumerate(head)]
+    line = lambda cells: "| " + " | ".join(c.ljust(w[k]) for k, c in enumerate(cells)) + " |"  # noqa: E731
+    sep = "|" + "|".join("-" * (x + 2) for x in w) + "|"
+    return "\n".join([line(head), sep] + [line(r) for r in rows])
+
+
+def fit_exponent(ns: list[float], ys: list[float]) -> float:
+    """Least-squares slope of log(y) against log(N)."""
+    pts = [(math.log(n), math.log(y)) for n, y in zip(ns, ys) if n > 0 and y > 0]
+    if len(pts) < 2:
+        return float("nan")
+    mx = sum(p[0] for p in pts) / len(pts)
+    my = sum(p[1] for p in pts) / len(pts)
+    sxx = sum((p[0] - mx) ** 2 for p in pts)
+    return sum((p[0] - mx) * (p[1] - my) for p in pts) / sxx
+
+
+# ---------------------------------------------------------------------------------------------
+# 1. the cases
+
+
+@dataclass
+class CaseResult:
+    case: Case
+    cold: dict
+    warm: dict
+    scale: float = 1.0              # horizon / simulated time (extrapolation factor)
+    new: dict = field(default_factory=dict)
+    error: str | None = None
+
+
+def bench_cases(args, sel: list[Case]) -> list[CaseResult]:
+    """Per case three processes: cold (empty caches), new net (the package's kernel cached, the
+    net's generated module not: a user's first run of a new net), warm (everything cached)."""
+    results = []
+    for c in sel:
+        print(f"  {c.name} ...", end="", flush=True)
+        spec = {"path": c.path, "step": c.step, "stop": c.stop}
+        tmp = tempfile.mkdtemp(prefix="eleves-bench-")
+        cache, numba_cache = os.path.join(tmp, "a"), os.path.join(tmp, "numba")
+        try:
+            cold = run_worker(dict(spec, run=False), cache, numba_cache)
+            warm = run_worker(spec, cache, numba_cache)
+            new = ({} if args.quick else
+                   run_worker(dict(spec, run=False), os.path.join(tmp, "b"), numba_cache))
+        except (RuntimeError, subprocess.TimeoutExpired) as exc:
+            print(f" failed: {exc}", flush=True)
+            results.append(CaseResult(c, {}, {}, error=str(exc)))
+            continue
+        finally:
+            shutil.rmtree(tmp, ignore_errors=True)
+        sim_time = warm["steps"] * warm["step"]
+        scale = (c.horizon / sim_time) if c.horizon else 1.0
+        # the cold process stops after the JIT (the stepping does not depend on the caches):
+        # its total takes the warm process's stepping
+        cold["run_s"] = warm["run_s"]
+        cold["total_s"] = cold["compile_s"] + cold["codegen_jit_s"] + warm["run_s"]
+        results.append(CaseResult(c, cold, warm, scale, new=new))
+        print(f" stepping {warm['stepping_s']:.2f} s; codegen+JIT cold {cold['codegen_jit_s']:.1f} s, "
+              f"new net {new.get('codegen_jit_s', float('nan')):.1f} s, warm {warm['codegen_jit_s']:.2f} s",
+              flush=True)
+    return results
+
+
+def print_cases(res: list[CaseResult], quick: bool) -> str:
+    head = ["case", "steps", "compile s", "codegen+JIT s: cold / new net / warm", "stepping s",
+            "µs/step", "total cold s", "total new net s", "total warm s"]
+    rows = []
+    notes = []
+    for r in res:
+        c, w, k = r.case, r.warm, r.scale
+        if r.error:
+            rows.append([c.name + " (failed)", "-", "-", r.error[:150]] + ["-"] * (len(head) - 4))
+            continue
+        label = c.name
+        if k != 1.0:
+            label += " (extrap.)"
+            notes.append(f"{c.name}: {c.note}; measured over {w['steps']:,} steps, stepping and totals "
+                         f"extrapolated x{k:.4g} (stepping scaled linearly, compile and JIT as measured)")
+        stepping = w["run_s"] * k
+
+        def total(d):
+            return d["compile_s"] + d["codegen_jit_s"] + stepping if d else None
+
+        rows.append([
+            label,
+            f"{round(w['steps'] * k):,}",
+            fmt_s(w["compile_s"]),
+            " / ".join(fmt_s(d.get("codegen_jit_s")) for d in (r.cold, r.new, w)),
+            fmt_s(w["stepping_s"] * k),
+            fmt_us(w["stepping_s"] / w["steps"] * 1e6),
+            fmt_s(r.cold["compile_s"] + r.cold["codegen_jit_s"] + r.cold["run_s"] * k),
+            fmt_s(total(r.new)),
+            fmt_s(total(w)),
+        ])
+    out = [table(head, rows), ""]
+    head2 = ["case", "places solved / all", "stepping", "Newton it./step", "factorisations", "firings",
+             "markings", "cpu/wall stepping", "compile cold s"]
+    rows2 = []
+    for r in res:
+        if r.error:
+            continue
+        w = r.warm
+        rows2.append([r.case.name, f"{w['places_solved']} / {w['places']}", w.get("path", "?"),
+                      f"{w['newton_iterations'] / max(w['steps'], 1):.2f}", f"{w['factorisations']:,}",
+                      f"{w['firings']:,}", f"{w['markings']:,}", f"{w['run_cpu_s'] / w['run_s']:.2f}",
+                      fmt_s(r.cold["compile_s"])])
+    out += [table(head2, rows2), ""]
+    notes.append("cold: empty code cache and numba cache; new net: the package's kernel in numba's "
+                 "cache, the net's generated module not (a first run of a new or modified net); "
+                 "warm: both cached. total = compile + codegen+JIT + stepping (with result assembly)")
+    imp = [r.warm["import_s"] for r in res if not r.error]
+    if imp:
+        notes.append(f"Python + numba + eleves_cir import, per process, not in the totals: "
+                     f"{min(imp):.2f}-{max(imp):.2f} s")
+    notes.append("the cold and new-net processes stop after the JIT; their totals add the warm "
+                 "process's stepping (the same work)" + ("; --quick: no new-net process" if quick else ""))
+    out += ["- " + n for n in notes]
+    return "\n".join(out)
+
+
+# ---------------------------------------------------------------------------------------------
+# 2. references
+
+
+NGSPICE_DECK = """* rlc_series.cir for ngspice: 10 V step into R = 10 ohm, L = 1 mH, C = 10 uF, zero state
+V1 in 0 DC 10
+R1 in a 10
+L1 a b 1m IC=0
+C1 b 0 10u IC=0
+.options method=trap interp acct
+.tran 10u 10m 0 10n UIC
+.print tran v(b) i(L1)
+.end
+"""
+
+
+def run_ngspice() -> dict | None:
+    exe = shutil.which("ngspice")
+    if exe is None:
+        return None
+    d = tempfile.mkdtemp(prefix="eleves-ngspice-")
+    try:
+        deck = Path(d) / "rlc.cir"
+        deck.write_text(NGSPICE_DECK)
+        before = os.times()
+        t = time.perf_counter()
+        p = subprocess.run([exe, "-b", str(deck)], capture_output=True, text=True, timeout=600, cwd=d)
+        wall = time.perf_counter() - t
+        after = os.times()
+    finally:
+        shutil.rmtree(d, ignore_errors=True)
+    cpu = (after.children_user - before.children_user) + (after.children_system - before.children_system)
+    info = {"wall_s": wall, "cpu_s": cpu, "returncode": p.returncode}
+    last = None
+    for ln in p.stdout.splitlines():
+        s = ln.strip()
+        if s.startswith("Transient analysis time"):
+            info["analysis_s"] = float(s.split("=")[1])
+        elif s.startswith("Transient timepoints"):
+            info["timepoints"] = int(s.split("=")[1])
+        elif s[:1].isdigit():
+            parts = s.split()
+            if len(parts) == 4:
+                last = parts
+    if last is not None:
+        info["final"] = {"vc": float(last[2]), "il": float(last[3])}
+    version = subprocess.run([exe, "--version"], capture_output=True, text=True).stdout
+    info["version"] = next((ln.strip("* ").split()[0] for ln in version.splitlines() if "ngspice" in ln),
+                           "ngspice")
+    return info
+
+
+def bench_refs(args, res: list[CaseResult]) -> tuple[str, dict]:
+    import handcoded
+    by = {r.case.name: r for r in res if not r.error}
+    rows = []
+    data: dict = {}
+    for name, fn in handcoded.RUNS.items():
+        if name not in by:
+            continue
+        r = by[name]
+        stop = r.warm["steps"] * r.warm["step"]
+        print(f"  scipy {name} ...", end="", flush=True)
+        wall, cpu, final, nfev = fn(stop)
+        print(f" {wall:.2f} s", flush=True)
+        ours = r.warm["stepping_s"]
+        dev = _deviation(r.warm, final)
+        data[f"scipy_{name}"] = {"wall_s": wall, "cpu_s": cpu, "nfev": nfev, "final": final}
+        rows.append([name, f"{stop:g}", "scipy solve_ivp LSODA rtol=atol=1e-6, numba RHS", fmt_s(wall),
+                     f"{nfev:,} RHS calls", fmt_s(ours), f"{wall / ours:.3g}",
+                     fmt_s(r.warm["total_s"]), f"{wall / r.warm['total_s']:.3g}", dev])
+    ng = run_ngspice()
+    if ng is None:
+        print("skip: ngspice is not on PATH (apt-get install -y ngspice); no ngspice comparison")
+    elif "rlc_series" in by:
+        r = by["rlc_series"]
+        t_ng = ng.get("analysis_s", ng["wall_s"])
+        ours = r.warm["stepping_s"]
+        data["ngspice_rlc"] = ng
+        dev = _deviation(r.warm, ng.get("final", {}))
+        rows.append(["rlc_series", "0.01", f"{ng['version']} -b, trap, tmax 10 ns (cpu {ng['cpu_s']:.2f} s)",
+                     fmt_s(t_ng), f"{ng.get('timepoints', 0):,} time points", fmt_s(ours),
+                     f"{t_ng / ours:.3g}", fmt_s(r.warm["total_s"]),
+                     f"{ng['wall_s'] / r.warm['total_s']:.3g}", dev])
+    head = ["case", "horizon s", "reference", "ref s", "ref work", "ours stepping s", "ref/ours stepping",
+            "ours warm total s", "ref/ours total", "final values: max |diff| / peak"]
+    return table(head, rows), data
+
+
+def _deviation(ours: dict, ref: dict) -> str:
+    """The largest difference of the final values, relative to the peak of each column (ours)."""
+    fin, peak = ours.get("final", {}), ours.get("peak", {})
+    common = [k for k in ref if k in fin]
+    if not common:
+        return "-"
+
+    def rel(k):
+        return abs(fin[k] - ref[k]) / max(peak.get(k, 0.0), abs(ref[k]), 1e-12)
+
+    worst = max(common, key=rel)
+    return f"{rel(worst):.1e} ({worst})"
+
+
+# ---------------------------------------------------------------------------------------------
+# 3. scaling
+
+
+def scaling_worker(spec: dict) -> dict:
+    """One generated net (written to spec['path']): compile, codegen + JIT, two run lengths."""
+    from eleves_cir.compiler import compile_file
+    from eleves_cir.solver import build_system, run_options, simulate
+    out: dict = {}
+    t = time.perf_counter()
+    compile_file(spec["warmup"])  # the grammar and the library files, loaded once per process
+    out["compile_first_s"] = time.perf_counter() - t
+    t = time.perf_counter()
+    net = compile_file(spec["path"]).net
+    out["compile_s"] = time.perf_counter() - t
+    t = time.perf_counter()
+    system = build_system(net, backend="numba")
+    h = float(net.analysis_dict["step"])
+    simulate(net, options=run_options(net, stop=10 * h, backend="numba"), system=system)
+    out["codegen_jit_s"] = time.perf_counter() - t
+    out["places_solved"] = system.n
+    out["places"] = len(system.all_names)
+    out["path"] = _path(system)
+    walls = []
+    for ns in spec["steps"]:
+        r = simulate(net, options=run_options(net, stop=ns * h, interval=None, backend="numba"),
+                     system=system)
+        walls.append(r.meta["wall_time_s"])
+        out["factorisations"] = r.meta["factorisations"]
+        out["newton_per_step"] = r.meta["newton_iterations"] / r.meta["steps"]
+    n1, n2 = spec["steps"]
+    out["us_per_step"] = walls[1] / n2 * 1e6
+    out["marginal_us_per_step"] = max(walls[1] - walls[0], 1e-12) / (n2 - n1) * 1e6
+    out["setup_s"] = max(walls[1] - out["marginal_us_per_step"] * 1e-6 * n2, 0.0)
+    out["steps"] = [n1, n2]
+    return out
+
+
+def bench_scaling(args) -> tuple[str, dict]:
+    import generate
+    ns = [1, 4, 16, 64] if args.quick else [1, 4, 16, 64, 256]
+
+    def steps_for(n: int) -> list[int]:  # about the same work per run, at least a few thousand steps
+        hi = min(max(int((2.5e5 if args.quick else 1e6) / n), 1000), 40000 if args.quick else 100000)
+        return [hi // 4, hi]
+
+    tmp = tempfile.mkdtemp(prefix="eleves-scaling-")
+    cache = os.path.join(tmp, "cache")
+    blocks = []
+    data: dict = {}
+    try:
+        # compile the package's kernel once into this run's caches, so that the codegen+JIT column
+        # is what a new net costs (its generated module), the same for every N
+        prime = os.path.join(tmp, "prime.cir")
+        Path(prime).write_text(generate.motor_bus(2))
+        run_worker({"scaling": True, "path": prime, "warmup": prime, "steps": [10, 20]}, cache)
+        for fam, gen in generate.FAMILIES.items():
+            rows, per = [], []
+            for n in ns:
+                text = gen(n)
+                path = os.path.join(tmp, f"{fam}_{n}.cir")
+                Path(path).write_text(text)
+                warmup = os.path.join(tmp, f"{fam}_warmup.cir")
+                Path(warmup).write_text(gen(1))
+                print(f"  {fam} N={n} ...", end="", flush=True)
+                try:
+                    r = run_worker({"scaling": True, "path": path, "warmup": warmup, "steps": steps_for(n)},
+                                   cache)
+                except (RuntimeError, subprocess.TimeoutExpired) as exc:
+                    print(f" failed: {exc}", flush=True)
+                    rows.append([str(n), f"failed: {str(exc)[:80]}"] + ["-"] * 11)
+                    continue
+                r["components"] = generate.components(text)
+                per.append((n, r))
+                ncap = 4  # the kernel's factorisation slots for a net without modes
+                dense_mb = (ncap * (r["places_solved"] ** 2 + 1) * 16 + r["places_solved"] ** 2 * 8) / 1e6
+                rows.append([str(n), f"{r['components']:,}", f"{r['places_solved']:,} / {r['places']:,}",
+                             r["path"], f"{r['steps'][1]:,}",
+                             fmt_s(r["compile_s"]), fmt_s(r["codegen_jit_s"]), fmt_us(r["us_per_step"]),
+                             fmt_us(r["marginal_us_per_step"]), fmt_s(r["setup_s"]),
+                             f"{r['newton_per_step']:.2f}", str(r["factorisations"]), f"{dense_mb:,.1f}"])
+                print(f" {r['us_per_step']:.3g} us/step", flush=True)
+            xs = [n for n, _ in per]
+            e_step = fit_exponent(xs, [r["us_per_step"] for _, r in per])
+            e_marg = fit_exponent(xs, [r["marginal_us_per_step"] for _, r in per])
+            e_comp = fit_exponent(xs, [r["compile_s"] for _, r in per])
+            tail = [(n, r) for n, r in per if n >= 16]
+            e_step_t = fit_exponent([n for n, _ in tail], [r["us_per_step"] for _, r in tail])
+            e_comp_t = fit_exponent([n for n, _ in tail], [r["compile_s"] for _, r in tail])
+            e_jit = fit_exponent(xs, [r["codegen_jit_s"] for _, r in per])
+            fst = [r["compile_first_s"] for _, r in per] or [float("nan")]
+            data[fam] = {"runs": {str(n): r for n, r in per}, "exp_step": e_step, "exp_marginal": e_marg,
+                         "exp_compile": e_comp, "exp_step_tail": e_step_t, "exp_compile_tail": e_comp_t,
+                         "exp_jit": e_jit}
+            head = ["N", "components", "places solved / all", "stepping", "steps", "compile s*",
+                    "codegen+JIT new net s",
+                    "µs/step", "marginal µs/step", "setup s", "Newton it./step", "factorisations",
+                    "kernel dense MB"]
+            title = {"chain": "battery chain (N cells, 5 components each)",
+                     "bus": "motor bus (N DC drives with fan loads on one bus)"}[fam]
+            blocks.append(f"{title}\n\n" + table(head, rows)
+                          + f"\n\n- exponent of µs/step vs N: {e_step:.2f} over all N, {e_step_t:.2f} "
+                          f"for N >= 16 (marginal µs/step: {e_marg:.2f})"
+                          + f"\n- exponent of compile time vs N: {e_comp:.2f} over all N, {e_comp_t:.2f} "
+                          f"for N >= 16; codegen+JIT: {e_jit:.2f}"
+                          + "\n- stepping: 'kernel' is the compiled numba loop; 'python' the reference loop "
+                          "(sparse LU), which simulate() takes above solver.KERNEL_LIMIT places"
+                          + "\n- *compile s: after a warm-up compile in the same process; the first compile "
+                          f"of a process (grammar, library) took {min(fst):.2f}-{max(fst):.2f} s")
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    return "\n\n".join(blocks), data
+
+
+def bench_big(args) -> tuple[str, dict]:
+    """Compile time against size, up to a 10,000-component netlist (battery chain of 2000 cells),
+    in one process after a warm-up compile (the grammar and the library loaded once); in the
+    default run also build the numeric system of the largest (numpy backend) to show where the
+    size goes."""
+    import generate
+    sizes = [2000] if args.quick else [250, 500, 1000, 2000]
+    tmp = tempfile.mkdtemp(prefix="eleves-big-")
+    try:
+        paths = []
+        for n in [1] + sizes:
+            text = generate.battery_chain(n)
+            path = os.path.join(tmp, f"chain_{n}.cir")
+            Path(path).write_text(text)
+            paths.append((n, generate.components(text), path))
+        spec = {"big": True, "paths": paths, "build": not args.quick}
+        print(f"  compile {', '.join(f'{c:,}' for _, c, _ in paths[1:])} components ...", end="", flush=True)
+        r = run_worker(spec, os.path.join(tmp, "cache"), timeout=1800)
+        print(" " + ", ".join(f"{x['compile_s']:.1f} s" for x in r["compiles"]), flush=True)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    rows = [[f"{x['cells']:,}", f"{x['components']:,}", f"{x['places']:,}", f"{x['transitions']:,}",
+             fmt_s(x["compile_s"]), f"{x['compile_s'] / x['components'] * 1e3:.2f}"] for x in r["compiles"]]
+    big = r["compiles"][-1]
+    r["compile_s"] = big["compile_s"]
+    r["components"] = big["components"]
+    lines = [table(["cells", "components", "places", "relations", "compile s", "ms/component"], rows), ""]
+    if len(sizes) > 1:
+        e = fit_exponent([x["components"] for x in r["compiles"][1:]],
+                         [x["compile_s"] for x in r["compiles"][1:]])
+        r["exp_compile"] = e
+        lines.append(f"- exponent of compile time vs components ({sizes[0] * 5:,} to {sizes[-1] * 5:,}): "
+                     f"{e:.2f}")
+    if "build_s" in r:
+        nsol = r["places_solved"]
+        lines.append(f"- build_system of the largest (numpy backend: reduction, dense G and D, code "
+                     f"generation): {r['build_s']:.1f} s, {nsol:,} places solved, peak memory "
+                     f"{r['maxrss_mb']:,.0f} MB")
+        kernel_gb = (4 * (nsol ** 2 + 1) * 16 + nsol ** 2 * 8) / 1e9
+        lines.append(f"- not stepped: the numba kernel would allocate dense factor storage of "
+                     f"4 x (n^2 + 1) x 16 B + n^2 x 8 B = {kernel_gb:.1f} GB at n = {nsol:,}, "
+                     "and factorise densely (O(n^3))")
+    return "\n".join(lines), r
+
+
+def big_worker(spec: dict) -> dict:
+    import resource
+
+    from eleves_cir.compiler import compile_file
+    from eleves_cir.solver import build_system
+    out: dict = {"compiles": []}
+    net = None
+    for k, (cells, comps, path) in enumerate(spec["paths"]):
+        t = time.perf_counter()
+        net = compile_file(path).net
+        dt = time.perf_counter() - t
+        if k == 0:
+            out["warmup_compile_s"] = dt
+            continue
+        out["compiles"].append({"cells": cells, "components": comps, "compile_s": dt,
+                                "places": len(net.places), "transitions": len(net.transitions)})
+    if spec.get("build"):
+        t = time.perf_counter()
+        s = build_system(net, backend="numpy")
+        out["build_s"] = time.perf_counter() - t
+        out["places_solved"] = s.n
+        out["maxrss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    return out
+
+
+# ---------------------------------------------------------------------------------------------
+# 4. targets
+
+
+def targets(res: list[CaseResult], scaling: dict, big: dict, full: bool) -> str:
+    by = {r.case.name: r for r in res if not r.error}
+    rows = []
+
+    def row(target, value, ok, note=""):
+        rows.append([target, value, "yes" if ok else "NO", note])
+
+    if "paper_avg" in by:
+        r = by["paper_avg"]
+        k = r.scale
+        note = "" if k == 1.0 else f"extrapolated from {r.warm['steps']:,} steps"
+        st = r.warm["stepping_s"] * k
+        row("paper avg, 35 s at 1e-4: stepping < 1 s", f"{st:.2f} s", st < 1.0, note)
+        cold = r.cold["compile_s"] + r.cold["codegen_jit_s"] + r.cold["run_s"] * k
+        row("paper avg: cold, all included < 15 s", f"{cold:.2f} s", cold < 15.0, note)
+        warm = r.warm["compile_s"] + r.warm["codegen_jit_s"] + r.warm["run_s"] * k
+        row("paper avg: warm, all included < 3 s", f"{warm:.2f} s", warm < 3.0, note)
+    if "paper_hysteresis" in by:
+        r = by["paper_hysteresis"]
+        w = r.warm["compile_s"] + r.warm["codegen_jit_s"] + r.warm["run_s"] * r.scale
+        note = ("" if r.scale == 1.0
+                else f"extrapolated from {r.warm['steps']:,} steps (--full runs it)")
+        row("paper hysteresis, 35 s at 5e-6: warm, all included < 15 s", f"{w:.1f} s", w < 15.0, note)
+    if "rlc_series" in by:
+        r = by["rlc_series"]
+        us = r.warm["stepping_s"] / r.warm["steps"] * 1e6
+        row("rlc_series, 1e6 steps: < 1 µs/step", f"{us:.3f} µs", us < 1.0)
+    for fam, d in scaling.items():
+        row(f"scaling ({fam}): exponent of time/step <= ~1.5 (judged for N >= 16)",
+            f"{d['exp_step']:.2f} (N >= 16: {d['exp_step_tail']:.2f})", d["exp_step_tail"] <= 1.55)
+        row(f"scaling ({fam}): compile time linear", f"exponent {d['exp_compile']:.2f} (N >= 16: "
+            f"{d['exp_compile_tail']:.2f})", d["exp_compile_tail"] <= 1.15)
+    if big and "exp_compile" in big:
+        row("compile time linear (1,250 to 10,000 components)", f"exponent {big['exp_compile']:.2f}",
+            big["exp_compile"] <= 1.15)
+    if big:
+        row("10,000 components: compile < 30 s", f"{big['compile_s']:.1f} s", big["compile_s"] < 30.0)
+    return table(["target", "measured", "met", "note"], rows)
+
+
+# ---------------------------------------------------------------------------------------------
+
+
+def code_digest() -> str:
+    """A digest of the code that the figures depend on: the package and the netlists."""
+    import hashlib
+    h = hashlib.sha1()
+    for f in sorted([*ROOT.glob("eleves_cir/**/*.py"), *ROOT.glob("netlists/**/*.cir")]):
+        h.update(str(f.relative_to(ROOT)).encode())
+        h.update(f.read_bytes())
+    return h.hexdigest()[:8]
+
+
+def code_state() -> str:
+    """The commit, whether the package or the netlists have uncommitted changes, and the digest
+    of their content (the solver may be edited while a benchmark runs: it is checked at the end)."""
+    try:
+        commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
+                                cwd=ROOT).stdout.strip()
+        dirty = subprocess.run(["git", "status", "--porcelain", "--", "eleves_cir", "netlists"],
+                               capture_output=True, text=True, cwd=ROOT).stdout.strip()
+    except OSError:
+        commit, dirty = "?", ""
+    return f"{commit}{' + uncommitted changes' if dirty else ''}, code digest {code_digest()}"
+
+
+def environment() -> str:
+    import numba
+    import numpy
+    import scipy
+    commit = code_state()
+    load = os.getloadavg() if hasattr(os, "getloadavg") else (float("nan"),) * 3
+    return (f"{platform.platform()}, {os.cpu_count()} CPUs, Python {platform.python_version()}, "
+            f"numpy {numpy.__version__}, scipy {scipy.__version__}, numba {numba.__version__}, "
+            f"commit {commit}, load average at start {load[0]:.2f}")
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--quick", action="store_true", help="shorter horizons, N <= 64 (about 3 min)")
+    ap.add_argument("--full", action="store_true", help="hysteresis paper run over 35 s (7 M steps)")
+    ap.add_argument("--only", help="comma-separated sections: cases,refs,scaling,big")
+    ap.add_argument("--json", help="also write the raw measurements to this JSON file")
+    ap.add_argument("--worker", help=argparse.SUPPRESS)
+    args = ap.parse_args(argv)
+    if args.worker:
+        spec = json.loads(args.worker)
+        fn = scaling_worker if spec.get("scaling") else big_worker if spec.get("big") else worker
+        try:
+            out = fn(spec)
+        except Exception as exc:  # reported in the table, the other cases go on
+            diags = getattr(exc, "diagnostics", None)
+            msg = diags[0].message if diags else str(exc)
+            out = {"error": f"{type(exc).__name__}: {msg}"}
+        print(json.dumps(out))
+        return 0
+    sections = set((args.only or "cases,refs,scaling,big").split(","))
+    t_start = time.perf_counter()
+    digest0 = code_digest()
+    mode = "--full" if args.full else "--quick" if args.quick else "default"
+    print(f"eleves-cir benchmarks ({mode}): {environment()}\n", flush=True)
+    report: list[str] = []
+    raw: dict = {"mode": mode, "environment": environment()}
+    res: list[CaseResult] = []
+    if sections & {"cases", "refs"}:
+        print("cases (each in a cold and a warm process):")
+        res = bench_cases(args, cases(args))
+        report.append("## Cases\n\n" + print_cases(res, args.quick))
+        raw["cases"] = {r.case.name: {"cold": r.cold, "warm": r.warm, "scale": r.scale} for r in res}
+    if "refs" in sections:
+        print("references:")
+        text, raw["refs"] = bench_refs(args, res)
+        report.append("## References (same model, same horizon)\n\n" + text)
+    scaling: dict = {}
+    if "scaling" in sections:
+        print("scaling:")
+        text, scaling = bench_scaling(args)
+        raw["scaling"] = scaling
+        report.append("## Scaling\n\n" + text)
+    big: dict = {}
+    if "big" in sections:
+        print("large netlist:")
+        text, big = bench_big(args)
+        raw["big"] = big
+        report.append("## A 10,000-component netlist\n\n" + text)
+    report.append("## Targets (issue 6)\n\n" + targets(res, scaling, big, args.full))
+    elapsed = time.perf_counter() - t_start
+    if code_digest() != digest0:
+        report.append(f"WARNING: the code changed during the run (now at {code_state()}): the figures "
+                      "mix versions")
+    load = os.getloadavg() if hasattr(os, "getloadavg") else (float("nan"),)
+    report.append(f"load average at the end: {load[0]:.2f} (other processes share the {os.cpu_count()} CPUs)")
+    print("\n" + "\n\n".join(report))
+    print(f"\nbenchmark wall time: {elapsed:.0f} s")
+    if args.json:
+        raw["elapsed_s"] = elapsed
+        Path(args.json).write_text(json.dumps(raw, indent=1, default=str))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
