@@ -18,6 +18,7 @@ Every pass collects its problems and the compiler fails once with all of them.
 from __future__ import annotations
 
 import csv
+import gc
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -1089,16 +1090,24 @@ class Compiled:
 
 
 def compile_program(prog: Program) -> Compiled:
-    ir = IR(prog)
-    for _name, run in PASSES:
-        run(ir)
-    ir.diags.sort()
-    ir.diags.raise_if_any()
-    net = lower(ir)
-    ir.diags.raise_if_any()
-    square_check(ir, net)
-    ir.diags.raise_if_any()
-    return Compiled(net, tuple(sorted(ir.instances, key=lambda i: i.path)))
+    # The passes build millions of small frozen objects and free none of them until the end:
+    # the cyclic garbage collector would only rescan them (it made compile time superlinear).
+    was_enabled = gc.isenabled()
+    gc.disable()
+    try:
+        ir = IR(prog)
+        for _name, run in PASSES:
+            run(ir)
+        ir.diags.sort()
+        ir.diags.raise_if_any()
+        net = lower(ir)
+        ir.diags.raise_if_any()
+        square_check(ir, net)
+        ir.diags.raise_if_any()
+        return Compiled(net, tuple(sorted(ir.instances, key=lambda i: i.path)))
+    finally:
+        if was_enabled:
+            gc.enable()
 
 
 def compile_file(path: str | Path, search_path: list[Path] | None = None) -> Compiled:

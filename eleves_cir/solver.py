@@ -57,6 +57,7 @@ from .errors import RunError, UsageError, did_you_mean
 from .net import Net
 
 DENSE_LIMIT = 300  # below this many places dense LU is faster than sparse
+PYTHON_FUNCTIONS = ("f_out", "f_all")  # generated functions that are not compiled by numba
 KERNEL_LIMIT = 600  # the compiled kernel factorises densely: larger systems take the sparse path
 
 
@@ -251,7 +252,10 @@ def build_system(net: Net, overrides: Mapping[str, float] | None = None,
     src = codegen.HELPERS + codegen.table_source([(t.xs, t.ys) for t in net.tables])
     for fname, assign in (("f_src", src_assign), ("f_nl", nl_assign), ("f_jac", jac_assign),
                           ("f_guard", guards), ("f_out", outs), ("f_all", places_all)):
-        src += "\n" + codegen.function_source(fname, assign, index, tables, eager=backend == "numba")
+        # f_out and f_all run in Python after the run, on the samples only: they stay plain
+        # Python (lazy if(), no compile time), the others are compiled for the kernel
+        compiled = backend == "numba" and fname not in PYTHON_FUNCTIONS
+        src += "\n" + codegen.function_source(fname, assign, index, tables, eager=compiled)
     if backend == "numba":
         src = _numba_wrap(src)
     elif backend != "numpy":
@@ -298,9 +302,12 @@ def _numba_wrap(src: str) -> str:
     first-class function signature, the helpers as plain jitted functions."""
     out = ["import numba", "from eleves_cir.kernel import MODEL_SIGNATURE"]
     for line in src.splitlines():
-        if line.startswith("def f_"):
+        name = line[4:].split("(", 1)[0] if line.startswith("def ") else ""
+        if name in PYTHON_FUNCTIONS:
+            pass
+        elif name.startswith("f_"):
             out.append('@numba.njit(MODEL_SIGNATURE, cache=True, error_model="numpy")')
-        elif line.startswith("def "):
+        elif name:
             out.append('@numba.njit(cache=True, error_model="numpy")')
         out.append(line)
     return "\n".join(out) + "\n"
