@@ -715,7 +715,8 @@ class _Run:
         meta = {"complete": complete, "steps": int(self.step_no), "step": self.o.step,
                 "stop": self.o.stop, "t_end": float(ts[-1]) if len(ts) else self.o.start,
                 "newton_iterations": int(self.newton_iters), "firings": int(self.firings),
-                "factorisations": int(self.nfactor), "markings": len(self.markings),
+                "factorisations": int(self.nfactor),
+                "markings": len(self.markings) if self.STEPPING.startswith("python") else None,
                 "wall_time_s": wall, "source": s.net.source_name, "backend": s.backend,
                 "places_solved": s.n, "places": len(s.all_names), "stepping": self.STEPPING,
                 "jacobian_refreshes": int(getattr(self, "refreshes", 0))}
