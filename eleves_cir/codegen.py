@@ -105,11 +105,7 @@ def emit(e: E.Expr, places: Mapping[str, int], tables: Mapping[str, int], eager:
         a, b = emit(e.a, places, tables), emit(e.b, places, tables)
         if e.op in E.COMPARISONS:
             return f"(1.0 if {a} {e.op} {b} else 0.0)"
-        if e.op == "^":
-            if isinstance(e.b, E.Num) and e.b.value == 2:
-                return f"({a}*{a})"
-            return f"({a}**{b})"
-        return f"({a} {e.op} {b})"
+        return _arith(e, a, b)
     if isinstance(e, E.Call):
         fn = e.fn
         if fn in E.TABLE_FUNCTIONS:
@@ -160,12 +156,7 @@ def _emit_eager(e: E.Expr, places: Mapping[str, int], tables: Mapping[str, int])
     if isinstance(e, E.Neg):
         return f"(-{_emit_eager(e.a, places, tables)})"
     if isinstance(e, E.Bin):
-        a, b = _emit_eager(e.a, places, tables), _emit_eager(e.b, places, tables)
-        if e.op == "^":
-            if isinstance(e.b, E.Num) and e.b.value == 2:
-                return f"({a}*{a})"
-            return f"({a}**{b})"
-        return f"({a} {e.op} {b})"
+        return _arith(e, _emit_eager(e.a, places, tables), _emit_eager(e.b, places, tables))
     if isinstance(e, E.Call):
         if e.fn in E.TABLE_FUNCTIONS:
             return emit(E.Call(e.fn, (e.args[0], E.Sym("__arg__"))), {**places, "__arg__": -1},
@@ -180,6 +171,15 @@ def _emit_eager(e: E.Expr, places: Mapping[str, int], tables: Mapping[str, int])
 
 
 _CMP = {"<": "_lt", "<=": "_le", ">": "_gt", ">=": "_ge", "==": "_eq", "!=": "_ne"}
+
+
+def _arith(e: E.Bin, a: str, b: str) -> str:
+    """Text of an arithmetic operator whose operands are already written."""
+    if e.op == "^":
+        if isinstance(e.b, E.Num) and e.b.value == 2:
+            return f"({a}*{a})"
+        return f"({a}**{b})"
+    return f"({a} {e.op} {b})"
 
 
 def function_source(name: str, assignments: Sequence[tuple[int, E.Expr]],

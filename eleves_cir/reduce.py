@@ -93,7 +93,13 @@ def eliminate_aliases(rows: list[Row], places: list[str], states: set[str],
     for p in sub:
         final[p] = _resolve(p, sub, final)
     kept = [p for p in places if p not in final]
-    kept_set = set(kept)
+    out_rows = _substituted(rows, removed, final, set(kept))
+    return Reduction(out_rows, kept, final, [rows[k].name for k in sorted(removed)])
+
+
+def _substituted(rows: list[Row], removed: set[int], final: dict[str, E.Expr],
+                 kept: set[str]) -> list[Row]:
+    """The rows that remain, with the eliminated places replaced by their expressions."""
     out_rows = []
     for k, row in enumerate(rows):
         if k in removed:
@@ -102,10 +108,10 @@ def eliminate_aliases(rows: list[Row], places: list[str], states: set[str],
             out_rows.append(row)
             continue
         expr = E.substitute(_residual(row), lambda s: final.get(s.name))
-        sp = E.split_relation(expr, kept_set.__contains__)
+        sp = E.split_relation(expr, kept.__contains__)
         lin, der = _numeric(sp)
         out_rows.append(Row(row.name, row.modes, lin, der, sp.nonlinear, sp.source, row.origin))
-    return Reduction(out_rows, kept, final, [rows[k].name for k in sorted(removed)])
+    return out_rows
 
 
 def _resolve(name: str, sub: dict[str, E.Expr], memo: dict[str, E.Expr] | None = None) -> E.Expr | None:
@@ -185,18 +191,7 @@ def eliminate_explicit(red: Reduction, states: set[str], max_size: int = 30,
     for p in sub:
         final[p] = _resolve(p, sub, final)
     new_kept = [p for p in kept if p not in final]
-    new_set = set(new_kept)
-    out_rows = []
-    for k, row in enumerate(rows):
-        if k in removed:
-            continue
-        if not (set(row.lin) | set(row.der) | E.symbols(row.nonlinear)) & final.keys():
-            out_rows.append(row)
-            continue
-        expr = E.substitute(_residual(row), lambda s: final.get(s.name))
-        sp = E.split_relation(expr, new_set.__contains__)
-        lin, der = _numeric(sp)
-        out_rows.append(Row(row.name, row.modes, lin, der, sp.nonlinear, sp.source, row.origin))
+    out_rows = _substituted(rows, removed, final, set(new_kept))
     eliminated = {p: E.substitute(e, lambda s: final.get(s.name)) for p, e in red.eliminated.items()}
     eliminated.update(final)
     return Reduction(out_rows, new_kept, eliminated,
