@@ -54,15 +54,12 @@ def _numeric(split: E.Split) -> tuple[dict[str, float], dict[str, float]]:
     return {p: w for p, w in lin.items() if w != 0}, {p: w for p, w in der.items() if w != 0}
 
 
-def eliminate_aliases(rows: list[Row], places: list[str], states: set[str],
-                      protected: set[str] | None = None) -> Reduction:
+def eliminate_aliases(rows: list[Row], places: list[str], states: set[str]) -> Reduction:
     """Eliminate places fixed by trivial relations; return the reduced rows.
 
-    ``protected`` places (for instance those that a guard or an output reads) may still be
-    eliminated. Their values are reconstructed, so the parameter is only a hook for callers
-    that want to keep a place in the solved system.
+    Eliminated places are reconstructed wherever they are read (outputs, guards), so no place
+    needs to be kept for their sake.
     """
-    protected = protected or set()
     sub: dict[str, E.Expr] = {}
     removed: set[int] = set()
     for k, row in enumerate(rows):
@@ -76,7 +73,7 @@ def eliminate_aliases(rows: list[Row], places: list[str], states: set[str],
         if sp.der or sp.nonlinear != E.ZERO:
             continue
         lin, _ = _numeric(sp)
-        candidates = [p for p in sorted(lin) if p not in states and p not in protected and p not in sub]
+        candidates = [p for p in sorted(lin) if p not in states and p not in sub]
         if not candidates or len(lin) > 2:
             continue
         # eliminate the place with the largest coefficient (the better-conditioned solve)
