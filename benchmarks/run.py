@@ -75,7 +75,8 @@ def cases(args) -> list[Case]:
     udds = ROOT / "netlists" / "ev_udds.cir"
     if udds.exists():
         out.append(Case("ev_udds", "netlists/ev_udds.cir", stop=100.0 if args.quick else None,
-                        horizon=1369.0 if args.quick else None, note="UDDS cycle, 1369 s"))
+                        horizon=1369.0 if args.quick else None,
+                        note="UDDS cycle, 1369 s, pmsm_dq at 1 ms steps"))
     else:
         print("skip: netlists/ev_udds.cir does not exist (no UDDS case)")
     return out
@@ -118,6 +119,9 @@ def worker(spec: dict) -> dict:
         out["stepping_s"] = m["wall_time_s"]
         for k in ("steps", "newton_iterations", "factorisations", "firings", "markings"):
             out[k] = m[k]
+        if spec.get("summary"):
+            from eleves_cir.summary import summarize
+            out["wh_per_km"] = summarize(res).get("Wh_per_km")
         out["final"] = {nm: float(res[nm][-1]) for nm in res.names if nm != "time"}
         out["peak"] = {nm: float(abs(res[nm]).max()) for nm in res.names if nm != "time"}
         out["total_s"] = out["compile_s"] + out["codegen_jit_s"] + out["run_s"]
@@ -208,7 +212,7 @@ def bench_cases(args, sel: list[Case]) -> list[CaseResult]:
     results = []
     for c in sel:
         print(f"  {c.name} ...", end="", flush=True)
-        spec = {"path": c.path, "step": c.step, "stop": c.stop}
+        spec = {"path": c.path, "step": c.step, "stop": c.stop, "summary": c.name == "ev_udds"}
         tmp = tempfile.mkdtemp(prefix="eleves-bench-")
         cache, numba_cache = os.path.join(tmp, "a"), os.path.join(tmp, "numba")
         try:
@@ -376,9 +380,38 @@ def bench_refs(args, res: list[CaseResult]) -> tuple[str, dict]:
                      fmt_s(t_ng), f"{ng.get('timepoints', 0):,} time points", fmt_s(ours),
                      f"{t_ng / ours:.3g}", fmt_s(r.warm["total_s"]),
                      f"{ng['wall_s'] / r.warm['total_s']:.3g}", dev])
+    fs = _fastsim_row(by.get("ev_udds"))
+    if fs is not None:
+        row, data["fastsim_udds"] = fs
+        rows.append(row)
     head = ["case", "horizon s", "reference", "ref s", "ref work", "ours stepping s", "ref/ours stepping",
             "ours warm total s", "ref/ours total", "final values: max |diff| / peak"]
     return table(head, rows), data
+
+
+def _fastsim_row(r) -> tuple[list[str], dict] | None:
+    """NREL's fastsim on a car of the same road load over UDDS (benchmarks/fastsim_ref.py), when
+    fastsim is installed and the UDDS case ran its whole cycle."""
+    if r is None:
+        return None
+    import fastsim_ref
+    print("  fastsim ev_udds ...", end="", flush=True)
+    fs = fastsim_ref.run_fastsim()
+    if fs is None:
+        print(" not installed")
+        print("skip: fastsim is not installed (pip install fastsim==3.1.0, docs/fastsim.md); "
+              "no fastsim comparison")
+        return None
+    print(f" {fs['wall_time_s']:.3f} s", flush=True)
+    ours = r.warm["stepping_s"] * r.scale
+    total = r.warm["compile_s"] + r.warm["codegen_jit_s"] + r.warm["run_s"] * r.scale
+    whkm = r.warm.get("wh_per_km")
+    dev = (f"Wh/km: ours {whkm:.2f}, fastsim {fs['wh_per_km']:.2f}" if whkm is not None and r.scale == 1.0
+           else f"Wh/km: fastsim {fs['wh_per_km']:.2f} (ours: full cycle only)")
+    row = ["ev_udds", f"{fs['distance_km']:.3f} km", f"fastsim {fs['version']} (quasi-static, 1 s steps)",
+           fmt_s(fs["wall_time_s"]), "1,370 time steps", fmt_s(ours), f"{fs['wall_time_s'] / ours:.3g}",
+           fmt_s(total), f"{fs['wall_time_s'] / total:.3g}", dev]
+    return row, fs
 
 
 def _deviation(ours: dict, ref: dict) -> str:

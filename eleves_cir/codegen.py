@@ -1,9 +1,10 @@
-"""Generated code for the hot loop: expression trees -> Python source -> compiled functions.
+"""Generated Python code from expression trees: the reference backend (``--backend numpy``),
+and the outputs and full state computed from the samples after any run.
 
 Only indices and numbers reach the generated text (``x[12]``, ``2.5``): no name from the user's
-netlist is ever written into code, so nothing in a ``.cir`` can inject code.  The same source is
-run as plain Python (``--backend numpy``, the reference) or compiled by numba (``--backend numba``),
-cached on disk by the hash of its text.
+netlist is ever written into code, so nothing in a ``.cir`` can inject code.  The source is
+imported from a file under the cache, named by the hash of its text.  The compiled backend's
+functions come from the same trees through :mod:`eleves_cir.llvmgen` (native code).
 """
 
 from __future__ import annotations
@@ -41,27 +42,6 @@ def _slope(x, xs, ys):
 
 def _interp(x, xs, ys):
     return np.interp(x, xs, ys)
-
-def _ifv(c, a, b):
-    return a if c != 0.0 else b
-
-def _lt(a, b):
-    return 1.0 if a < b else 0.0
-
-def _le(a, b):
-    return 1.0 if a <= b else 0.0
-
-def _gt(a, b):
-    return 1.0 if a > b else 0.0
-
-def _ge(a, b):
-    return 1.0 if a >= b else 0.0
-
-def _eq(a, b):
-    return 1.0 if a == b else 0.0
-
-def _ne(a, b):
-    return 1.0 if a != b else 0.0
 '''
 
 _MATH = {"sin", "cos", "tan", "atan", "atan2", "asin", "acos", "sinh", "cosh", "exp", "log",
@@ -78,21 +58,14 @@ def _num(v: float) -> str:
     return repr(float(v))
 
 
-def emit(e: E.Expr, places: Mapping[str, int], tables: Mapping[str, int], eager: bool = False) -> str:
+def emit(e: E.Expr, places: Mapping[str, int], tables: Mapping[str, int]) -> str:
     """Python text of ``e`` with places as ``x[i]``, time as ``t``, tables as ``TXk``/``TYk``.
 
-    ``eager`` (numba): ``if`` and comparisons become calls of small helpers that evaluate both
-    branches, so the generated function is straight-line code (one basic block), which numba
-    compiles many times faster than a web of branches; an unused branch that divides by zero
-    just yields an unused Inf/NaN under numba's numpy error model.  Plain Python keeps the lazy
-    ``a if c else b`` so that a guarded ``sqrt`` is never evaluated out of its domain.
+    ``if()`` stays lazy (``a if c else b``), so that a guarded ``sqrt`` is never evaluated out of
+    its domain.
     """
-    if eager:
-        return _emit_eager(e, places, tables)
     if isinstance(e, E.Num):
         return _num(e.value) if e.value >= 0 else f"({_num(e.value)})"
-    if isinstance(e, _Temp):
-        return e.name
     if isinstance(e, E.Sym):
         if e.name == E.TIME:
             return "t"
@@ -143,36 +116,6 @@ def emit(e: E.Expr, places: Mapping[str, int], tables: Mapping[str, int], eager:
     raise CodegenError(f"cannot generate code for {e!r}")
 
 
-def _emit_eager(e: E.Expr, places: Mapping[str, int], tables: Mapping[str, int]) -> str:
-    if isinstance(e, E.Bin) and e.op in E.COMPARISONS:
-        a = _emit_eager(e.a, places, tables)
-        b = _emit_eager(e.b, places, tables)
-        return f"{_CMP[e.op]}({a}, {b})"
-    if isinstance(e, E.Call) and e.fn == "if":
-        c, a, b = (_emit_eager(x, places, tables) for x in e.args)
-        return f"_ifv({c}, {a}, {b})"
-    if isinstance(e, (E.Num, E.Sym)):
-        return emit(e, places, tables)
-    if isinstance(e, E.Neg):
-        return f"(-{_emit_eager(e.a, places, tables)})"
-    if isinstance(e, E.Bin):
-        return _arith(e, _emit_eager(e.a, places, tables), _emit_eager(e.b, places, tables))
-    if isinstance(e, E.Call):
-        if e.fn in E.TABLE_FUNCTIONS:
-            return emit(E.Call(e.fn, (e.args[0], E.Sym("__arg__"))), {**places, "__arg__": -1},
-                        tables).replace("x[-1]", _emit_eager(e.args[1], places, tables))
-        args = tuple(E.Sym(f"__a{k}__") for k in range(len(e.args)))
-        text = emit(E.Call(e.fn, args), {**places, **{a.name: -(k + 2) for k, a in enumerate(args)}},
-                    tables)
-        for k, a in enumerate(e.args):
-            text = text.replace(f"x[{-(k + 2)}]", _emit_eager(a, places, tables))
-        return text
-    raise CodegenError(f"cannot generate code for {e!r}")
-
-
-_CMP = {"<": "_lt", "<=": "_le", ">": "_gt", ">=": "_ge", "==": "_eq", "!=": "_ne"}
-
-
 def _arith(e: E.Bin, a: str, b: str) -> str:
     """Text of an arithmetic operator whose operands are already written."""
     if e.op == "^":
@@ -183,87 +126,13 @@ def _arith(e: E.Bin, a: str, b: str) -> str:
 
 
 def function_source(name: str, assignments: Sequence[tuple[int, E.Expr]],
-                    places: Mapping[str, int], tables: Mapping[str, int], eager: bool = False) -> str:
+                    places: Mapping[str, int], tables: Mapping[str, int]) -> str:
     """``def name(x, t, out):`` assigning ``out[k] = expr`` for each (k, expr)."""
     lines = [f"def {name}(x, t, out):"]
-    if eager:
-        lines.extend(_cse_lines(assignments, places, tables))
-    else:
-        for k, e in assignments:
-            lines.append(f"    out[{int(k)}] = {emit(e, places, tables)}")
+    for k, e in assignments:
+        lines.append(f"    out[{int(k)}] = {emit(e, places, tables)}")
     lines.append("    return out")
     return "\n".join(lines) + "\n"
-
-
-def _children(e: E.Expr) -> tuple[E.Expr, ...]:
-    if isinstance(e, E.Neg):
-        return (e.a,)
-    if isinstance(e, E.Bin):
-        return (e.a, e.b)
-    if isinstance(e, E.Call):
-        return e.args[1:] if e.fn in E.TABLE_FUNCTIONS else e.args
-    return ()
-
-
-def _cse_lines(assignments, places, tables) -> list[str]:
-    """Straight-line code with common subexpressions computed once (eager code only)."""
-    counts: dict[E.Expr, int] = {}
-    for _, e in assignments:
-        stack = [e]
-        while stack:
-            n = stack.pop()
-            if isinstance(n, (E.Num, E.Sym)):
-                continue
-            c = counts.get(n, 0)
-            counts[n] = c + 1
-            if c == 0:
-                stack.extend(_children(n))
-    shared = {n for n, c in counts.items() if c > 1}
-    names: dict[E.Expr, str] = {}
-    lines: list[str] = []
-
-    def text(n: E.Expr) -> str:
-        if n in names:
-            return names[n]
-        # children first, so each temporary is defined before its use
-        for ch in _children(n):
-            if ch in shared and ch not in names:
-                text(ch)
-        body = _emit_eager(_rename_shared(n, names), places, tables)
-        if n in shared:
-            nm = f"_t{len(names)}"
-            names[n] = nm
-            lines.append(f"    {nm} = {body}")
-            return nm
-        return body
-
-    for k, e in assignments:
-        body = text(e)
-        lines.append(f"    out[{int(k)}] = {body}")
-    return lines
-
-
-class _Temp(E.Sym):
-    pass
-
-
-def _rename_shared(n: E.Expr, names: dict) -> E.Expr:
-    """n with its already computed shared subtrees replaced by their temporaries."""
-    def go(e: E.Expr) -> E.Expr:
-        return _Temp(names[e]) if e in names else _rebuild(e, go)
-    return _rebuild(n, go)
-
-
-def _rebuild(n: E.Expr, go) -> E.Expr:
-    if isinstance(n, E.Neg):
-        return E.Neg(go(n.a))
-    if isinstance(n, E.Bin):
-        return E.Bin(n.op, go(n.a), go(n.b))
-    if isinstance(n, E.Call):
-        if n.fn in E.TABLE_FUNCTIONS:
-            return E.Call(n.fn, (n.args[0],) + tuple(go(a) for a in n.args[1:]))
-        return E.Call(n.fn, tuple(go(a) for a in n.args))
-    return n
 
 
 def table_source(tables: Sequence[tuple[Sequence[float], Sequence[float]]]) -> str:

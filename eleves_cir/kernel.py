@@ -17,12 +17,28 @@ own functions (sources, nonlinear parts, their Jacobian, guards) come in as firs
 arguments, so a new net only compiles its own small functions.
 """
 
+import math
 import warnings
 
 import numba
 import numpy as np
 from numba import types
 from numba.core.errors import NumbaExperimentalFeatureWarning
+
+from .llvmgen import NATIVE_FUNCTION_TYPE
+
+# Newton's stopping rule (see the kernel): besides an update within the tolerance, an update
+# whose estimated remaining error rho / (1 - rho) * |update| is within it, when the update is
+# already at most SIZE_CAP tolerances (the estimate is trusted only that close: from farther
+# away, a kink of clamp() or if() met on the way spoils it); RATE_FLOOR is the smallest
+# contraction rate believed at a step's first update
+RATE_FLOOR = 1e-4
+SIZE_CAP = 100.0
+# a step starts with fresh factors when the chord iteration contracted slower than this at the
+# factors' last use
+REFRESH_RATE = 0.1
+# stale factors are refreshed when their rate predicts more than this many further updates
+SLOW_UPDATES = 2.5
 
 # first-class function arguments are what let one compiled kernel serve every net
 warnings.filterwarnings("ignore", category=NumbaExperimentalFeatureWarning)
@@ -32,14 +48,14 @@ _i64 = types.int64
 _v = _f64[::1]
 _iv = _i64[::1]
 _bv = types.boolean[::1]
-# the generated functions of a net: (x, t, out) -> out
-MODEL_SIGNATURE = _v(_v, _f64, _v)
-_fn = types.FunctionType(MODEL_SIGNATURE)
+# the net's generated functions, native code from eleves_cir.llvmgen: f(x address, t, out
+# address) computes out[k] = expr_k(x, t)
+_fn = NATIVE_FUNCTION_TYPE
 KERNEL_SIGNATURE = types.UniTuple(_i64, 3)(
     _fn, _fn, _fn, _fn,                          # f_src, f_nl, f_jac, f_guard
     _v, _v, _iv, _bv,                            # x, xd, marking, is_state
     _iv, _iv, _v, _iv, _iv, _v,                  # G and D, row-compressed
-    _iv, _iv, _bv, _iv, _iv,                     # row modes, has_nl, jacobian rows and columns
+    _iv, _iv, _bv, _iv, _iv, _iv,                # row modes, has_nl, jacobian rows, row ptr, columns
     _iv, _iv, _iv, _iv,                          # event inputs and outputs
     _f64, _f64, _i64, _i64, _i64, types.boolean, _i64, _i64,  # h .. every, damp_steps
     _f64, _f64, _i64, _i64, _i64,                # rtol, atol, max_newton, max_firings, nslots
@@ -48,13 +64,16 @@ KERNEL_SIGNATURE = types.UniTuple(_i64, 3)(
 
 
 @numba.njit(cache=True, error_model="numpy")
-def _factor_into(J, slot, LUv, LUc, Lptr, Uptr, piv, diag):
-    """Dense LU of J (destroyed) with partial pivoting, stored sparse in slot; False if singular."""
+def _pivot_rows(J, perm):
+    """Dense LU of J (destroyed) with partial pivoting, for its row order only: perm[i] is the
+    row of J that becomes row i of P·J. False if J is singular.
+
+    Singularity is judged per column (a pivot lost to cancellation against its own column's
+    size), so variables of very different units do not hide or fake a singular matrix."""
     n = J.shape[0]
-    # singularity is judged per column (a pivot lost to cancellation against its own column's
-    # size), so variables of very different units do not hide or fake a singular matrix
     colmax = np.zeros(n)
     for i in range(n):
+        perm[i] = i
         for j in range(n):
             a = abs(J[i, j])
             if a > colmax[j]:
@@ -67,7 +86,6 @@ def _factor_into(J, slot, LUv, LUc, Lptr, Uptr, piv, diag):
             if v > big:
                 big = v
                 p = i
-        piv[slot, k] = p
         if big <= 1e-13 * colmax[k] or big == 0.0:
             return False
         if p != k:
@@ -75,6 +93,9 @@ def _factor_into(J, slot, LUv, LUc, Lptr, Uptr, piv, diag):
                 tmp = J[k, j]
                 J[k, j] = J[p, j]
                 J[p, j] = tmp
+            tmp2 = perm[k]
+            perm[k] = perm[p]
+            perm[p] = tmp2
         inv = 1.0 / J[k, k]
         for i in range(k + 1, n):
             l = J[i, k]
@@ -83,23 +104,110 @@ def _factor_into(J, slot, LUv, LUc, Lptr, Uptr, piv, diag):
                 J[i, k] = l
                 for j in range(k + 1, n):
                     J[i, j] -= l * J[k, j]
-    # row-compressed factors: for row i, strict-lower entries then upper entries (diag apart)
+    return True
+
+
+@numba.njit(cache=True, error_model="numpy", inline="always")
+def _scatter_row(r, w, alpha, mode_init, is_state, Gp, Gc, Gv, Dp, Dc, Dv, jp, jc, jbuf, pattern):
+    """Add row r of the Jacobian into the dense work row w (pattern: 1.0 at each structural entry,
+    whatever its value, for the symbolic factorisation)."""
+    for q in range(Gp[r], Gp[r + 1]):
+        c = Gc[q]
+        if not (mode_init and is_state[c]):
+            w[c] += 1.0 if pattern else Gv[q]
+    for q in range(Dp[r], Dp[r + 1]):
+        w[Dc[q]] += 1.0 if pattern else (Dv[q] if mode_init else alpha * Dv[q])
+    for q in range(jp[r], jp[r + 1]):
+        c = jc[q]
+        if not (mode_init and is_state[c]):
+            w[c] += 1.0 if pattern else jbuf[q]
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _symbolic(slot, perm, act, alpha, mode_init, is_state, Gp, Gc, Gv, Dp, Dc, Dv, jp, jc, jbuf,
+              w, LUc, Lptr, Uptr):
+    """The non-zero pattern of the L and U factors of P·J without further pivoting, from the
+    structural pattern of J (every entry that can be non-zero: a clamp() whose slope is 0 now may
+    not be later). Row-compressed per row i: L columns ascending, then U columns ascending."""
+    n = perm.shape[0]
     q = 0
     for i in range(n):
-        Lptr[slot, i] = q
+        for j in range(n):
+            w[j] = 0.0
+        _scatter_row(act[perm[i]], w, alpha, mode_init, is_state, Gp, Gc, Gv, Dp, Dc, Dv, jp, jc,
+                     jbuf, True)
+        w[i] = 1.0
+        Lptr[slot, i] = q  # (also the end of row i - 1, read below)
+        # fill: row k < i of U (already final) adds its columns to row i where L(i, k) != 0;
+        # ascending k reaches the fill-in created on the way
+        for k in range(i):
+            if w[k] != 0.0:
+                for p in range(Uptr[slot, k], Lptr[slot, k + 1]):
+                    w[LUc[slot, p]] = 1.0
         for j in range(i):
-            if J[i, j] != 0.0:
-                LUv[slot, q] = J[i, j]
+            if w[j] != 0.0:
                 LUc[slot, q] = j
                 q += 1
         Uptr[slot, i] = q
         for j in range(i + 1, n):
-            if J[i, j] != 0.0:
-                LUv[slot, q] = J[i, j]
+            if w[j] != 0.0:
                 LUc[slot, q] = j
                 q += 1
-        diag[slot, i] = J[i, i]
     Lptr[slot, n] = q
+    for j in range(n):
+        w[j] = 0.0
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _refactor(slot, perm, act, alpha, mode_init, is_state, Gp, Gc, Gv, Dp, Dc, Dv, jp, jc, jbuf, w,
+              colmax, LUv, LUc, Lptr, Uptr, dinv, small):
+    """Numeric LU of P·J into the slot's fixed pattern (row by row, no pivoting): O(flops of the
+    sparse factors), not O(n³); the diagonal of U is kept inverted (dinv). False if a pivot is
+    below ``small`` times its column's largest entry: the row order found for an earlier
+    Jacobian no longer suits this one, and the caller pivots anew."""
+    n = perm.shape[0]
+    v = LUv[slot]
+    c = LUc[slot]
+    lp = Lptr[slot]
+    up = Uptr[slot]
+    di = dinv[slot]
+    for j in range(n):
+        colmax[j] = 0.0
+    ok = True
+    for i in range(n):
+        _scatter_row(act[perm[i]], w, alpha, mode_init, is_state, Gp, Gc, Gv, Dp, Dc, Dv, jp, jc,
+                     jbuf, False)
+        a = abs(w[i])
+        if a > colmax[i]:
+            colmax[i] = a
+        for p in range(lp[i], lp[i + 1]):
+            cc = c[p]
+            a = abs(w[cc])
+            if a > colmax[cc]:
+                colmax[cc] = a
+        for p in range(lp[i], up[i]):
+            k = c[p]
+            lv = w[k] * di[k]
+            v[p] = lv
+            w[k] = 0.0
+            if lv != 0.0:
+                for p2 in range(up[k], lp[k + 1]):
+                    w[c[p2]] -= lv * v[p2]
+        for p in range(up[i], lp[i + 1]):
+            cc = c[p]
+            v[p] = w[cc]
+            w[cc] = 0.0
+        d = w[i]
+        w[i] = 0.0
+        if d == 0.0 or not np.isfinite(d):
+            ok = False
+            d = 1.0
+        di[i] = 1.0 / d
+    if not ok:
+        return False
+    for i in range(n):
+        if not (1.0 > small * colmax[i] * abs(di[i])):
+            return False
     return True
 
 
@@ -118,26 +226,30 @@ def _singular_info(J, act, info):
 
 
 @numba.njit(cache=True, error_model="numpy")
-def _solve_slot(slot, LUv, LUc, Lptr, Uptr, piv, diag, b):
-    """Solve with the factors of slot, in place on b."""
+def _solve_slot(slot, LUv, LUc, Lptr, Uptr, perm, dinv, b, tmp):
+    """Solve with the factors of slot, in place on b (tmp: a work vector; d holds 1 / U's
+    diagonal)."""
     n = b.shape[0]
-    for k in range(n):
-        p = piv[slot, k]
-        if p != k:
-            tmp = b[k]
-            b[k] = b[p]
-            b[p] = tmp
+    v = LUv[slot]
+    c = LUc[slot]
+    lp = Lptr[slot]
+    up = Uptr[slot]
+    d = dinv[slot]
+    pr = perm[slot]
     for i in range(n):
-        s = b[i]
-        for q in range(Lptr[slot, i], Uptr[slot, i]):
-            s -= LUv[slot, q] * b[LUc[slot, q]]
-        b[i] = s
+        tmp[i] = b[pr[i]]
+    for i in range(n):
+        s = tmp[i]
+        for q in range(lp[i], up[i]):
+            s -= v[q] * tmp[c[q]]
+        tmp[i] = s
     for i in range(n - 1, -1, -1):
-        s = b[i]
-        end = Lptr[slot, i + 1]
-        for q in range(Uptr[slot, i], end):
-            s -= LUv[slot, q] * b[LUc[slot, q]]
-        b[i] = s / diag[slot, i]
+        s = tmp[i]
+        for q in range(up[i], lp[i + 1]):
+            s -= v[q] * tmp[c[q]]
+        tmp[i] = s * d[i]
+    for i in range(n):
+        b[i] = tmp[i]
 
 
 @numba.njit(cache=True, error_model="numpy")
@@ -177,7 +289,7 @@ def _residual(f_nl, z, xx, t, alpha, mode_init, Gp, Gc, Gv, Dp, Dc, Dv, act, fbu
     n = act.shape[0]
     for r in range(fbuf.shape[0]):
         fbuf[r] = 0.0
-    f_nl(xx, t, fbuf)
+    f_nl(xx.ctypes.data, t, fbuf.ctypes.data)
     for k in range(n):
         r = act[k]
         acc = 0.0
@@ -194,9 +306,9 @@ def _residual(f_nl, z, xx, t, alpha, mode_init, Gp, Gc, Gv, Dp, Dc, Dv, act, fbu
 
 
 @numba.njit(cache=True, error_model="numpy")
-def _jacobian(f_jac, xx, t, alpha, mode_init, is_state, Gp, Gc, Gv, Dp, Dc, Dv, act, actpos, jr, jc,
-              jbuf, J):
-    """d F / d z at the point xx (initialisation: state columns are the derivatives' D)."""
+def _jacobian(alpha, mode_init, is_state, Gp, Gc, Gv, Dp, Dc, Dv, act, actpos, jr, jc, jbuf, J):
+    """d F / d z, dense, from the values jbuf of the nonlinear parts' derivatives (initialisation:
+    state columns are the derivatives' D)."""
     n = act.shape[0]
     J[:, :] = 0.0
     for k in range(n):
@@ -208,7 +320,6 @@ def _jacobian(f_jac, xx, t, alpha, mode_init, is_state, Gp, Gc, Gv, Dp, Dc, Dv, 
         for q in range(Dp[r], Dp[r + 1]):
             J[k, Dc[q]] += Dv[q] if mode_init else alpha * Dv[q]
     if jr.shape[0] > 0:
-        f_jac(xx, t, jbuf)
         for q in range(jr.shape[0]):
             k = actpos[jr[q]]
             if k >= 0:
@@ -218,19 +329,51 @@ def _jacobian(f_jac, xx, t, alpha, mode_init, is_state, Gp, Gc, Gv, Dp, Dc, Dv, 
 
 
 @numba.njit(cache=True, error_model="numpy")
-def _refresh(f_jac, z, x, t, alpha, kind, is_state, Gp, Gc, Gv, Dp, Dc, Dv, act, actpos, jr, jc, jbuf, J,
-             xx, slot, LUv, LUc, Lptr, Uptr, piv, diag, slot_mark, slot_used, marking, stats, info):
+def _refresh(f_jac, z, x, t, alpha, kind, is_state, Gp, Gc, Gv, Dp, Dc, Dv, act, actpos, jr, jp, jc,
+             jbuf, J, xx, slot, LUv, LUc, Lptr, Uptr, perm, dinv, slot_mark, slot_used, marking, stats,
+             info, w, colmax, pvec, repivot):
     """Jacobian at the current point, factorised into slot (recorded for this marking and step
-    kind); False if it is singular or not finite (info then says where)."""
-    _point(z, x, kind == 0, is_state, xx)
-    _jacobian(f_jac, xx, t, alpha, kind == 0, is_state, Gp, Gc, Gv, Dp, Dc, Dv, act, actpos, jr, jc,
-              jbuf, J)
+    kind); False if it is singular or not finite (info then says where).
+
+    A slot that already holds this marking and step kind keeps its row order and the pattern
+    of its factors: only the numbers are factorised again (sparse, cheap). A new slot, a row
+    order that no longer gives good pivots, or ``repivot`` take a dense LU with partial
+    pivoting for a new row order, then the pattern of the factors in that order."""
+    mode_init = kind == 0
+    _point(z, x, mode_init, is_state, xx)
+    if jr.shape[0] > 0:
+        f_jac(xx.ctypes.data, t, jbuf.ctypes.data)
     stats[1] += 1
+    nm = marking.shape[0]
+    same = slot_used[slot] and slot_mark[slot, nm] == kind
+    if same:
+        for i in range(nm):
+            if slot_mark[slot, i] != marking[i]:
+                same = False
+                break
+    finite = True
+    for q in range(jbuf.shape[0]):
+        if not np.isfinite(jbuf[q]):
+            finite = False
+    if same and finite and not repivot:
+        if _refactor(slot, perm[slot], act, alpha, mode_init, is_state, Gp, Gc, Gv, Dp, Dc, Dv, jp, jc,
+                     jbuf, w, colmax, LUv, LUc, Lptr, Uptr, dinv, 1e-9):
+            return True
+    _jacobian(alpha, mode_init, is_state, Gp, Gc, Gv, Dp, Dc, Dv, act, actpos, jr, jc, jbuf, J)
+    stats[4] += 1
     _singular_info(J, act, info)
-    if info[2] > 0.5 or not _factor_into(J, slot, LUv, LUc, Lptr, Uptr, piv, diag):
+    if info[2] > 0.5 or not _pivot_rows(J, pvec):
         info[0] = t
         return False
-    nm = marking.shape[0]
+    for i in range(pvec.shape[0]):
+        perm[slot, i] = pvec[i]
+    _symbolic(slot, pvec, act, alpha, mode_init, is_state, Gp, Gc, Gv, Dp, Dc, Dv, jp, jc, jbuf, w, LUc,
+              Lptr, Uptr)
+    # the pivots of the dense LU of this same matrix: only rounding tells the two apart
+    if not _refactor(slot, pvec, act, alpha, mode_init, is_state, Gp, Gc, Gv, Dp, Dc, Dv, jp, jc, jbuf,
+                     w, colmax, LUv, LUc, Lptr, Uptr, dinv, 1e-13):
+        info[0] = t
+        return False
     for i in range(nm):
         slot_mark[slot, i] = marking[i]
     slot_mark[slot, nm] = kind
@@ -241,7 +384,7 @@ def _refresh(f_jac, z, x, t, alpha, kind, is_state, Gp, Gc, Gv, Dp, Dc, Dv, act,
 @numba.njit(KERNEL_SIGNATURE, cache=True, error_model="numpy")
 def kernel(f_src, f_nl, f_jac, f_guard, x, xd, marking, is_state, Gp, Gc, Gv, Dp, Dc, Dv,
            row_mode_ptr, row_mode_idx, has_nl,
-           jr, jc, ev_in_ptr, ev_in_idx, ev_out_ptr, ev_out_idx, h, tstart, step0, nsteps, nsteps_total,
+           jr, jp, jc, ev_in_ptr, ev_in_idx, ev_out_ptr, ev_out_idx, h, tstart, step0, nsteps, nsteps_total,
            do_init, every, damp_steps, rtol, atol, max_newton, max_firings, nslots, rec_t, rec_x, krec0,
            stats, info, fired_log, predict, xprev_in):
     """Run steps step0+1 .. step0+nsteps (after a consistent initialisation if do_init).
@@ -268,8 +411,9 @@ def kernel(f_src, f_nl, f_jac, f_guard, x, xd, marking, is_state, Gp, Gc, Gv, Dp
     hist = np.zeros(n)
     z = np.zeros(n)
     z0 = np.zeros(n)
-    xprev = np.zeros(n)
-    have_prev = False
+    xprev = np.zeros(n)   # the point one step back
+    xprev2 = np.zeros(n)  # two steps back
+    have_prev = 0         # how many of them belong to the current stretch (no firing since)
     xx = np.zeros(n)
     xnew = np.zeros(n)
     # factorisation slots: exact marking + step kind (0 init, 1 trapezoidal, 2 backward Euler)
@@ -278,8 +422,15 @@ def kernel(f_src, f_nl, f_jac, f_guard, x, xd, marking, is_state, Gp, Gc, Gv, Dp
     LUc = np.zeros((nslots, cap), np.int64)
     Lptr = np.zeros((nslots, n + 1), np.int64)
     Uptr = np.zeros((nslots, n + 1), np.int64)
-    piv = np.zeros((nslots, n), np.int64)
-    diag = np.zeros((nslots, n))
+    perm = np.zeros((nslots, n), np.int64)
+    pvec = np.zeros(n, np.int64)
+    work = np.zeros(n)  # the factorisation's dense row (kept zero between uses)
+    tmp = np.zeros(n)
+    colmax = np.zeros(n)
+    # the contraction rate of the chord iteration last seen with each slot (-1: not known yet)
+    slot_rate = np.full(nslots, -1.0)
+    slot_first = np.ones(nslots)  # the size of the first update that rate was measured after
+    dinv = np.zeros((nslots, n))
     slot_mark = np.full((nslots, nm + 1), -1, np.int64)
     slot_used = np.zeros(nslots, np.bool_)
     next_slot = 0
@@ -296,10 +447,11 @@ def kernel(f_src, f_nl, f_jac, f_guard, x, xd, marking, is_state, Gp, Gc, Gv, Dp
             nl_active = True
     krec = krec0
     damp = int(info[6])
-    if not do_init and info[7] > 0.5 and predict:
-        have_prev = True
+    if not do_init and predict:
+        have_prev = int(info[7])
         for j in range(n):
             xprev[j] = xprev_in[j]
+            xprev2[j] = xprev_in[n + j]
     status = 0
     step = step0
     t = tstart + step0 * h
@@ -324,13 +476,17 @@ def kernel(f_src, f_nl, f_jac, f_guard, x, xd, marking, is_state, Gp, Gc, Gv, Dp
             alpha = 1.0 / h
         for r in range(m):
             sbuf[r] = 0.0
-        f_src(x, t, sbuf)
+        f_src(x.ctypes.data, t, sbuf.ctypes.data)
         # unknowns z: the new point (steps) or [state derivatives | algebraic places] (init)
         for j in range(n):
             if kind == 0:
                 z[j] = 0.0 if is_state[j] else x[j]
-            elif have_prev:
-                z[j] = 2.0 * x[j] - xprev[j]  # linear extrapolation: a first guess one step ahead
+            elif have_prev >= 2:
+                # quadratic extrapolation through the last three points: the first guess one
+                # step ahead, off by O(h³) on a smooth stretch
+                z[j] = 3.0 * (x[j] - xprev[j]) + xprev2[j]
+            elif have_prev == 1:
+                z[j] = 2.0 * x[j] - xprev[j]  # linear extrapolation
             else:
                 z[j] = x[j]
         if kind != 0:
@@ -360,13 +516,16 @@ def kernel(f_src, f_nl, f_jac, f_guard, x, xd, marking, is_state, Gp, Gc, Gv, Dp
             slot = last_slot[kind]
         fresh = False
         first_init = kind == 0 and step == 0
-        if slot < 0 or force_fresh or (first_init and nl_active):
+        repivot = force_fresh  # a retry after a failed step also looks for a new row order
+        # factors that contracted slowly at their last use are taken afresh at the first guess
+        stale = exact and nl_active and kind != 0 and slot_rate[slot] > REFRESH_RATE
+        if slot < 0 or force_fresh or (first_init and nl_active) or stale:
             if not exact:
                 slot = next_slot
                 next_slot = (next_slot + 1) % nslots
             if not _refresh(f_jac, z, x, t, alpha, kind, is_state, Gp, Gc, Gv, Dp, Dc, Dv, act, actpos,
-                            jr, jc, jbuf, J, xx, slot, LUv, LUc, Lptr, Uptr, piv, diag, slot_mark,
-                            slot_used, marking, stats, info):
+                            jr, jp, jc, jbuf, J, xx, slot, LUv, LUc, Lptr, Uptr, perm, dinv, slot_mark,
+                            slot_used, marking, stats, info, work, colmax, pvec, repivot):
                 status = 2
                 break
             fresh = True
@@ -378,13 +537,14 @@ def kernel(f_src, f_nl, f_jac, f_guard, x, xd, marking, is_state, Gp, Gc, Gv, Dp
         prev = 0.0
         for j in range(n):
             z0[j] = z[j]
+        it_fresh = 0  # the iteration after which the factors were last refreshed
         while it < max_newton:
             it += 1
             _point(z, x, kind == 0, is_state, xx)
             _residual(f_nl, z, xx, t, alpha, kind == 0, Gp, Gc, Gv, Dp, Dc, Dv, act, fbuf, sbuf, hist, F)
             for k in range(n):
                 F[k] = -F[k]
-            _solve_slot(slot, LUv, LUc, Lptr, Uptr, piv, diag, F)
+            _solve_slot(slot, LUv, LUc, Lptr, Uptr, perm, dinv, F, tmp)
             size = 0.0
             ok = True
             for j in range(n):
@@ -401,17 +561,40 @@ def kernel(f_src, f_nl, f_jac, f_guard, x, xd, marking, is_state, Gp, Gc, Gv, Dp
             if not nl_active and exact:
                 converged = True  # a linear net with its own factorisation: one solve is exact
                 break
+            # the contraction rate rho of the chord iteration: this step's own, measured over two
+            # updates with the same factors, or at the first update the rate the slot showed when
+            # it was last used (with a floor: a rate measured on a near-linear stretch must not
+            # let a first update through on its own)
+            if it > 1 and it - 1 > it_fresh:
+                rho = size / prev
+                if it == 2:
+                    slot_rate[slot] = rho
+                    slot_first[slot] = prev
+            elif it == 1 and slot_rate[slot] >= 0.0:
+                # Newton's contraction grows with the size of the first update (quadratic
+                # convergence): scaled up by it when it is larger than the one the rate was seen at
+                rho = max(slot_rate[slot] * max(1.0, size / slot_first[slot]), RATE_FLOOR)
+            else:
+                rho = -1.0
             if size <= 1.0:
                 converged = True
                 break
+            # the error left after this update, |error| <= rho / (1 - rho) * |update| (as in IDA
+            # and RADAU5), within the tolerance
+            if (0.0 <= rho < 0.9 and size <= SIZE_CAP and rho / (1.0 - rho) * size <= 1.0
+                    and not first_init):
+                converged = True
+                break
             if it > 1:
-                rho = size / prev
-                # (no acceptance on an error estimated from the contraction rate: a branch of
-                # if() that switches between two iterations breaks that estimate)
-                if 0.5 <= rho <= 2.0 and size <= 10.0:
+                ratio = size / prev
+                if 0.5 <= ratio <= 2.0 and size <= 10.0:
                     converged = True  # no more contraction this close: the rounding floor
                     break
-            if first_init or (it > 1 and size > 0.9 * prev) or it > 20:
+            # stale factors that will need many more updates at their rate (a kink of clamp()
+            # or if() crossed since they were taken): fresh ones converge in about two
+            slow = (it > 1 and not fresh and rho > 0.0
+                    and math.log(size) > SLOW_UPDATES * -math.log(rho))
+            if first_init or (it > 1 and size > 0.9 * prev) or it > 20 or slow:
                 if it > 1 and size > prev and not first_init and not fresh:
                     # a stale Jacobian that diverges: start again from the step's first guess,
                     # with a Jacobian taken there (once: after that the Jacobian is fresh)
@@ -425,13 +608,14 @@ def kernel(f_src, f_nl, f_jac, f_guard, x, xd, marking, is_state, Gp, Gc, Gv, Dp
                     next_slot = (next_slot + 1) % nslots
                 stats[3] += 1
                 if not _refresh(f_jac, z, x, t, alpha, kind, is_state, Gp, Gc, Gv, Dp, Dc, Dv, act,
-                                actpos, jr, jc, jbuf, J, xx, slot, LUv, LUc, Lptr, Uptr, piv, diag,
-                                slot_mark, slot_used, marking, stats, info):
+                                actpos, jr, jp, jc, jbuf, J, xx, slot, LUv, LUc, Lptr, Uptr, perm, dinv,
+                                slot_mark, slot_used, marking, stats, info, work, colmax, pvec, False):
                     status = 2
                     break
                 last_slot[kind] = slot
                 fresh = True
                 exact = True
+                it_fresh = it
             prev = size
         if status != 0:
             break
@@ -458,7 +642,7 @@ def kernel(f_src, f_nl, f_jac, f_guard, x, xd, marking, is_state, Gp, Gc, Gv, Dp
             break
         # accept
         if kind == 0:
-            have_prev = False
+            have_prev = 0
             for j in range(n):
                 if is_state[j]:
                     xd[j] = z[j]
@@ -478,14 +662,16 @@ def kernel(f_src, f_nl, f_jac, f_guard, x, xd, marking, is_state, Gp, Gc, Gv, Dp
                 break
             for j in range(n):
                 xd[j] = alpha * (xnew[j] - x[j]) - beta * xd[j]
+                xprev2[j] = xprev[j]
                 xprev[j] = x[j]
                 x[j] = xnew[j]
-            have_prev = predict
+            if predict:
+                have_prev = min(have_prev + 1, 2)
             if damp > 0:
                 damp -= 1
         # discrete part: fire enabled events, then re-solve with the states held
         if ne > 0:
-            f_guard(x, t, gbuf)
+            f_guard(x.ctypes.data, t, gbuf.ctypes.data)
             fired = 0
             for e in range(ne):
                 if gbuf[e] == 0.0:
@@ -542,7 +728,15 @@ def kernel(f_src, f_nl, f_jac, f_guard, x, xd, marking, is_state, Gp, Gc, Gv, Dp
                 rec_x[krec, j] = x[j]
             krec += 1
     info[6] = damp
-    info[7] = 1.0 if have_prev else 0.0
+    info[7] = have_prev
     for j in range(n):
         xprev_in[j] = xprev[j]
+        xprev_in[n + j] = xprev2[j]
     return status, min(step, last), krec
+
+
+@numba.njit(types.void(_fn, _f64[:, ::1], _v, _f64[:, ::1]), cache=True, error_model="numpy")
+def apply_rows(f, xs, ts, out):
+    """out[k] = f(xs[k], ts[k]) for each recorded sample k (outputs, the full state)."""
+    for k in range(xs.shape[0]):
+        f(xs[k].ctypes.data, ts[k], out[k].ctypes.data)

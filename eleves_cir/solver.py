@@ -57,7 +57,6 @@ from .errors import RunError, UsageError, did_you_mean
 from .net import Net
 
 DENSE_LIMIT = 300  # below this many places dense LU is faster than sparse
-PYTHON_FUNCTIONS = ("f_out", "f_all")  # generated functions that are not compiled by numba
 KERNEL_LIMIT = 600  # the compiled kernel factorises densely: larger systems take the sparse path
 
 
@@ -75,7 +74,7 @@ class RunOptions:
     max_newton: int = 50
     max_firings: int = 50
     backend: str = "numpy"
-    predictor: bool = False  # linear extrapolation as the first Newton guess (numba backend)
+    predictor: bool = True  # linear extrapolation as the first Newton guess (numba backend)
 
 
 @dataclass(frozen=True)
@@ -249,18 +248,22 @@ def build_system(net: Net, overrides: Mapping[str, float] | None = None,
     places_all = [(k, kept(E.Sym(nm))) for k, nm in enumerate(all_names)]
     by_name = {p.name: p for p in net.places}
     init = np.array([E.evaluate(num(by_name[nm].init), {}) for nm in names]) if n else np.zeros(0)
-    src = codegen.HELPERS + codegen.table_source([(t.xs, t.ys) for t in net.tables])
-    for fname, assign in (("f_src", src_assign), ("f_nl", nl_assign), ("f_jac", jac_assign),
-                          ("f_guard", guards), ("f_out", outs), ("f_all", places_all)):
-        # f_out and f_all run in Python after the run, on the samples only: they stay plain
-        # Python (lazy if(), no compile time), the others are compiled for the kernel
-        compiled = backend == "numba" and fname not in PYTHON_FUNCTIONS
-        src += "\n" + codegen.function_source(fname, assign, index, tables, eager=compiled)
-    if backend == "numba":
-        src = _numba_wrap(src)
-    elif backend != "numpy":
+    model = (("f_src", src_assign), ("f_nl", nl_assign), ("f_jac", jac_assign), ("f_guard", guards),
+             ("f_out", outs), ("f_all", places_all))
+    if backend == "numpy":
+        # the reference: plain Python source, lazy if()
+        src = codegen.HELPERS + codegen.table_source([(t.xs, t.ys) for t in net.tables])
+        for fname, assign in model:
+            src += "\n" + codegen.function_source(fname, assign, index, tables)
+        mod = codegen.load_module(src, "py")
+        funcs = {fname: getattr(mod, fname) for fname, _ in model}
+    elif backend == "numba":
+        # native code straight from the trees (LLVM, milliseconds): the kernel's functions, and
+        # the outputs and full state evaluated on the samples after the run
+        from .llvmgen import compile_native
+        funcs = compile_native(model, index, [(t.xs, t.ys) for t in net.tables], tables)
+    else:
         raise UsageError(f"unknown backend '{backend}'", hint="use numpy or numba")
-    mod = codegen.load_module(src, backend)
     return System(
         net, names, index, np.array([nm in states for nm in names], bool), G, D,
         row_modes, np.array(nl_rows, int), np.array(jr, int), np.array(jc, int), mode_names,
@@ -268,9 +271,9 @@ def build_system(net: Net, overrides: Mapping[str, float] | None = None,
         [ev.name for ev in net.events], [tuple(mindex[x] for x in ev.inputs) for ev in net.events],
         [tuple(mindex[x] for x in ev.outputs) for ev in net.events],
         [ev.origin for ev in net.events], [o.name for o in net.outputs], init,
-        mod.f_src, mod.f_nl, mod.f_jac, mod.f_guard, mod.f_out,
+        funcs["f_src"], funcs["f_nl"], funcs["f_jac"], funcs["f_guard"], funcs["f_out"],
         [row.name for row in rows], [row.origin for row in rows], nl_assign, src_assign, all_names,
-        {k: kept(E.Sym(k)) for k in elim}, mod.f_all,
+        {k: kept(E.Sym(k)) for k in elim}, funcs["f_all"],
         backend,
         _kernel() if backend == "numba" else None)
 
@@ -295,22 +298,6 @@ def _kernel():
     """The compiled stepping kernel (compiled once per machine, then loaded from numba's cache)."""
     from .kernel import kernel
     return kernel
-
-
-def _numba_wrap(src: str) -> str:
-    """Decorate the generated functions for numba: the model functions with the kernel's
-    first-class function signature, the helpers as plain jitted functions."""
-    out = ["import numba", "from eleves_cir.kernel import MODEL_SIGNATURE"]
-    for line in src.splitlines():
-        name = line[4:].split("(", 1)[0] if line.startswith("def ") else ""
-        if name in PYTHON_FUNCTIONS:
-            pass
-        elif name.startswith("f_"):
-            out.append('@numba.njit(MODEL_SIGNATURE, cache=True, error_model="numpy")')
-        elif name:
-            out.append('@numba.njit(cache=True, error_model="numpy")')
-        out.append(line)
-    return "\n".join(out) + "\n"
 
 
 # ---------------------------------------------------------------------------------------------
@@ -657,8 +644,13 @@ class _Run:
     def _all_places(self, ts, xs) -> np.ndarray:
         """Every place of the net (eliminated ones computed back) at the recorded samples."""
         s = self.s
-        buf = np.zeros(len(s.all_names))
         full = np.empty((len(ts), len(s.all_names)))
+        if s.kernel is not None:
+            # native functions: a NaN where Python raises, found by the caller's check
+            from .kernel import apply_rows
+            apply_rows(s.f_all, np.ascontiguousarray(xs, float), np.ascontiguousarray(ts, float), full)
+            return full
+        buf = np.zeros(len(s.all_names))
         for k in range(len(ts)):
             try:
                 full[k] = s.f_all(xs[k], ts[k], buf)
@@ -702,7 +694,11 @@ class _Run:
         cols: dict[str, np.ndarray] = {"time": ts}
         if s.output_names:
             outs = np.empty((len(ts), len(s.output_names)))
-            for k in range(len(ts)):
+            if s.kernel is not None:
+                from .kernel import apply_rows
+                apply_rows(s.f_out, np.ascontiguousarray(xs, float), np.ascontiguousarray(ts, float),
+                           outs)
+            for k in range(len(ts) if s.kernel is None else 0):
                 try:
                     outs[k] = s.f_out(xs[k], ts[k], self.obuf)
                 except (ArithmeticError, ValueError):
@@ -795,13 +791,16 @@ class _CompiledRun(_Run):
         has_nl[s.nl_rows] = True
         jr = s.jac_rows.astype(np.int64)
         jc = s.jac_cols.astype(np.int64)
+        # the derivative entries are generated row by row: their row pointer per transition
+        assert np.all(np.diff(jr) >= 0)
+        jp = np.searchsorted(jr, np.arange(len(s.transition_names) + 1)).astype(np.int64)
         x = s.init.astype(float).copy()
         xd = np.zeros(n)
         marking = s.marking0.astype(np.int64).copy()
-        stats = np.zeros(4)
+        stats = np.zeros(5)
         info = np.zeros(8)
         fired_log = np.zeros(4096, np.int64)
-        xprev = np.zeros(n)
+        xprev = np.zeros(2 * n)  # the kernel's last two points, kept between chunks
         # each slot holds a dense n x n factorisation: bound the memory to about 200 MB
         nslots = max(2, min(64 if s.mode_names else 4, int(2.5e7 // max(n * n, 1))))
         t0_wall = _time.perf_counter()
@@ -816,7 +815,7 @@ class _CompiledRun(_Run):
                 todo = 0 if first else min(chunk, nsteps - done)
                 status, last, krec = s.kernel(
                     s.f_src, s.f_nl, s.f_jac, s.f_guard, x, xd, marking, s.is_state, Gp, Gc, Gv, Dp, Dc,
-                    Dv, rmp, rmi, has_nl, jr, jc,
+                    Dv, rmp, rmi, has_nl, jr, jp, jc,
                     eip, eii, eop, eoi, h, o.start, done, todo, nsteps, first, every,
                     int(o.damp_steps), o.rtol, o.atol, int(o.max_newton), int(o.max_firings), nslots,
                     rec_t, rec_x, krec, stats, info, fired_log, bool(o.predictor), xprev)

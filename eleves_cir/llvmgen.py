@@ -1,0 +1,569 @@
+"""Native code for the hot loop: expression trees -> LLVM IR text -> machine code (llvmlite MCJIT).
+
+A second back end beside :mod:`eleves_cir.codegen`: the same assignments ``out[k] = expr(x, t)``
+are lowered straight to LLVM IR and compiled in milliseconds, where numba needs seconds for the
+Python text of a large Jacobian.  Each generated function has the C shape
+
+    void f(uint64 x_addr, double t, uint64 out_addr)
+
+(the addresses of two float64 arrays; they must not overlap) and comes back as a
+:class:`NativeFunction`, which implements numba's Wrapper Address Protocol: an ``@njit`` function
+whose explicit signature has an argument of type ``types.FunctionType(NATIVE_SIGNATURE)`` takes it
+as a first-class function and calls it as ``f(x.ctypes.data, t, out.ctypes.data)``.  From plain
+Python it is called like the generated Python functions: ``f(x, t, out)`` returns ``out``.
+
+Semantics are those of the lazy Python reference (``codegen.emit``) in IEEE
+double arithmetic: comparisons give 1.0/0.0 (ordered, so NaN compares false, except ``!=``),
+``if(c, a, b)`` is ``a`` when ``c != 0.0`` (NaN included) and evaluates both branches (no FP op
+traps, a division by zero gives an unused Inf/NaN), ``min``/``max`` keep Python's argument order,
+``lookup`` is ``numpy.interp`` and ``lookup_slope`` the bisection of codegen's ``_slope``.  Where
+Python raises (``1/0``, ``sqrt(-1)``, ``exp(1000)``, ``(-8)^(1/3)``) the native code yields the
+IEEE result (Inf or NaN), as the numba back end does.
+
+Only indices and numbers (written as exact IEEE hex) reach the IR text: the functions are named
+``fn0, fn1, ...`` and the tables ``tx0, ty0, ...``, so no name from a netlist is ever written
+into code.  Compiled modules are cached in-process by the hash of their IR text.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import ctypes.util
+import hashlib
+import math
+import struct
+import threading
+from collections.abc import Mapping, Sequence
+
+import llvmlite.binding as llvm
+import numpy as np
+from numba.core import types
+
+from . import expr as E
+from .codegen import CodegenError
+
+# void f(uint64 x_addr, double t, uint64 out_addr): numba's ``arr.ctypes.data`` is a uintp
+NATIVE_SIGNATURE = types.void(types.uintp, types.float64, types.uintp)
+NATIVE_FUNCTION_TYPE = types.FunctionType(NATIVE_SIGNATURE)
+
+_CFUNC = ctypes.CFUNCTYPE(None, ctypes.c_uint64, ctypes.c_double, ctypes.c_uint64)
+
+# functions lowered to an LLVM intrinsic (instructions or a libm call chosen by LLVM)
+_INTRINSIC = {"sin": "llvm.sin.f64", "cos": "llvm.cos.f64", "exp": "llvm.exp.f64",
+              "log": "llvm.log.f64", "log10": "llvm.log10.f64", "sqrt": "llvm.sqrt.f64",
+              "floor": "llvm.floor.f64", "abs": "llvm.fabs.f64"}
+# functions called in the C library by their C name (resolved in the running process)
+_LIBM = {"tan": 1, "atan": 1, "asin": 1, "acos": 1, "sinh": 1, "cosh": 1, "tanh": 1, "atan2": 2}
+_ARITY = {**{k: 1 for k in _INTRINSIC}, **_LIBM, "if": 3, "sign": 1, "min": 2, "max": 2,
+          "clamp": 3, "limit": 3, "and": 2, "or": 2, "not": 1, "step": 1, "mod": 2}
+_ARITH = {"+": "fadd", "-": "fsub", "*": "fmul", "/": "fdiv"}
+# Python's float comparisons: ordered (False with a NaN) except != (True with a NaN)
+_FCMP = {"<": "olt", "<=": "ole", ">": "ogt", ">=": "oge", "==": "oeq", "!=": "une"}
+
+ONE = "0x3FF0000000000000"
+ZERO = "0x0000000000000000"
+MINUS_ONE = "0xBFF0000000000000"
+
+
+def _hex(v: float) -> str:
+    """The exact LLVM spelling of a double (its IEEE bits in hex)."""
+    return f"0x{struct.unpack('<Q', struct.pack('<d', float(v)))[0]:016X}"
+
+
+def _const(v: float) -> str:
+    v = float(v)
+    if math.isnan(v) or math.isinf(v):
+        raise CodegenError(f"non-finite constant {v}")
+    return _hex(v)
+
+
+# ---------------------------------------------------------------------------------------------
+# LLVM set-up (once per process)
+
+# optimisation level of the machine-code generator: 2 costs ~60 ms on the paper's functions
+# (0: ~13 ms, with ~10 % slower code); the IR pipeline runs at O2 in any case
+CODEGEN_OPT = 2
+
+_lock = threading.Lock()
+_ready = False
+_cache: dict[str, _Module] = {}
+
+
+def _init() -> None:
+    global _ready
+    if _ready:
+        return
+    llvm.initialize_native_target()
+    llvm.initialize_native_asmprinter()
+    # the math functions of the C library, for MCJIT's symbol resolution (they are normally in
+    # the process already, through Python's math module; bind them explicitly when not)
+    libm = None
+    for name in (*_LIBM, "sin", "cos", "sincos", "exp", "log", "log10", "pow", "fmod"):
+        if llvm.address_of_symbol(name) is None:
+            if libm is None:
+                libm = ctypes.CDLL(ctypes.util.find_library("m") or "libm.so.6")
+            llvm.add_symbol(name, ctypes.cast(getattr(libm, name), ctypes.c_void_p).value)
+    _ready = True
+
+
+def _target_machine() -> llvm.TargetMachine:
+    """A target machine for the host CPU (each execution engine owns its own)."""
+    target = llvm.Target.from_default_triple()
+    return target.create_target_machine(cpu=llvm.get_host_cpu_name(),
+                                        features=llvm.get_host_cpu_features().flatten(),
+                                        opt=CODEGEN_OPT, codemodel="jitdefault")
+
+
+class _Module:
+    """One compiled module: the execution engine (which owns the code) and function addresses."""
+
+    def __init__(self, ir_text: str, names: Sequence[str]):
+        tm = _target_machine()
+        mod = llvm.parse_assembly(ir_text)
+        mod.verify()
+        pto = llvm.create_pipeline_tuning_options(speed_level=2)
+        pb = llvm.create_pass_builder(tm, pto)
+        pb.getModulePassManager().run(mod, pb)
+        self.engine = llvm.create_mcjit_compiler(mod, tm)
+        self.engine.finalize_object()
+        self.ir = ir_text
+        self.addresses = [self.engine.get_function_address(nm) for nm in names]
+        if not all(self.addresses):
+            raise CodegenError("the native module lacks a generated function")
+
+
+# ---------------------------------------------------------------------------------------------
+# the public object
+
+
+class NativeFunction(types.WrapperAddressProtocol):
+    """A compiled ``out[k] = expr(x, t)`` function: a first-class function for numba, and a
+    Python callable ``f(x, t, out) -> out`` on float64 arrays.
+
+    It holds the execution engine that owns its machine code, so the address stays valid as long
+    as this object lives.
+    """
+
+    def __init__(self, name: str, module: _Module, address: int, x_len: int, out_len: int):
+        self.name = name
+        self._module = module  # keeps the execution engine (and the code) alive
+        self.address = address
+        self.x_len = x_len      # x must have at least this many entries
+        self.out_len = out_len  # out must have at least this many entries
+        self._cfunc = _CFUNC(address)
+
+    def __wrapper_address__(self) -> int:
+        """Address of the native function (numba's Wrapper Address Protocol)."""
+        return self.address
+
+    def signature(self) -> types.Signature:
+        """The numba signature of the native function: :data:`NATIVE_SIGNATURE`."""
+        return NATIVE_SIGNATURE
+
+    @property
+    def ir(self) -> str:
+        """The LLVM IR text of the module this function was compiled in."""
+        return self._module.ir
+
+    def __call__(self, x: np.ndarray, t: float, out: np.ndarray) -> np.ndarray:
+        """Evaluate from Python: ``out[k] = expr(x, t)``; returns ``out``."""
+        for arr, need, what in ((x, self.x_len, "x"), (out, self.out_len, "out")):
+            if (not isinstance(arr, np.ndarray) or arr.dtype != np.float64 or arr.ndim != 1
+                    or not arr.flags.c_contiguous or arr.shape[0] < need):
+                raise ValueError(f"{self.name}: {what} must be a contiguous 1-d float64 array of "
+                                 f"at least {need} entries")
+        if not out.flags.writeable:
+            raise ValueError(f"{self.name}: out is read-only")
+        if np.shares_memory(x, out):
+            raise ValueError(f"{self.name}: x and out must not overlap")
+        self._cfunc(x.ctypes.data, float(t), out.ctypes.data)
+        return out
+
+    def __repr__(self) -> str:
+        return f"<NativeFunction {self.name} at {self.address:#x}>"
+
+
+# ---------------------------------------------------------------------------------------------
+# IR generation
+
+
+def _operands(e: E.Expr) -> tuple[E.Expr, ...]:
+    """Sub-trees whose values ``e`` needs (a table call's first argument is the table's name)."""
+    if isinstance(e, E.Neg):
+        return (e.a,)
+    if isinstance(e, E.Bin):
+        return (e.a, e.b)
+    if isinstance(e, E.Call):
+        return e.args[1:] if e.fn in E.TABLE_FUNCTIONS else e.args
+    return ()
+
+
+def _key(e: E.Expr, args: list[str]) -> tuple:
+    """Hash-consing key of a node whose children's operands are ``args``."""
+    if isinstance(e, E.Num):
+        return ("num", _hex(e.value))
+    if isinstance(e, E.Sym):
+        return ("sym", type(e).__name__, e.name)
+    if isinstance(e, E.Neg):
+        return ("neg", *args)
+    if isinstance(e, E.Bin):
+        return ("bin", e.op, *args)
+    if isinstance(e, E.Call):
+        head = e.args[0] if e.fn in E.TABLE_FUNCTIONS and e.args else None
+        return ("call", e.fn, head.name if isinstance(head, E.Sym) else repr(head), *args)
+    return ("other", id(e))
+
+
+class _Emitter:
+    """Straight-line body of one function; every distinct sub-tree is emitted once."""
+
+    def __init__(self, places: Mapping[str, int], table_index: Mapping[str, int], n_tables: int,
+                 used_tables: set[int], decls: set[str]):
+        self.places = places
+        self.table_index = table_index
+        self.n_tables = n_tables
+        self.used_tables = used_tables
+        self.decls = decls
+        self.lines: list[str] = []
+        self.by_id: dict[int, str] = {}
+        self.by_key: dict[tuple, str] = {}
+        self.seen: list[E.Expr] = []
+        self.loads: dict[int, str] = {}
+        self.n = 0
+        self.x_len = 0
+
+    def tmp(self) -> str:
+        self.n += 1
+        return f"%v{self.n}"
+
+    def op(self, text: str) -> str:
+        """Emit ``%vN = text``; returns %vN."""
+        name = self.tmp()
+        self.lines.append(f"  {name} = {text}")
+        return name
+
+    def load(self, j: int) -> str:
+        if j in self.loads:
+            return self.loads[j]
+        if j < 0:
+            raise CodegenError(f"negative place index {j}")
+        p = self.op(f"getelementptr inbounds double, ptr %x, i64 {j}")
+        v = self.op(f"load double, ptr {p}, align 8")
+        self.loads[j] = v
+        self.x_len = max(self.x_len, j + 1)
+        return v
+
+    def select_cmp(self, pred: str, a: str, b: str, yes: str, no: str) -> str:
+        c = self.op(f"fcmp {pred} double {a}, {b}")
+        return self.op(f"select i1 {c}, double {yes}, double {no}")
+
+    def value(self, root: E.Expr) -> str:
+        """The operand holding the value of ``root`` (iterative post-order).
+
+        Hash-consing: a node is keyed by its kind and the operands of its children (SSA names,
+        or constants as exact hex), so each distinct sub-tree is emitted once.  The trees' own
+        equality is not used as the key: it takes ``Num(0.0) == Num(-0.0)``, which must not share
+        a value.  Objects already seen are skipped by identity (shared sub-trees of a Jacobian are
+        walked once).
+        """
+        stack: list[tuple[E.Expr, bool]] = [(root, False)]
+        while stack:
+            n, ready = stack.pop()
+            if id(n) in self.by_id:
+                continue
+            kids = _operands(n)
+            if not ready:
+                stack.append((n, True))
+                stack.extend((c, False) for c in reversed(kids) if id(c) not in self.by_id)
+                continue
+            args = [self.by_id[id(c)] for c in kids]
+            key = _key(n, args)
+            v = self.by_key.get(key)
+            if v is None:
+                v = self.by_key[key] = self.node(n, args)
+            self.by_id[id(n)] = v
+            self.seen.append(n)  # keeps the node alive, so its id is not reused
+        return self.by_id[id(root)]
+
+    def node(self, n: E.Expr, a: list[str]) -> str:
+        if isinstance(n, E.Num):
+            return _const(n.value)
+        if isinstance(n, E.Sym):
+            if type(n) is not E.Sym:
+                raise CodegenError(f"cannot generate code for {n!r}")
+            if n.name == E.TIME:
+                return "%t"
+            if n.name in self.places:
+                return self.load(int(self.places[n.name]))
+            raise CodegenError(f"unresolved name '{n.name}'")
+        if isinstance(n, E.Neg):
+            return self.op(f"fneg double {a[0]}")
+        if isinstance(n, E.Bin):
+            if n.op in _FCMP:
+                return self.select_cmp(_FCMP[n.op], a[0], a[1], ONE, ZERO)
+            if n.op in _ARITH:
+                return self.op(f"{_ARITH[n.op]} double {a[0]}, {a[1]}")
+            if n.op == "^":
+                if isinstance(n.b, E.Num) and n.b.value == 2:
+                    return self.op(f"fmul double {a[0]}, {a[0]}")
+                # the C pow as Python's ** calls it: ``nobuiltin`` keeps LLVM from rewriting
+                # pow(2, y) as exp2(y), which differs from pow in the last bit now and then
+                self.decls.add("declare double @pow(double, double) nounwind")
+                self.decls.add("attributes #0 = { nobuiltin }")
+                return self.op(f"call double @pow(double {a[0]}, double {a[1]}) #0")
+            raise CodegenError(f"cannot generate code for the operator '{n.op}'")
+        if isinstance(n, E.Call):
+            return self.call(n, a)
+        raise CodegenError(f"cannot generate code for {n!r}")
+
+    def call(self, n: E.Call, a: list[str]) -> str:
+        fn = n.fn
+        if fn in E.TABLE_FUNCTIONS:
+            head = n.args[0] if n.args else None
+            if (len(n.args) != 2 or not isinstance(head, E.Sym)
+                    or head.name not in self.table_index):
+                raise CodegenError(f"{fn}() of an unknown table")
+            k = int(self.table_index[head.name])
+            if not 0 <= k < self.n_tables:
+                raise CodegenError(f"{fn}(): table index {k} out of range")
+            self.used_tables.add(k)
+            helper = "interp" if fn == "lookup" else "slope"
+            return self.op(f"call double @{helper}{k}(double {a[0]})")
+        if fn not in _ARITY:
+            raise CodegenError(f"no code for {fn}()")
+        if len(a) != _ARITY[fn]:
+            raise CodegenError(f"{fn}() takes {_ARITY[fn]} argument(s), not {len(a)}")
+        if fn in _INTRINSIC:
+            name = _INTRINSIC[fn]
+            self.decls.add(f"declare double @{name}(double)")
+            v = self.op(f"call double @{name}(double {a[0]})")
+            if fn == "floor":  # Python's math.floor gives an integer: floor(-0.0) is +0
+                v = self.op(f"fadd double {v}, {ZERO}")
+            return v
+        if fn in _LIBM:
+            params = ", ".join(["double"] * _LIBM[fn])
+            self.decls.add(f"declare double @{fn}({params}) nounwind")
+            args = ", ".join(f"double {v}" for v in a)
+            return self.op(f"call double @{fn}({args})")
+        if fn == "if":
+            c = self.op(f"fcmp une double {a[0]}, {ZERO}")
+            return self.op(f"select i1 {c}, double {a[1]}, double {a[2]}")
+        if fn == "sign":
+            neg = self.select_cmp("olt", a[0], ZERO, MINUS_ONE, ZERO)
+            return self.select_cmp("ogt", a[0], ZERO, ONE, neg)
+        if fn == "min":  # Python's min(a, b): b only if b < a
+            return self.select_cmp("olt", a[1], a[0], a[1], a[0])
+        if fn == "max":  # Python's max(a, b): b only if b > a
+            return self.select_cmp("ogt", a[1], a[0], a[1], a[0])
+        if fn in ("clamp", "limit"):  # min(max(x, lo), hi)
+            lo = self.select_cmp("ogt", a[1], a[0], a[1], a[0])
+            return self.select_cmp("olt", a[2], lo, a[2], lo)
+        if fn in ("and", "or"):
+            ca = self.op(f"fcmp une double {a[0]}, {ZERO}")
+            cb = self.op(f"fcmp une double {a[1]}, {ZERO}")
+            c = self.op(f"{fn} i1 {ca}, {cb}")
+            return self.op(f"select i1 {c}, double {ONE}, double {ZERO}")
+        if fn == "not":
+            return self.select_cmp("oeq", a[0], ZERO, ONE, ZERO)
+        if fn == "step":
+            return self.select_cmp("oge", a[0], ZERO, ONE, ZERO)
+        if fn == "mod":  # frem is C's fmod
+            return self.op(f"frem double {a[0]}, {a[1]}")
+        raise CodegenError(f"no code for {fn}()")
+
+
+def _function_ir(index: int, assignments: Sequence[tuple[int, E.Expr]],
+                 places: Mapping[str, int], table_index: Mapping[str, int], n_tables: int,
+                 used_tables: set[int], decls: set[str]) -> tuple[str, int, int]:
+    """IR of ``fn<index>``; returns (text, entries of x read, entries of out written)."""
+    em = _Emitter(places, table_index, n_tables, used_tables, decls)
+    stores: list[tuple[int, str]] = []
+    for k, e in assignments:
+        k = int(k)
+        if k < 0:
+            raise CodegenError(f"negative output index {k}")
+        stores.append((k, em.value(e)))
+    # all values first, then the stores in order (the last assignment to an entry wins)
+    for k, v in stores:
+        p = em.op(f"getelementptr inbounds double, ptr %o, i64 {k}")
+        em.lines.append(f"  store double {v}, ptr {p}, align 8")
+    out_len = max((k for k, _ in stores), default=-1) + 1
+    head = [f"define void @fn{index}(i64 %xa, double %t, i64 %oa) nounwind {{", "entry:",
+            "  %x = inttoptr i64 %xa to ptr", "  %o = inttoptr i64 %oa to ptr"]
+    return "\n".join(head + em.lines + ["  ret void", "}"]), em.x_len, out_len
+
+
+def _table_ir(k: int, xs: Sequence[float], ys: Sequence[float]) -> str:
+    """Globals tx<k>, ty<k> and the helpers interp<k> (numpy.interp) and slope<k> (codegen's
+    ``_slope``) for one table; x values increasing (the compiler checks they are)."""
+    n = len(xs)
+    if n != len(ys):
+        raise CodegenError(f"table {k}: {n} x values but {len(ys)} y values")
+    if n == 0:
+        raise CodegenError(f"table {k} is empty")
+    arr = f"[{n} x double]"
+
+    def data(vals: Sequence[float]) -> str:
+        return ", ".join(f"double {_const(v)}" for v in vals)
+
+    def at(name: str, tab: str, j: str) -> list[str]:
+        return [f"  %{name}.p = getelementptr inbounds double, ptr @{tab}{k}, i64 {j}",
+                f"  %{name} = load double, ptr %{name}.p, align 8"]
+
+    def bisect(label: str, done: str) -> list[str]:
+        """Loop: lo = the largest j with xs[j] <= x (xs[0] <= x < xs[n-1]), hi = lo + 1; the
+        comparisons are codegen's (a NaN x ends at lo = 0)."""
+        return [
+            f"  br label %{label}",
+            f"{label}:",
+            f"  %lo = phi i64 [0, %{label}.pre], [%lo.next, %{label}.body]",
+            f"  %hi = phi i64 [{n - 1}, %{label}.pre], [%hi.next, %{label}.body]",
+            "  %gap = sub i64 %hi, %lo",
+            "  %more = icmp sgt i64 %gap, 1",
+            f"  br i1 %more, label %{label}.body, label %{done}",
+            f"{label}.body:",
+            "  %sum = add i64 %lo, %hi",
+            "  %mid = lshr i64 %sum, 1",
+            *at("xm", "tx", "%mid"),
+            "  %le = fcmp ole double %xm, %x",
+            "  %lo.next = select i1 %le, i64 %mid, i64 %lo",
+            "  %hi.next = select i1 %le, i64 %hi, i64 %mid",
+            f"  br label %{label}",
+        ]
+
+    out = [f"@tx{k} = internal unnamed_addr constant {arr} [{data(xs)}], align 8",
+           f"@ty{k} = internal unnamed_addr constant {arr} [{data(ys)}], align 8"]
+    if n == 1:
+        out.append(f"define internal double @interp{k}(double %x) nounwind {{\nentry:\n"
+                   f"{chr(10).join(at('y0', 'ty', '0'))}\n  ret double %y0\n}}")
+        out.append(f"define internal double @slope{k}(double %x) nounwind {{\nentry:\n"
+                   f"  ret double {ZERO}\n}}")
+        return "\n".join(out)
+    interp = [
+        f"define internal double @interp{k}(double %x) nounwind {{",
+        "entry:",
+        "  %isnan = fcmp uno double %x, %x",
+        "  br i1 %isnan, label %nan, label %notnan",
+        "nan:",
+        "  ret double %x",
+        "notnan:",
+        *at("xlast", "tx", str(n - 1)),
+        "  %right = fcmp oge double %x, %xlast",
+        "  br i1 %right, label %ret.right, label %notright",
+        "ret.right:",
+        *at("ylast", "ty", str(n - 1)),
+        "  ret double %ylast",
+        "notright:",
+        *at("xfirst", "tx", "0"),
+        "  %left = fcmp olt double %x, %xfirst",
+        "  br i1 %left, label %ret.left, label %search.pre",
+        "ret.left:",
+        *at("yfirst", "ty", "0"),
+        "  ret double %yfirst",
+        "search.pre:",
+        *bisect("search", "found"),
+        "found:",
+        *at("xj", "tx", "%lo"),
+        *at("yj", "ty", "%lo"),
+        "  %knot = fcmp oeq double %xj, %x",
+        "  br i1 %knot, label %ret.knot, label %between",
+        "ret.knot:",
+        "  ret double %yj",
+        "between:",
+        "  %j1 = add i64 %lo, 1",
+        *at("xj1", "tx", "%j1"),
+        *at("yj1", "ty", "%j1"),
+        "  %dy = fsub double %yj1, %yj",
+        "  %dx = fsub double %xj1, %xj",
+        "  %s = fdiv double %dy, %dx",
+        "  %u = fsub double %x, %xj",
+        "  %su = fmul double %s, %u",
+        "  %r = fadd double %su, %yj",
+        # numpy: if NaN in one direction, try the other; then the flat segment's value
+        "  %rnan = fcmp uno double %r, %r",
+        "  br i1 %rnan, label %other, label %ret.r",
+        "ret.r:",
+        "  ret double %r",
+        "other:",
+        "  %u1 = fsub double %x, %xj1",
+        "  %su1 = fmul double %s, %u1",
+        "  %r1 = fadd double %su1, %yj1",
+        "  %r1nan = fcmp uno double %r1, %r1",
+        "  %flat = fcmp oeq double %yj, %yj1",
+        "  %useyj = and i1 %r1nan, %flat",
+        "  %r2 = select i1 %useyj, double %yj, double %r1",
+        "  ret double %r2",
+        "}",
+    ]
+    slope = [
+        f"define internal double @slope{k}(double %x) nounwind {{",
+        "entry:",
+        *at("xfirst", "tx", "0"),
+        *at("xlast", "tx", str(n - 1)),
+        "  %out1 = fcmp ole double %x, %xfirst",
+        "  %out2 = fcmp oge double %x, %xlast",
+        "  %outside = or i1 %out1, %out2",
+        "  br i1 %outside, label %zero, label %search.pre",
+        "zero:",
+        f"  ret double {ZERO}",
+        "search.pre:",
+        *bisect("search", "found"),
+        "found:",
+        *at("xl", "tx", "%lo"),
+        *at("yl", "ty", "%lo"),
+        *at("xh", "tx", "%hi"),
+        *at("yh", "ty", "%hi"),
+        "  %dy = fsub double %yh, %yl",
+        "  %dx = fsub double %xh, %xl",
+        "  %s = fdiv double %dy, %dx",
+        "  ret double %s",
+        "}",
+    ]
+    return "\n".join(out + interp + slope)
+
+
+def native_ir(functions: Sequence[tuple[str, Sequence[tuple[int, E.Expr]]]],
+              places: Mapping[str, int],
+              tables: Sequence[tuple[Sequence[float], Sequence[float]]],
+              table_index: Mapping[str, int]) -> tuple[str, list[tuple[int, int]]]:
+    """The LLVM IR text of :func:`compile_native`'s module, with (x length, out length) needed
+    by each function."""
+    decls: set[str] = set()
+    used: set[int] = set()
+    bodies: list[str] = []
+    sizes: list[tuple[int, int]] = []
+    for i, (_, assignments) in enumerate(functions):
+        text, x_len, out_len = _function_ir(i, assignments, places, table_index, len(tables),
+                                            used, decls)
+        bodies.append(text)
+        sizes.append((x_len, out_len))
+    parts = sorted(decls)
+    parts += [_table_ir(k, tables[k][0], tables[k][1]) for k in sorted(used)]
+    parts += bodies
+    return "\n\n".join(parts) + "\n", sizes
+
+
+def compile_native(functions: Sequence[tuple[str, Sequence[tuple[int, E.Expr]]]],
+                   places: Mapping[str, int],
+                   tables: Sequence[tuple[Sequence[float], Sequence[float]]],
+                   table_index: Mapping[str, int]) -> dict[str, NativeFunction]:
+    """Compile ``[(name, [(k, expr), ...]), ...]`` to native functions ``out[k] = expr(x, t)``.
+
+    ``places`` maps a place name to its index in x (``time`` is t; any other name is a
+    :class:`~eleves_cir.codegen.CodegenError`), ``tables`` holds the net's tables as (xs, ys)
+    and ``table_index`` maps a table name to its position there.  All functions go into one
+    module, compiled once per process for a given IR text.  Returns name -> NativeFunction.
+    """
+    names = [name for name, _ in functions]
+    if len(set(names)) != len(names):
+        raise CodegenError("two generated functions with the same name")
+    ir_text, sizes = native_ir(functions, places, tables, table_index)
+    digest = hashlib.sha256(ir_text.encode()).hexdigest()
+    with _lock:
+        _init()
+        module = _cache.get(digest)
+        if module is None:
+            module = _Module(ir_text, [f"fn{i}" for i in range(len(functions))])
+            _cache[digest] = module
+    return {name: NativeFunction(name, module, module.addresses[i], *sizes[i])
+            for i, name in enumerate(names)}
