@@ -1,20 +1,29 @@
 """The compiled stepping kernel (``--backend numba``): the whole time loop in one numba function.
 
-It implements exactly what :class:`eleves_cir.solver._Run` does in Python (the reference):
+It implements what :class:`eleves_cir.solver._Run` does in Python (the reference), with the
+same discrete solution and a cheaper way to reach it:
 
 - trapezoidal steps, with backward Euler for ``damp_steps`` steps after a firing;
-- Newton's method with a chord (modified Newton) strategy. The factorised Jacobian of a
-  (marking, step kind) pair is kept and reused while Newton contracts fast. It is refreshed
-  at the current point when convergence slows (contraction worse than 0.25 per iteration) or
-  fails;
+- a first guess extrapolated from the last points (quadratic, linear, or one Euler step with
+  the consistent derivatives right after an initialisation);
+- chord (modified) Newton. The factors of the Jacobian of a (marking, step kind) pair are kept
+  in a slot and reused while Newton contracts fast; they are taken afresh at the current
+  point when the contraction rate predicts many more updates, or stalls, or at the start of
+  a step when the last use contracted slowly. Newton stops on an update within the tolerance,
+  or on an error estimated from the contraction rate (rho / (1 - rho) · |update|, as in IDA
+  and RADAU5) once the update is within SIZE_CAP tolerances;
 - the discrete part: guards after each step, firings in name order, and a consistent re-solve
   of the algebraic places with the states held.
 
-Linear algebra is a dense LU with partial pivoting. The factors are then stored row-compressed,
-keeping only their non-zeros, so each chord iteration costs O(non-zeros) and not O(n²).
+Linear algebra: a new slot (or a row order that no longer gives good pivots) takes a dense LU
+with partial pivoting, for its row order only; the pattern of the factors in that order is then
+found from the structural pattern of the Jacobian, and every factorisation of the slot after
+that is a sparse row-by-row LU into that fixed pattern (about 2 µs for the paper's EV, against
+20 µs dense), the solves O(non-zeros).
+
 The kernel is compiled once for all nets (numba's on-disk cache, explicit signature): the net's
 own functions (sources, nonlinear parts, their Jacobian, guards) come in as first-class function
-arguments, so a new net only compiles its own small functions.
+arguments, native code made by :mod:`eleves_cir.llvmgen` in milliseconds.
 """
 
 import math
@@ -381,6 +390,17 @@ def _refresh(f_jac, z, x, t, alpha, kind, is_state, Gp, Gc, Gv, Dp, Dc, Dv, act,
     return True
 
 
+@numba.njit(cache=True, error_model="numpy", inline="always")
+def _cache_refreshed(cache_slot, cache_ver, slot, kind, mver):
+    """After slot was factorised for the current marking and kind: what pointed at it for
+    another kind is stale, and it is the current slot of this kind."""
+    for k in range(3):
+        if cache_slot[k] == slot:
+            cache_ver[k] = -1
+    cache_slot[kind] = slot
+    cache_ver[kind] = mver
+
+
 @numba.njit(KERNEL_SIGNATURE, cache=True, error_model="numpy")
 def kernel(f_src, f_nl, f_jac, f_guard, x, xd, marking, is_state, Gp, Gc, Gv, Dp, Dc, Dv,
            row_mode_ptr, row_mode_idx, has_nl,
@@ -433,9 +453,15 @@ def kernel(f_src, f_nl, f_jac, f_guard, x, xd, marking, is_state, Gp, Gc, Gv, Dp
     dinv = np.zeros((nslots, n))
     slot_mark = np.full((nslots, nm + 1), -1, np.int64)
     slot_used = np.zeros(nslots, np.bool_)
+    # the slot of the current marking per step kind, valid while the marking version mver (one
+    # more at each change of marking) is the one recorded: no search over the slots each step
+    mver = 0
+    cache_slot = np.full(3, -1, np.int64)
+    cache_ver = np.full(3, -1, np.int64)
     next_slot = 0
     last_slot = np.full(3, -1, np.int64)
     force_fresh = False
+    plain_guess = False  # this step again from the last point, not from an extrapolation
     k_act = _select(marking, row_mode_ptr, row_mode_idx, act, actpos)
     if k_act != n:
         info[0] = tstart
@@ -478,15 +504,22 @@ def kernel(f_src, f_nl, f_jac, f_guard, x, xd, marking, is_state, Gp, Gc, Gv, Dp
             sbuf[r] = 0.0
         f_src(x.ctypes.data, t, sbuf.ctypes.data)
         # unknowns z: the new point (steps) or [state derivatives | algebraic places] (init)
+        extrapolated = kind != 0 and not plain_guess and (have_prev > 0 or predict)
         for j in range(n):
             if kind == 0:
                 z[j] = 0.0 if is_state[j] else x[j]
+            elif not extrapolated:
+                z[j] = x[j]
             elif have_prev >= 2:
                 # quadratic extrapolation through the last three points: the first guess one
                 # step ahead, off by O(h³) on a smooth stretch
                 z[j] = 3.0 * (x[j] - xprev[j]) + xprev2[j]
             elif have_prev == 1:
                 z[j] = 2.0 * x[j] - xprev[j]  # linear extrapolation
+            elif predict and is_state[j]:
+                # just after a consistent initialisation (t = 0 or a firing): one Euler step with
+                # the derivatives it solved; the algebraic places start where they are
+                z[j] = x[j] + h * xd[j]
             else:
                 z[j] = x[j]
         if kind != 0:
@@ -501,16 +534,21 @@ def kernel(f_src, f_nl, f_jac, f_guard, x, xd, marking, is_state, Gp, Gc, Gv, Dp
         # slot of this step kind as a chord approximation (a marking change often leaves the
         # matrix nearly the same), and factorise anew only if Newton then contracts slowly
         slot = -1
-        for s in range(nslots):
-            if slot_used[s] and slot_mark[s, nm] == kind:
-                same = True
-                for i in range(nm):
-                    if slot_mark[s, i] != marking[i]:
-                        same = False
+        if cache_ver[kind] == mver:
+            slot = cache_slot[kind]  # the marking has not changed since this slot was found
+        else:
+            for s in range(nslots):
+                if slot_used[s] and slot_mark[s, nm] == kind:
+                    same = True
+                    for i in range(nm):
+                        if slot_mark[s, i] != marking[i]:
+                            same = False
+                            break
+                    if same:
+                        slot = s
+                        cache_slot[kind] = s
+                        cache_ver[kind] = mver
                         break
-                if same:
-                    slot = s
-                    break
         exact = slot >= 0
         if slot < 0 and not force_fresh and last_slot[kind] >= 0 and slot_used[last_slot[kind]]:
             slot = last_slot[kind]
@@ -526,10 +564,19 @@ def kernel(f_src, f_nl, f_jac, f_guard, x, xd, marking, is_state, Gp, Gc, Gv, Dp
             if not _refresh(f_jac, z, x, t, alpha, kind, is_state, Gp, Gc, Gv, Dp, Dc, Dv, act, actpos,
                             jr, jp, jc, jbuf, J, xx, slot, LUv, LUc, Lptr, Uptr, perm, dinv, slot_mark,
                             slot_used, marking, stats, info, work, colmax, pvec, repivot):
+                if extrapolated:
+                    # the extrapolated guess may leave the domain of the model (a current
+                    # through zero into a log()): the step again from the last point
+                    plain_guess = True
+                    force_fresh = True
+                    if phase != 0:
+                        step -= 1
+                    continue
                 status = 2
                 break
             fresh = True
             exact = True
+            _cache_refreshed(cache_slot, cache_ver, slot, kind, mver)
         force_fresh = False
         last_slot[kind] = slot
         converged = False
@@ -538,6 +585,7 @@ def kernel(f_src, f_nl, f_jac, f_guard, x, xd, marking, is_state, Gp, Gc, Gv, Dp
         for j in range(n):
             z0[j] = z[j]
         it_fresh = 0  # the iteration after which the factors were last refreshed
+        retry_plain = False
         while it < max_newton:
             it += 1
             _point(z, x, kind == 0, is_state, xx)
@@ -610,15 +658,26 @@ def kernel(f_src, f_nl, f_jac, f_guard, x, xd, marking, is_state, Gp, Gc, Gv, Dp
                 if not _refresh(f_jac, z, x, t, alpha, kind, is_state, Gp, Gc, Gv, Dp, Dc, Dv, act,
                                 actpos, jr, jp, jc, jbuf, J, xx, slot, LUv, LUc, Lptr, Uptr, perm, dinv,
                                 slot_mark, slot_used, marking, stats, info, work, colmax, pvec, False):
+                    if extrapolated:
+                        retry_plain = True
+                        break
                     status = 2
                     break
                 last_slot[kind] = slot
                 fresh = True
                 exact = True
                 it_fresh = it
+                _cache_refreshed(cache_slot, cache_ver, slot, kind, mver)
             prev = size
         if status != 0:
             break
+        if not converged and extrapolated and (retry_plain or fresh):
+            # a fresh Jacobian did not help from the extrapolated guess: from the last point
+            plain_guess = True
+            force_fresh = True
+            if phase != 0:
+                step -= 1
+            continue
         if not converged:
             if not fresh:
                 # one retry from the start of the step with a fresh Jacobian
@@ -667,6 +726,7 @@ def kernel(f_src, f_nl, f_jac, f_guard, x, xd, marking, is_state, Gp, Gc, Gv, Dp
                 x[j] = xnew[j]
             if predict:
                 have_prev = min(have_prev + 1, 2)
+            plain_guess = False
             if damp > 0:
                 damp -= 1
         # discrete part: fire enabled events, then re-solve with the states held
@@ -694,6 +754,7 @@ def kernel(f_src, f_nl, f_jac, f_guard, x, xd, marking, is_state, Gp, Gc, Gv, Dp
                     info[0] = t
                     status = 4
                     break
+                mver += 1
                 k_act = _select(marking, row_mode_ptr, row_mode_idx, act, actpos)
                 if k_act != n:
                     info[0] = t

@@ -1,10 +1,9 @@
 """elevesc new: every combination of --config, --motor, --supply and --body writes a netlist that
 compiles and runs 1 s as written (3 x 3 x 4 x 2 = 72), and the command's usage errors.
 
-The runs use the numpy backend (a numba run compiles each net's functions, some seconds a net)
-with a step of 2 ms instead of the netlist's 1 ms, to keep the file near a minute: the point is
-that the written netlist is complete and consistent, not its accuracy.  The driver's speed profile
-starts moving at t = 0, so the second exercises traction through every motor and supply.
+The runs take the default compiled backend at the netlist's own step, as a user's first
+`elevesc run` would (a net's native code compiles in a fraction of a second).  The driver's speed
+profile starts moving at t = 0, so the second exercises traction through every motor and supply.
 """
 
 from __future__ import annotations
@@ -58,8 +57,8 @@ def test_new_compiles_and_runs_one_second(tmp_path, combo):
     text = path.read_text(encoding="utf-8")
     assert f"--config {config} --motor {motor} --supply {supply} --body {body}" in text
     net = compile_file(path).net
-    res = simulate(net, options=run_options(net, stop=1.0, step=2e-3, interval=0.1,
-                                            backend="numpy"))
+    res = simulate(net, options=run_options(net, stop=1.0, interval=0.1, backend="numba"))
+    assert res.meta["stepping"] == "compiled kernel"
     assert res.meta["complete"]
     v, vref = res["v"], res["v_ref"]
     assert vref[-1] == pytest.approx(1.5)               # the profile: 12 m/s at 8 s
