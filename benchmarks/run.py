@@ -280,7 +280,8 @@ def print_cases(res: list[CaseResult], quick: bool) -> str:
         w = r.warm
         rows2.append([r.case.name, f"{w['places_solved']} / {w['places']}", w.get("path", "?"),
                       f"{w['newton_iterations'] / max(w['steps'], 1):.2f}", f"{w['factorisations']:,}",
-                      f"{w['firings']:,}", f"{w['markings']:,}", f"{w['run_cpu_s'] / w['run_s']:.2f}",
+                      f"{w['firings']:,}", "-" if w["markings"] is None else f"{w['markings']:,}",
+                      f"{w['run_cpu_s'] / w['run_s']:.2f}",
                       fmt_s(r.cold["compile_s"])])
     out += [table(head2, rows2), ""]
     notes.append("cold: empty code cache and numba cache; new net: the package's kernel in numba's "

@@ -41,13 +41,15 @@ from .llvmgen import NATIVE_FUNCTION_TYPE
 # already at most SIZE_CAP tolerances (the estimate is trusted only that close: from farther
 # away, a kink of clamp() or if() met on the way spoils it); RATE_FLOOR is the smallest
 # contraction rate believed at a step's first update
+# (measured: a cap of 1000 saves 2 % of the paper's Newton iterations but lets the switched buck
+# converter, with a chord Jacobian borrowed from another marking, drift 1 % from the reference)
 RATE_FLOOR = 1e-4
 SIZE_CAP = 100.0
 # a step starts with fresh factors when the chord iteration contracted slower than this at the
 # factors' last use
 REFRESH_RATE = 0.1
 # stale factors are refreshed when their rate predicts more than this many further updates
-SLOW_UPDATES = 2.5
+SLOW_UPDATES = 4
 
 # first-class function arguments are what let one compiled kernel serve every net
 warnings.filterwarnings("ignore", category=NumbaExperimentalFeatureWarning)
@@ -561,6 +563,7 @@ def kernel(f_src, f_nl, f_jac, f_guard, x, xd, marking, is_state, Gp, Gc, Gv, Dp
             if not exact:
                 slot = next_slot
                 next_slot = (next_slot + 1) % nslots
+                slot_rate[slot] = -1.0  # a rate seen in another marking says nothing here
             if not _refresh(f_jac, z, x, t, alpha, kind, is_state, Gp, Gc, Gv, Dp, Dc, Dv, act, actpos,
                             jr, jp, jc, jbuf, J, xx, slot, LUv, LUc, Lptr, Uptr, perm, dinv, slot_mark,
                             slot_used, marking, stats, info, work, colmax, pvec, repivot):
@@ -618,7 +621,7 @@ def kernel(f_src, f_nl, f_jac, f_guard, x, xd, marking, is_state, Gp, Gc, Gv, Dp
                 if it == 2:
                     slot_rate[slot] = rho
                     slot_first[slot] = prev
-            elif it == 1 and slot_rate[slot] >= 0.0:
+            elif it == 1 and exact and slot_rate[slot] >= 0.0:
                 # Newton's contraction grows with the size of the first update (quadratic
                 # convergence): scaled up by it when it is larger than the one the rate was seen at
                 rho = max(slot_rate[slot] * max(1.0, size / slot_first[slot]), RATE_FLOOR)
@@ -654,6 +657,7 @@ def kernel(f_src, f_nl, f_jac, f_guard, x, xd, marking, is_state, Gp, Gc, Gv, Dp
                 if not exact:
                     slot = next_slot
                     next_slot = (next_slot + 1) % nslots
+                    slot_rate[slot] = -1.0
                 stats[3] += 1
                 if not _refresh(f_jac, z, x, t, alpha, kind, is_state, Gp, Gc, Gv, Dp, Dc, Dv, act,
                                 actpos, jr, jp, jc, jbuf, J, xx, slot, LUv, LUc, Lptr, Uptr, perm, dinv,

@@ -57,7 +57,7 @@ from .errors import RunError, UsageError, did_you_mean
 from .net import Net
 
 DENSE_LIMIT = 300  # below this many places dense LU is faster than sparse
-KERNEL_LIMIT = 600  # the compiled kernel factorises densely: larger systems take the sparse path
+KERNEL_LIMIT = 1000  # the kernel finds a row order by a dense LU (once a marking) and keeps n² per slot
 
 
 @dataclass(frozen=True)
