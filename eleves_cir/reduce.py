@@ -68,7 +68,7 @@ def eliminate_aliases(rows: list[Row], places: list[str], states: set[str]) -> R
         # express the row through what is already eliminated
         expr = _residual(row)
         if any(p in sub for p in row.lin):
-            expr = E.substitute(expr, lambda s: _resolve(s.name, sub))
+            expr = E.substitute(expr, lambda s: sub.get(s.name))
         sp = E.split_relation(expr, lambda n: n in places)
         if sp.der or sp.nonlinear != E.ZERO:
             continue
@@ -131,6 +131,9 @@ def _resolve(name: str, sub: dict[str, E.Expr], memo: dict[str, E.Expr] | None =
     return memo[name]
 
 
+GROWN_SIZE = 8  # a definition may grow to this many times max_size by later substitutions
+
+
 def _size(e: E.Expr) -> int:
     return sum(1 for _ in E.walk(e))
 
@@ -161,14 +164,15 @@ def eliminate_explicit(red: Reduction, states: set[str], max_size: int = 60,
         for p in set(row.lin) | set(row.der) | E.symbols(row.nonlinear):
             uses[p] = uses.get(p, 0) + 1
     kept_set = set(kept)
-    sub: dict[str, E.Expr] = {}
+    sub: dict[str, E.Expr] = {}  # eliminated place -> its definition, in kept places only
+    users: dict[str, set[str]] = {}  # place -> the eliminated places whose definitions use it
     removed: set[int] = set()
     for k, row in enumerate(rows):
         if row.modes or row.der:
             continue
         expr = _residual(row)
         if any(p in sub for p in set(row.lin) | E.symbols(row.nonlinear)):
-            expr = E.substitute(expr, lambda s: _resolve(s.name, sub))
+            expr = E.substitute(expr, lambda s: sub.get(s.name))
             sp = E.split_relation(expr, kept_set.__contains__)
             if sp.der:
                 continue
@@ -189,13 +193,26 @@ def eliminate_explicit(red: Reduction, states: set[str], max_size: int = 60,
         definition = E.binop("/", rest, E.Num(lin[target]))
         if _size(definition) > max_size:
             continue
-        sub[target] = definition
-        removed.add(k)
+        # the definitions made so far that use target take its definition, and must stay within
+        # a bound too (GROWN_SIZE times the first): else a chain of definitions grows with the
+        # chain of components (a battery string of 2,000 cells took 14 GB and 100 s)
+        grown: dict[str, E.Expr] = {}
+        for u in sorted(users.get(target, ())):
+            g = E.substitute(sub[u], lambda s, t=target, d=definition: d if s.name == t else None)
+            if _size(g) > GROWN_SIZE * max_size:
+                break
+            grown[u] = g
+        else:
+            sub.update(grown)
+            sub[target] = definition
+            users.pop(target, None)
+            for u, e in list(grown.items()) + [(target, definition)]:
+                for q in E.symbols(e):
+                    users.setdefault(q, set()).add(u)
+            removed.add(k)
     if not sub:
         return red
-    final: dict[str, E.Expr] = {}
-    for p in sub:
-        final[p] = _resolve(p, sub, final)
+    final = sub  # every definition is in kept places only
     new_kept = [p for p in kept if p not in final]
     out_rows = _substituted(rows, removed, final, set(new_kept))
     eliminated = {p: E.substitute(e, lambda s: final.get(s.name)) for p, e in red.eliminated.items()}
