@@ -295,11 +295,10 @@ def _point(z, x, mode_init, is_state, xx):
 
 @numba.njit(cache=True, error_model="numpy")
 def _residual(f_nl, z, xx, t, alpha, mode_init, Gp, Gc, Gv, Dp, Dc, Dv, act, fbuf, sbuf, hist, F):
-    """F over the active rows: G·xx + D·z' + f(xx, t) - s(t), with z' = z (init: derivatives)
-    or alpha·z - hist (a step)."""
+    """Minus the residual over the active rows, F = -(G·xx + D·z' + f(xx, t) - s(t)), with
+    z' = z (init: derivatives) or alpha·z - hist (a step). fbuf's rows without a nonlinear part
+    stay zero: f_nl writes the same rows at every call."""
     n = act.shape[0]
-    for r in range(fbuf.shape[0]):
-        fbuf[r] = 0.0
     f_nl(xx.ctypes.data, t, fbuf.ctypes.data)
     for k in range(n):
         r = act[k]
@@ -313,7 +312,7 @@ def _residual(f_nl, z, xx, t, alpha, mode_init, Gp, Gc, Gv, Dp, Dc, Dv, act, fbu
             acc += dd
         else:
             acc += alpha * dd - hist[k]
-        F[k] = acc + fbuf[r] - sbuf[r]
+        F[k] = sbuf[r] - acc - fbuf[r]
 
 
 @numba.njit(cache=True, error_model="numpy")
@@ -591,10 +590,11 @@ def kernel(f_src, f_nl, f_jac, f_guard, x, xd, marking, is_state, Gp, Gc, Gv, Dp
         retry_plain = False
         while it < max_newton:
             it += 1
-            _point(z, x, kind == 0, is_state, xx)
-            _residual(f_nl, z, xx, t, alpha, kind == 0, Gp, Gc, Gv, Dp, Dc, Dv, act, fbuf, sbuf, hist, F)
-            for k in range(n):
-                F[k] = -F[k]
+            if kind == 0:
+                _point(z, x, True, is_state, xx)
+                _residual(f_nl, z, xx, t, alpha, True, Gp, Gc, Gv, Dp, Dc, Dv, act, fbuf, sbuf, hist, F)
+            else:
+                _residual(f_nl, z, z, t, alpha, False, Gp, Gc, Gv, Dp, Dc, Dv, act, fbuf, sbuf, hist, F)
             _solve_slot(slot, LUv, LUc, Lptr, Uptr, perm, dinv, F, tmp)
             size = 0.0
             ok = True
