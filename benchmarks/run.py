@@ -1,7 +1,7 @@
 """Benchmarks of eleves-cir: compile, code generation + JIT, stepping; references; scaling.
 
-    python benchmarks/run.py            # default run (about 7-10 minutes on 2 CPUs)
-    python benchmarks/run.py --quick    # shorter horizons, N <= 64, no new-net process (about 3 minutes)
+    python benchmarks/run.py            # default run (about 3-5 minutes on 2 CPUs)
+    python benchmarks/run.py --quick    # shorter horizons, N <= 64, no new-net process (about 2 minutes)
     python benchmarks/run.py --full     # the hysteresis paper run over its whole 35 s (7 M steps)
 
 Everything is measured in this one run and printed as tables (docs/benchmarks.md explains them):
@@ -16,8 +16,9 @@ Everything is measured in this one run and printed as tables (docs/benchmarks.md
    (``result.meta['wall_time_s']``). "total" = compile + codegen+JIT + the stepping (with the
    result's assembly), everything from the .cir to the result but the imports (shown in a note).
 2. References: scipy ``solve_ivp`` (LSODA, rtol 1e-6, atol 1e-6) on hand-written numba RHS
-   (benchmarks/handcoded.py), and ngspice (batch mode, trapezoidal, 10 ns maximum step) on the
-   RLC circuit when ``ngspice`` is on PATH.
+   (benchmarks/handcoded.py), ngspice (batch mode, trapezoidal, 10 ns maximum step) on the
+   RLC circuit when ``ngspice`` is on PATH, and NREL's fastsim on UDDS, for a car of the same
+   road load (benchmarks/fastsim_ref.py), when ``fastsim`` is importable.
 3. Scaling: two generated families (benchmarks/generate.py), N = 1 .. 256: compile time,
    codegen + JIT time, time per step, and the log-log least-squares exponents; then the
    compile time of a 10,000-component netlist.
