@@ -65,7 +65,8 @@ def emit(e: E.Expr, places: Mapping[str, int], tables: Mapping[str, int]) -> str
     its domain.
     """
     if isinstance(e, E.Num):
-        return _num(e.value) if e.value >= 0 else f"({_num(e.value)})"
+        # a negative number, -0.0 included, in parentheses: -0.0**x would be -(0.0**x)
+        return _num(e.value) if math.copysign(1.0, e.value) > 0 else f"({_num(e.value)})"
     if isinstance(e, E.Sym):
         if e.name == E.TIME:
             return "t"

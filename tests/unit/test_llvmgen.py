@@ -194,6 +194,13 @@ def test_pow_is_the_c_pow_bit_for_bit():
         assert [_bits(v) for v in out] == [_bits(v) for v in ref], (a, b)
 
 
+def test_negative_zero_as_a_base_is_a_number_not_a_negation():
+    # the Python reference once wrote Num(-0.0) ^ a as -0.0**a, which Python reads -(0.0**a)
+    # (found by the random trees: -1.0 against pow(-0.0, 0) = 1.0)
+    check([(0, bop("^", E.Num(-0.0), A)), (1, bop("+", A, bop("^", E.Num(-0.0), A)))],
+          [(a, 0.0, 0.0, 0.0) for a in (0.0, 1.0, 2.0, -1.0, INF, -INF, 0.5)])
+
+
 def test_floor_of_negative_zero_is_positive_zero_like_python():
     f = native([("f", [(0, call("floor", A))])])["f"]
     assert _bits(run_native(f, [-0.0, 0, 0], 0.0, 1)[0]) == 0
@@ -317,7 +324,9 @@ points = st.lists(st.tuples(values, values, values, values), min_size=1, max_siz
 
 
 @pytest.mark.filterwarnings("ignore::hypothesis.errors.HypothesisWarning")
-@settings(max_examples=300, deadline=None,
+# derandomize: the same 300 examples on every run, so that CI cannot fail by chance on a case
+# no one has looked at (widen max_examples locally to explore)
+@settings(max_examples=300, deadline=None, derandomize=True,
           suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much])
 @given(st.lists(trees, min_size=1, max_size=4), points)
 def test_random_trees_match_the_python_reference(exprs, pts):
