@@ -370,7 +370,6 @@ def _refresh(f_jac, z, x, t, alpha, kind, is_state, Gp, Gc, Gv, Dp, Dc, Dv, act,
                      jbuf, w, colmax, LUv, LUc, Lptr, Uptr, dinv, 1e-9):
             return True
     _jacobian(alpha, mode_init, is_state, Gp, Gc, Gv, Dp, Dc, Dv, act, actpos, jr, jc, jbuf, J)
-    stats[4] += 1
     _singular_info(J, act, info)
     if info[2] > 0.5 or not _pivot_rows(J, pvec):
         info[0] = t
@@ -505,7 +504,7 @@ def kernel(f_src, f_nl, f_jac, f_guard, x, xd, marking, is_state, Gp, Gc, Gv, Dp
             sbuf[r] = 0.0
         f_src(x.ctypes.data, t, sbuf.ctypes.data)
         # unknowns z: the new point (steps) or [state derivatives | algebraic places] (init)
-        extrapolated = kind != 0 and not plain_guess and (have_prev > 0 or predict)
+        extrapolated = kind != 0 and predict and not plain_guess
         for j in range(n):
             if kind == 0:
                 z[j] = 0.0 if is_state[j] else x[j]
@@ -517,7 +516,7 @@ def kernel(f_src, f_nl, f_jac, f_guard, x, xd, marking, is_state, Gp, Gc, Gv, Dp
                 z[j] = 3.0 * (x[j] - xprev[j]) + xprev2[j]
             elif have_prev == 1:
                 z[j] = 2.0 * x[j] - xprev[j]  # linear extrapolation
-            elif predict and is_state[j]:
+            elif is_state[j]:
                 # just after a consistent initialisation (t = 0 or a firing): one Euler step with
                 # the derivatives it solved; the algebraic places start where they are
                 z[j] = x[j] + h * xd[j]

@@ -33,6 +33,7 @@ import hashlib
 import math
 import struct
 import threading
+import weakref
 from collections.abc import Mapping, Sequence
 
 import llvmlite.binding as llvm
@@ -86,7 +87,9 @@ CODEGEN_OPT = 2
 
 _lock = threading.Lock()
 _ready = False
-_cache: dict[str, _Module] = {}
+# by IR digest; a module lives as long as one of its NativeFunctions does (a parameter sweep in
+# one process does not keep every net it compiled)
+_cache: weakref.WeakValueDictionary[str, _Module] = weakref.WeakValueDictionary()
 
 
 def _init() -> None:

@@ -666,11 +666,9 @@ class _Run:
         """Every place of the net (eliminated ones computed back) at the recorded samples."""
         s = self.s
         full = np.empty((len(ts), len(s.all_names)))
-        if s.kernel is not None:
+        if s.backend == "numba":
             # native functions: a NaN where Python raises, found by the caller's check
-            from .kernel import apply_rows
-            apply_rows(s.f_all, np.ascontiguousarray(xs, float), np.ascontiguousarray(ts, float), full)
-            return full
+            return _native_rows(s.f_all, ts, xs, full)
         buf = np.zeros(len(s.all_names))
         for k in range(len(ts)):
             try:
@@ -715,15 +713,14 @@ class _Run:
         cols: dict[str, np.ndarray] = {"time": ts}
         if s.output_names:
             outs = np.empty((len(ts), len(s.output_names)))
-            if s.kernel is not None:
-                from .kernel import apply_rows
-                apply_rows(s.f_out, np.ascontiguousarray(xs, float), np.ascontiguousarray(ts, float),
-                           outs)
-            for k in range(len(ts) if s.kernel is None else 0):
-                try:
-                    outs[k] = s.f_out(xs[k], ts[k], self.obuf)
-                except (ArithmeticError, ValueError):
-                    outs[k] = np.nan
+            if s.backend == "numba":
+                _native_rows(s.f_out, ts, xs, outs)
+            else:
+                for k in range(len(ts)):
+                    try:
+                        outs[k] = s.f_out(xs[k], ts[k], self.obuf)
+                    except (ArithmeticError, ValueError):
+                        outs[k] = np.nan
             for j, nm in enumerate(s.output_names):
                 cols[nm] = outs[:, j].copy()
         else:
@@ -776,6 +773,13 @@ def simulate(net: Net, overrides: Mapping[str, float] | None = None,
     return _Run(sysm, opts, progress, on_fire).run()
 
 
+def _native_rows(f, ts, xs, out: np.ndarray) -> np.ndarray:
+    """out[k] = f(xs[k], ts[k]) for every sample, in one compiled loop (native f)."""
+    from .kernel import apply_rows
+    apply_rows(f, np.ascontiguousarray(xs, float), np.ascontiguousarray(ts, float), out)
+    return out
+
+
 def _csr(M: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     c = sp.csr_matrix(M)
     c.sort_indices()
@@ -818,7 +822,7 @@ class _CompiledRun(_Run):
         x = s.init.astype(float).copy()
         xd = np.zeros(n)
         marking = s.marking0.astype(np.int64).copy()
-        stats = np.zeros(5)
+        stats = np.zeros(4)
         info = np.zeros(8)
         fired_log = np.zeros(4096, np.int64)
         xprev = np.zeros(2 * n)  # the kernel's last two points, kept between chunks

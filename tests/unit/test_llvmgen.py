@@ -393,7 +393,10 @@ def test_real_net_matches_the_python_system(net_name):
     dt = time.perf_counter() - t0
     print(f"\n{net_name}: native compile of f_src, f_nl, f_jac ({len(s.nl_exprs)} + {len(jac)} "
           f"expressions, {len(ir.splitlines())} IR lines): {dt * 1e3:.1f} ms")
-    assert dt < 3.0
+    # (the compile time is measured by benchmarks/run.py, not asserted here) the same net a
+    # second time reuses the compiled module while the first is alive
+    again = llvmgen.compile_native(funcs, s.index, tables, tindex)
+    assert [again[k].address for k in nf] == [nf[k].address for k in nf]
     rng = np.random.default_rng(1)
     sizes = {"f_src": s.n, "f_nl": s.n, "f_jac": len(jac)}
     checked = 0
