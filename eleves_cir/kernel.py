@@ -63,7 +63,7 @@ _bv = types.boolean[::1]
 # address) computes out[k] = expr_k(x, t)
 _fn = NATIVE_FUNCTION_TYPE
 KERNEL_SIGNATURE = types.UniTuple(_i64, 3)(
-    _fn, _fn, _fn, _fn,                          # f_src, f_nl, f_jac, f_guard
+    _fn, _fn, _fn, _fn, _fn,                     # f_src, f_nl, f_jac, f_guard, f_res
     _v, _v, _iv, _bv,                            # x, xd, marking, is_state
     _iv, _iv, _v, _iv, _iv, _v,                  # G and D, row-compressed
     _iv, _iv, _bv, _iv, _iv, _iv,                # row modes, has_nl, jacobian rows, row ptr, columns
@@ -402,7 +402,7 @@ def _cache_refreshed(cache_slot, cache_ver, slot, kind, mver):
 
 
 @numba.njit(KERNEL_SIGNATURE, cache=True, error_model="numpy")
-def kernel(f_src, f_nl, f_jac, f_guard, x, xd, marking, is_state, Gp, Gc, Gv, Dp, Dc, Dv,
+def kernel(f_src, f_nl, f_jac, f_guard, f_res, x, xd, marking, is_state, Gp, Gc, Gv, Dp, Dc, Dv,
            row_mode_ptr, row_mode_idx, has_nl,
            jr, jp, jc, ev_in_ptr, ev_in_idx, ev_out_ptr, ev_out_idx, h, tstart, step0, nsteps, nsteps_total,
            do_init, every, damp_steps, rtol, atol, max_newton, max_firings, nslots, rec_t, rec_x, krec0,
@@ -424,6 +424,7 @@ def kernel(f_src, f_nl, f_jac, f_guard, x, xd, marking, is_state, Gp, Gc, Gv, Dp
     actpos = np.zeros(m, np.int64)
     fbuf = np.zeros(m)
     sbuf = np.zeros(m)
+    rbuf = np.zeros(2 * m)  # f_res: per row, G·z + f(z, t), then D·z
     jbuf = np.zeros(jr.shape[0])
     gbuf = np.zeros(ne)
     J = np.zeros((n, n))
@@ -593,7 +594,11 @@ def kernel(f_src, f_nl, f_jac, f_guard, x, xd, marking, is_state, Gp, Gc, Gv, Dp
                 _point(z, x, True, is_state, xx)
                 _residual(f_nl, z, xx, t, alpha, True, Gp, Gc, Gv, Dp, Dc, Dv, act, fbuf, sbuf, hist, F)
             else:
-                _residual(f_nl, z, z, t, alpha, False, Gp, Gc, Gv, Dp, Dc, Dv, act, fbuf, sbuf, hist, F)
+                # the step's residual from the generated code (the matrices' numbers inlined)
+                f_res(z.ctypes.data, t, rbuf.ctypes.data)
+                for k in range(n):
+                    r = act[k]
+                    F[k] = sbuf[r] + hist[k] - rbuf[r] - alpha * rbuf[m + r]
             _solve_slot(slot, LUv, LUc, Lptr, Uptr, perm, dinv, F, tmp)
             size = 0.0
             ok = True

@@ -219,3 +219,62 @@ def eliminate_explicit(red: Reduction, states: set[str], max_size: int = 60,
     eliminated.update(final)
     return Reduction(out_rows, new_kept, eliminated,
                      red.removed_rows + [rows[k].name for k in sorted(removed)])
+
+
+def eliminate_terminal(red: Reduction, states: set[str]) -> Reduction:
+    """Third pass: eliminate the places that only their own relation reads, whatever the size of
+    their definition (``v = f(others)`` with v in no other relation).
+
+    Nothing that Newton solves depends on such a place: it is an output of the net, such as the
+    current of an ideal source that four inverters share. Solved for, it costs an unknown and
+    the evaluation of its whole relation at every Newton iteration; eliminated, it is computed
+    from the kept places where it is read (outputs, guards, the full state), and only at the
+    recorded samples. Removing one relation may leave another place terminal: the pass repeats
+    until none is left (a worklist, linear in the number of relations).
+    """
+    rows = list(red.rows)
+    readers: dict[str, set[int]] = {}
+    for k, row in enumerate(rows):
+        for p in set(row.lin) | set(row.der) | E.symbols(row.nonlinear):
+            readers.setdefault(p, set()).add(k)
+    kept = set(red.kept)
+    sub: dict[str, E.Expr] = {}
+    removed: set[int] = set()
+    work = sorted(k for k, row in enumerate(rows) if not row.modes and not row.der)
+    while work:
+        k = work.pop()
+        if k in removed:
+            continue
+        row = rows[k]
+        nl_syms = E.symbols(row.nonlinear)
+        candidates = [p for p in sorted(row.lin) if p in kept and p not in states
+                      and p not in nl_syms and readers.get(p) == {k}]
+        if not candidates:
+            continue
+        target = max(candidates, key=lambda p: (abs(row.lin[p]), p))
+        rest = E.binop("-", row.source, row.nonlinear)
+        for p, w in sorted(row.lin.items()):
+            if p != target:
+                rest = E.binop("-", rest, E.binop("*", E.Num(w), E.Sym(p)))
+        sub[target] = E.binop("/", rest, E.Num(row.lin[target]))
+        removed.add(k)
+        kept.discard(target)
+        for p in set(row.lin) | nl_syms:
+            rd = readers.get(p)
+            if rd is not None:
+                rd.discard(k)
+                if len(rd) == 1:
+                    (j,) = rd
+                    if not rows[j].modes and not rows[j].der:
+                        work.append(j)
+    if not sub:
+        return red
+    # a terminal place may be defined through another one removed later: resolve the chains
+    final: dict[str, E.Expr] = {}
+    for p in sub:
+        final[p] = _resolve(p, sub, final)
+    eliminated = {p: E.substitute(e, lambda s: final.get(s.name)) for p, e in red.eliminated.items()}
+    eliminated.update(final)
+    return Reduction([row for k, row in enumerate(rows) if k not in removed],
+                     [p for p in red.kept if p in kept], eliminated,
+                     red.removed_rows + [rows[k].name for k in sorted(removed)])

@@ -169,6 +169,7 @@ class System:
     f_all: Callable                      # all places from the kept ones
     backend: str = "numpy"
     kernel: Callable | None = None
+    f_res: Callable | None = None        # numba: the linear and nonlinear parts of a step's rows
 
     @property
     def n(self) -> int:
@@ -181,7 +182,7 @@ class System:
 def build_system(net: Net, overrides: Mapping[str, float] | None = None,
                  backend: str = "numpy", reduce: bool = True, explicit: bool = True) -> System:
     """Substitute parameter values, reduce (alias elimination), build matrices, generate code."""
-    from .reduce import Row, eliminate_aliases, eliminate_explicit
+    from .reduce import Row, eliminate_aliases, eliminate_explicit, eliminate_terminal
     pv = param_values(net, overrides)
     pnum = {k: E.Num(v) for k, v in pv.items()}
 
@@ -206,6 +207,7 @@ def build_system(net: Net, overrides: Mapping[str, float] | None = None,
         red = eliminate_aliases(rows, all_names, states)
         if explicit:
             red = eliminate_explicit(red, states)
+            red = eliminate_terminal(red, states)
         rows, names, elim = red.rows, red.kept, red.eliminated
     else:
         names, elim = all_names, {}
@@ -262,6 +264,7 @@ def build_system(net: Net, overrides: Mapping[str, float] | None = None,
         # native code straight from the trees (LLVM, milliseconds): the kernel's functions, and
         # the outputs and full state evaluated on the samples after the run
         from .llvmgen import compile_native
+        model += (("f_res", _residual_assign(G, D, names, nl_assign)),)
         funcs = compile_native(model, index, [(t.xs, t.ys) for t in net.tables], tables)
     else:
         raise UsageError(f"unknown backend '{backend}'", hint="use numpy or numba")
@@ -276,7 +279,38 @@ def build_system(net: Net, overrides: Mapping[str, float] | None = None,
         [row.name for row in rows], [row.origin for row in rows], nl_assign, src_assign, all_names,
         {k: kept(E.Sym(k)) for k in elim}, funcs["f_all"],
         backend,
-        _kernel() if backend == "numba" else None)
+        _kernel() if backend == "numba" else None,
+        funcs.get("f_res"))
+
+
+def _residual_assign(G: np.ndarray, D: np.ndarray, names: list[str],
+                     nl_assign: list) -> list[tuple[int, E.Expr]]:
+    """The assignments of the kernel's residual function for a step (paper: G·I + H'·dI/dt
+    terms of the global net): ``out[r] = Σ G[r, c]·x_c + f_r(x, t)`` and
+    ``out[m + r] = Σ D[r, c]·x_c`` for each of the m rows. With the matrices' numbers in the
+    code, a Newton iteration of the paper's EV evaluates its residual about four times faster
+    than through the row-compressed loops (which the initialisation still uses)."""
+    m = G.shape[0]
+    nl = dict(nl_assign)
+    out: list[tuple[int, E.Expr]] = []
+
+    def dot(row: np.ndarray) -> E.Expr | None:
+        acc: E.Expr | None = None
+        for c in np.flatnonzero(row):
+            term = E.binop("*", E.Num(float(row[c])), E.Sym(names[c]))
+            acc = term if acc is None else E.binop("+", acc, term)
+        return acc
+
+    for r in range(m):
+        lin = dot(G[r])
+        f = nl.get(r)
+        e = lin if f is None else (f if lin is None else E.binop("+", lin, f))
+        if e is not None:
+            out.append((r, e))
+        d = dot(D[r])
+        if d is not None:
+            out.append((m + r, d))
+    return out
 
 
 def band_order(rows, names: list[str]) -> list[str]:
@@ -839,8 +873,8 @@ class _CompiledRun(_Run):
             while first or done < nsteps:
                 todo = 0 if first else min(chunk, nsteps - done)
                 status, last, krec = s.kernel(
-                    s.f_src, s.f_nl, s.f_jac, s.f_guard, x, xd, marking, s.is_state, Gp, Gc, Gv, Dp, Dc,
-                    Dv, rmp, rmi, has_nl, jr, jp, jc,
+                    s.f_src, s.f_nl, s.f_jac, s.f_guard, s.f_res, x, xd, marking, s.is_state, Gp, Gc,
+                    Gv, Dp, Dc, Dv, rmp, rmi, has_nl, jr, jp, jc,
                     eip, eii, eop, eoi, h, o.start, done, todo, nsteps, first, every,
                     int(o.damp_steps), o.rtol, o.atol, int(o.max_newton), int(o.max_firings), nslots,
                     rec_t, rec_x, krec, stats, info, fired_log, bool(o.predictor), xprev)
