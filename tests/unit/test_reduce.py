@@ -70,3 +70,41 @@ def test_solved_places_of_a_ladder_are_banded(tmp_path):
                  for a in cols[rows == r] for b in cols[rows == r])
     assert spread > 4 * coupled
     assert band_order([], []) == []
+
+
+def test_terminal_places_leave_the_system_in_a_chain():
+    """s' = 1 - s; a = s^2 + sin(s) (read by b's row only); b = a + cos(s) (read by nobody);
+    c = s + d, d = 2 c (read by each other: an algebraic loop, kept)."""
+    s = E.Sym("s")
+    rows = [
+        R.Row("ode", (), {"s": 1.0}, {"s": 1.0}, E.ZERO, E.Num(1.0)),
+        R.Row("ra", (), {"a": 1.0}, {}, E.neg(E.binop("+", E.binop("^", s, E.Num(2.0)),
+                                                       E.call("sin", (s,)))), E.ZERO),
+        R.Row("rb", (), {"b": 2.0, "a": -2.0}, {}, E.neg(E.call("cos", (s,))), E.ZERO),
+        R.Row("rc", (), {"c": 1.0, "s": -1.0, "d": -1.0}, {}, E.ZERO, E.ZERO),
+        R.Row("rd", (), {"d": 1.0, "c": -2.0}, {}, E.ZERO, E.ZERO),
+    ]
+    red = R.Reduction(rows, ["s", "a", "b", "c", "d"], {}, [])
+    out = R.eliminate_terminal(red, {"s"})
+    assert out.kept == ["s", "c", "d"]
+    assert [r.name for r in out.rows] == ["ode", "rc", "rd"]
+    assert sorted(out.removed_rows) == ["ra", "rb"]
+    # b is written in kept places only (a's definition substituted), and has the right value
+    for p in ("a", "b"):
+        assert E.symbols(out.eliminated[p]) <= {"s"}
+    v = 0.7
+    b = E.evaluate(out.eliminated["b"], {"s": v})
+    assert abs(b - (v ** 2 + np.sin(v) + 0.5 * np.cos(v))) < 1e-15
+
+
+def test_a_state_or_a_place_in_its_own_nonlinear_part_is_not_terminal():
+    s = E.Sym("s")
+    rows = [
+        R.Row("ode", (), {"s": 1.0}, {"s": 1.0}, E.ZERO, E.Num(1.0)),
+        # y + y^3 = s: y is read only here, but implicitly
+        R.Row("ry", (), {"y": 1.0, "s": -1.0}, {}, E.binop("^", E.Sym("y"), E.Num(3.0)), E.ZERO),
+    ]
+    red = R.Reduction(rows, ["s", "y"], {}, [])
+    out = R.eliminate_terminal(red, {"s"})
+    assert out is red
+    assert s.name in out.kept
