@@ -69,7 +69,9 @@ KERNEL_SIGNATURE = types.UniTuple(_i64, 3)(
     _iv, _iv, _bv, _iv, _iv, _iv,                # row modes, has_nl, jacobian rows, row ptr, columns
     _iv, _iv, _iv, _iv,                          # event inputs and outputs
     _f64, _f64, _i64, _i64, _i64, types.boolean, _i64, _i64,  # h .. every, damp_steps
-    _f64, _f64, _i64, _i64, _i64,                # rtol, atol, max_newton, max_firings, nslots
+    _f64, _f64, _i64, _i64,                      # rtol, atol, max_newton, max_firings
+    _f64[:, ::1], _i64[:, ::1], _i64[:, ::1], _i64[:, ::1],  # the slots (see workspace())
+    _i64[:, ::1], _f64[:, ::1], _i64[:, ::1], _bv, _f64[:, ::1], _iv,
     _v, _f64[:, ::1], _i64,                      # records
     _v, _v, _iv, types.boolean, _v)              # stats, info, fired_log, predict, xprev
 
@@ -405,12 +407,15 @@ def _cache_refreshed(cache_slot, cache_ver, slot, kind, mver):
 def kernel(f_src, f_nl, f_jac, f_guard, f_res, x, xd, marking, is_state, Gp, Gc, Gv, Dp, Dc, Dv,
            row_mode_ptr, row_mode_idx, has_nl,
            jr, jp, jc, ev_in_ptr, ev_in_idx, ev_out_ptr, ev_out_idx, h, tstart, step0, nsteps, nsteps_total,
-           do_init, every, damp_steps, rtol, atol, max_newton, max_firings, nslots, rec_t, rec_x, krec0,
-           stats, info, fired_log, predict, xprev_in):
+           do_init, every, damp_steps, rtol, atol, max_newton, max_firings,
+           LUv, LUc, Lptr, Uptr, perm, dinv, slot_mark, slot_used, slot_rates, kstate,
+           rec_t, rec_x, krec0, stats, info, fired_log, predict, xprev_in):
     """Run steps step0+1 .. step0+nsteps (after a consistent initialisation if do_init).
 
     Returns (status, last global step done, records written).  info[6] carries the number of
-    damped steps still due from one call to the next.
+    damped steps still due from one call to the next; the slots and kstate (see
+    :func:`workspace`) carry the factorisations and the choices made with them, so that a run
+    cut into chunks takes the same steps as one made in a single call.
 
     status: 0 ok, 1 Newton failed, 2 singular matrix, 3 non-finite value, 4 chattering,
     5 wrong number of active relations.  info holds [t, row, residual norm, iterations, place].
@@ -437,32 +442,20 @@ def kernel(f_src, f_nl, f_jac, f_guard, f_res, x, xd, marking, is_state, Gp, Gc,
     have_prev = 0         # how many of them belong to the current stretch (no firing since)
     xx = np.zeros(n)
     xnew = np.zeros(n)
-    # factorisation slots: exact marking + step kind (0 init, 1 trapezoidal, 2 backward Euler)
-    cap = n * n + 1
-    LUv = np.zeros((nslots, cap))
-    LUc = np.zeros((nslots, cap), np.int64)
-    Lptr = np.zeros((nslots, n + 1), np.int64)
-    Uptr = np.zeros((nslots, n + 1), np.int64)
-    perm = np.zeros((nslots, n), np.int64)
+    nslots = LUv.shape[0]
     pvec = np.zeros(n, np.int64)
     work = np.zeros(n)  # the factorisation's dense row (kept zero between uses)
     tmp = np.zeros(n)
     colmax = np.zeros(n)
-    # the contraction rate of the chord iteration last seen with each slot (-1: not known yet)
-    slot_rate = np.full(nslots, -1.0)
-    slot_first = np.ones(nslots)  # the size of the first update that rate was measured after
-    dinv = np.zeros((nslots, n))
-    slot_mark = np.full((nslots, nm + 1), -1, np.int64)
-    slot_used = np.zeros(nslots, np.bool_)
-    # the slot of the current marking per step kind, valid while the marking version mver (one
-    # more at each change of marking) is the one recorded: no search over the slots each step
-    mver = 0
-    cache_slot = np.full(3, -1, np.int64)
-    cache_ver = np.full(3, -1, np.int64)
-    next_slot = 0
-    last_slot = np.full(3, -1, np.int64)
-    force_fresh = False
-    plain_guess = False  # this step again from the last point, not from an extrapolation
+    slot_rate = slot_rates[0]
+    slot_first = slot_rates[1]
+    cache_slot = kstate[4:7]
+    cache_ver = kstate[7:10]
+    last_slot = kstate[10:13]
+    mver = kstate[0]
+    next_slot = kstate[1]
+    force_fresh = kstate[2] != 0
+    plain_guess = kstate[3] != 0  # this step again from the last point, not from an extrapolation
     k_act = _select(marking, row_mode_ptr, row_mode_idx, act, actpos)
     if k_act != n:
         info[0] = tstart
@@ -798,10 +791,38 @@ def kernel(f_src, f_nl, f_jac, f_guard, f_res, x, xd, marking, is_state, Gp, Gc,
             krec += 1
     info[6] = damp
     info[7] = have_prev
+    kstate[0] = mver
+    kstate[1] = next_slot
+    kstate[2] = 1 if force_fresh else 0
+    kstate[3] = 1 if plain_guess else 0
     for j in range(n):
         xprev_in[j] = xprev[j]
         xprev_in[n + j] = xprev2[j]
     return status, min(step, last), krec
+
+
+def workspace(n: int, n_modes: int, nslots: int) -> tuple:
+    """The kernel's factorisation slots and the state of its choices, kept from one call to the
+    next: (LUv, LUc, Lptr, Uptr, perm, dinv, slot_mark, slot_used, slot_rates, kstate).
+
+    A slot holds the sparse LU of one (marking, step kind) Jacobian (step kinds: 0 the
+    initialisation, 1 trapezoidal, 2 backward Euler): values and columns of L and U (row i's L
+    columns at Lptr[i]..Uptr[i], its U columns to Lptr[i + 1]), its row order, the inverted
+    diagonal of U, and the marking and kind it was taken for. slot_rates holds per slot the
+    contraction rate of the chord iteration last seen with it (-1: not known) and the size of
+    the first update it was measured after. kstate: the marking version (one more at each
+    change of marking), the next slot to fill, the retry flags (fresh factors, a plain first
+    guess), then per step kind the cached slot of the current marking, the marking version it
+    was found at, and the last slot used."""
+    cap = n * n + 1
+    rates = np.ones((2, nslots))
+    rates[0] = -1.0
+    kstate = np.full(13, -1, np.int64)
+    kstate[:4] = 0
+    return (np.zeros((nslots, cap)), np.zeros((nslots, cap), np.int64),
+            np.zeros((nslots, n + 1), np.int64), np.zeros((nslots, n + 1), np.int64),
+            np.zeros((nslots, n), np.int64), np.zeros((nslots, n)),
+            np.full((nslots, n_modes + 1), -1, np.int64), np.zeros(nslots, np.bool_), rates, kstate)
 
 
 @numba.njit(types.void(_fn, _f64[:, ::1], _v, _f64[:, ::1]), cache=True, error_model="numpy")

@@ -830,7 +830,12 @@ def _ragged(lists) -> tuple[np.ndarray, np.ndarray]:
 
 class _CompiledRun(_Run):
     """The same run as :class:`_Run`, with its time loop in the compiled kernel. Steps run in
-    chunks, so that a progress bar and Ctrl-C get a word in between."""
+    chunks, so that a progress bar and Ctrl-C get a word in between. The kernel's factorisations
+    and choices live in a workspace kept across the chunks: the steps, and the results to the
+    bit, do not depend on where the chunks end (which depends on the machine's speed)."""
+
+    FIRST_CHUNK = 2000    # steps of the first chunk
+    CHUNK_SECONDS = 0.2   # later chunks grow towards this much work each
 
     STEPPING = "compiled kernel"
 
@@ -862,10 +867,12 @@ class _CompiledRun(_Run):
         xprev = np.zeros(2 * n)  # the kernel's last two points, kept between chunks
         # each slot holds a dense n x n factorisation: bound the memory to about 200 MB
         nslots = max(2, min(64 if s.mode_names else 4, int(2.5e7 // max(n * n, 1))))
+        from .kernel import workspace
+        ws = workspace(n, len(s.mode_names), nslots)
         t0_wall = _time.perf_counter()
         krec = 0
         done = 0
-        chunk = max(1, min(nsteps, 2000))
+        chunk = max(1, min(nsteps, self.FIRST_CHUNK))
         reason = None
         self.t = o.start
         try:
@@ -876,7 +883,7 @@ class _CompiledRun(_Run):
                     s.f_src, s.f_nl, s.f_jac, s.f_guard, s.f_res, x, xd, marking, s.is_state, Gp, Gc,
                     Gv, Dp, Dc, Dv, rmp, rmi, has_nl, jr, jp, jc,
                     eip, eii, eop, eoi, h, o.start, done, todo, nsteps, first, every,
-                    int(o.damp_steps), o.rtol, o.atol, int(o.max_newton), int(o.max_firings), nslots,
+                    int(o.damp_steps), o.rtol, o.atol, int(o.max_newton), int(o.max_firings), *ws,
                     rec_t, rec_x, krec, stats, info, fired_log, bool(o.predictor), xprev)
                 self.step_no = last
                 self.t = o.start + last * h
@@ -887,10 +894,9 @@ class _CompiledRun(_Run):
                     done += todo
                     if self.progress is not None:
                         self.progress(done / nsteps)
-                    # grow the chunks towards about 0.2 s of work each
                     el = _time.perf_counter() - t0_wall
                     if el > 0:
-                        chunk = int(min(max(chunk, done / el * 0.2), 10 ** 7))
+                        chunk = int(min(max(chunk, done / el * self.CHUNK_SECONDS), 10 ** 7))
                 first = False
         except KeyboardInterrupt:
             reason = RunError(f"interrupted at t = {self.t:.9g} s")

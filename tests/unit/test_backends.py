@@ -66,3 +66,24 @@ def test_numba_agrees_with_numpy(name):
         peak = max(np.max(np.abs(a[col])), 1e-300)
         err = np.max(np.abs(a[col] - b[col]))
         assert err <= 1e-9 * peak, f"{name}.{col}: {err:.3g} vs peak {peak:.3g}"
+
+
+@pytest.mark.parametrize("name", ["ev4wd_paper.net", "ev4wd_paper_hysteresis.net"])
+def test_chunks_do_not_change_the_steps(name, monkeypatch):
+    """The compiled run is cut into chunks whose length depends on the machine's speed; the
+    kernel's factorisations and choices are kept across them, so chunks of 37 steps give the
+    same steps (Newton iterations, factorisations) and the same numbers to the bit as one call."""
+    from eleves_cir.solver import _CompiledRun
+    net = load_net(NETLISTS / name)
+    step = net.analysis_dict["step"]
+    opts = run_options(net, stop=3000 * step, backend="numba")
+    runs = []
+    for first, seconds in ((37, 0.0), (10 ** 6, 0.2)):
+        monkeypatch.setattr(_CompiledRun, "FIRST_CHUNK", first)
+        monkeypatch.setattr(_CompiledRun, "CHUNK_SECONDS", seconds)
+        runs.append(simulate(net, options=opts))
+    a, b = runs
+    for key in ("newton_iterations", "factorisations", "firings"):
+        assert a.meta[key] == b.meta[key], key
+    for col in a.names:
+        assert np.array_equal(a[col], b[col]), col
