@@ -64,6 +64,7 @@ _bv = types.boolean[::1]
 _fn = NATIVE_FUNCTION_TYPE
 KERNEL_SIGNATURE = types.UniTuple(_i64, 3)(
     _fn, _fn, _fn, _fn, _fn,                     # f_src, f_nl, f_jac, f_guard, f_res
+    _fn, _fn, _iv, _iv,                          # f_fac, f_sol, gen_perm, gen_act
     _v, _v, _iv, _bv,                            # x, xd, marking, is_state
     _iv, _iv, _v, _iv, _iv, _v,                  # G and D, row-compressed
     _iv, _iv, _bv, _iv, _iv, _iv,                # row modes, has_nl, jacobian rows, row ptr, columns
@@ -71,7 +72,7 @@ KERNEL_SIGNATURE = types.UniTuple(_i64, 3)(
     _f64, _f64, _i64, _i64, _i64, types.boolean, _i64, _i64,  # h .. every, damp_steps
     _f64, _f64, _i64, _i64,                      # rtol, atol, max_newton, max_firings
     _f64[:, ::1], _i64[:, ::1], _i64[:, ::1], _i64[:, ::1],  # the slots (see workspace())
-    _i64[:, ::1], _f64[:, ::1], _i64[:, ::1], _bv, _f64[:, ::1], _iv,
+    _i64[:, ::1], _f64[:, ::1], _i64[:, ::1], _bv, _f64[:, ::1], _iv, _bv,
     _v, _f64[:, ::1], _i64,                      # records
     _v, _v, _iv, types.boolean, _v)              # stats, info, fired_log, predict, xprev
 
@@ -343,14 +344,18 @@ def _jacobian(alpha, mode_init, is_state, Gp, Gc, Gv, Dp, Dc, Dv, act, actpos, j
 @numba.njit(cache=True, error_model="numpy")
 def _refresh(f_jac, z, x, t, alpha, kind, is_state, Gp, Gc, Gv, Dp, Dc, Dv, act, actpos, jr, jp, jc,
              jbuf, J, xx, slot, LUv, LUc, Lptr, Uptr, perm, dinv, slot_mark, slot_used, marking, stats,
-             info, w, colmax, pvec, repivot):
+             info, w, colmax, pvec, repivot, f_fac, slot_gen, gen_perm, gen_here):
     """Jacobian at the current point, factorised into slot (recorded for this marking and step
     kind); False if it is singular or not finite (info then says where).
 
     A slot that already holds this marking and step kind keeps its row order and the pattern
-    of its factors: only the numbers are factorised again (sparse, cheap). A new slot, a row
-    order that no longer gives good pivots, or ``repivot`` take a dense LU with partial
-    pivoting for a new row order, then the pattern of the factors in that order."""
+    of its factors: only the numbers are factorised again (sparse, cheap), by the generated
+    code of that pattern when the slot has it (slot_gen). A new slot, a row order that no
+    longer gives good pivots, or ``repivot`` take a dense LU with partial pivoting for a new row
+    order, then the pattern of the factors in that order; when that order is the generated
+    code's (gen_perm, for the active rows of this marking: gen_here), the slot takes the
+    generated code from then on. The generated code does the same operations in the same order
+    as :func:`_refactor`: the numbers do not depend on which of the two ran."""
     mode_init = kind == 0
     _point(z, x, mode_init, is_state, xx)
     if jr.shape[0] > 0:
@@ -368,9 +373,15 @@ def _refresh(f_jac, z, x, t, alpha, kind, is_state, Gp, Gc, Gv, Dp, Dc, Dv, act,
         if not np.isfinite(jbuf[q]):
             finite = False
     if same and finite and not repivot:
-        if _refactor(slot, perm[slot], act, alpha, mode_init, is_state, Gp, Gc, Gv, Dp, Dc, Dv, jp, jc,
-                     jbuf, w, colmax, LUv, LUc, Lptr, Uptr, dinv, 1e-9):
+        if slot_gen[slot]:
+            # out: the factors' values, then 1 / U's diagonal, then 1.0 if the pivots are good
+            f_fac(jbuf.ctypes.data, alpha, LUv[slot].ctypes.data)
+            if LUv[slot, Lptr[slot, perm.shape[1]] + perm.shape[1]] == 1.0:
+                return True
+        elif _refactor(slot, perm[slot], act, alpha, mode_init, is_state, Gp, Gc, Gv, Dp, Dc, Dv, jp, jc,
+                       jbuf, w, colmax, LUv, LUc, Lptr, Uptr, dinv, 1e-9):
             return True
+    slot_gen[slot] = False
     _jacobian(alpha, mode_init, is_state, Gp, Gc, Gv, Dp, Dc, Dv, act, actpos, jr, jc, jbuf, J)
     _singular_info(J, act, info)
     if info[2] > 0.5 or not _pivot_rows(J, pvec):
@@ -389,6 +400,31 @@ def _refresh(f_jac, z, x, t, alpha, kind, is_state, Gp, Gc, Gv, Dp, Dc, Dv, act,
         slot_mark[slot, i] = marking[i]
     slot_mark[slot, nm] = kind
     slot_used[slot] = True
+    n = pvec.shape[0]
+    if gen_here and not mode_init:
+        same_order = True
+        for i in range(n):
+            if pvec[i] != gen_perm[i]:
+                same_order = False
+                break
+        if same_order:
+            # the generated solve reads 1 / U's diagonal after the factors' values
+            nnz = Lptr[slot, n]
+            for i in range(n):
+                LUv[slot, nnz + i] = dinv[slot, i]
+            slot_gen[slot] = True
+    return True
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _gen_applies(act, gen_act):
+    """Whether the generated factorisation (for the active rows gen_act; none if empty) is
+    for these active rows."""
+    if gen_act.shape[0] != act.shape[0]:
+        return False
+    for k in range(act.shape[0]):
+        if act[k] != gen_act[k]:
+            return False
     return True
 
 
@@ -404,11 +440,11 @@ def _cache_refreshed(cache_slot, cache_ver, slot, kind, mver):
 
 
 @numba.njit(KERNEL_SIGNATURE, cache=True, error_model="numpy")
-def kernel(f_src, f_nl, f_jac, f_guard, f_res, x, xd, marking, is_state, Gp, Gc, Gv, Dp, Dc, Dv,
-           row_mode_ptr, row_mode_idx, has_nl,
+def kernel(f_src, f_nl, f_jac, f_guard, f_res, f_fac, f_sol, gen_perm, gen_act, x, xd, marking,
+           is_state, Gp, Gc, Gv, Dp, Dc, Dv, row_mode_ptr, row_mode_idx, has_nl,
            jr, jp, jc, ev_in_ptr, ev_in_idx, ev_out_ptr, ev_out_idx, h, tstart, step0, nsteps, nsteps_total,
            do_init, every, damp_steps, rtol, atol, max_newton, max_firings,
-           LUv, LUc, Lptr, Uptr, perm, dinv, slot_mark, slot_used, slot_rates, kstate,
+           LUv, LUc, Lptr, Uptr, perm, dinv, slot_mark, slot_used, slot_rates, kstate, slot_gen,
            rec_t, rec_x, krec0, stats, info, fired_log, predict, xprev_in):
     """Run steps step0+1 .. step0+nsteps (after a consistent initialisation if do_init).
 
@@ -416,6 +452,11 @@ def kernel(f_src, f_nl, f_jac, f_guard, f_res, x, xd, marking, is_state, Gp, Gc,
     damped steps still due from one call to the next; the slots and kstate (see
     :func:`workspace`) carry the factorisations and the choices made with them, so that a run
     cut into chunks takes the same steps as one made in a single call.
+
+    f_fac and f_sol are the generated sparse LU and solve (:func:`eleves_cir.llvmgen.compile_lu`)
+    for the row order gen_perm of the active rows gen_act, in a trapezoidal or Euler step; a
+    slot whose row order is that one uses them (empty gen_act: none; f_fac and f_sol are then
+    never called).
 
     status: 0 ok, 1 Newton failed, 2 singular matrix, 3 non-finite value, 4 chattering,
     5 wrong number of active relations.  info holds [t, row, residual norm, iterations, place].
@@ -461,6 +502,7 @@ def kernel(f_src, f_nl, f_jac, f_guard, f_res, x, xd, marking, is_state, Gp, Gc,
         info[0] = tstart
         info[1] = k_act
         return 5, 0, 0
+    gen_here = _gen_applies(act, gen_act)
     nl_active = False
     for k in range(n):
         if has_nl[act[k]]:
@@ -558,7 +600,8 @@ def kernel(f_src, f_nl, f_jac, f_guard, f_res, x, xd, marking, is_state, Gp, Gc,
                 slot_rate[slot] = -1.0  # a rate seen in another marking says nothing here
             if not _refresh(f_jac, z, x, t, alpha, kind, is_state, Gp, Gc, Gv, Dp, Dc, Dv, act, actpos,
                             jr, jp, jc, jbuf, J, xx, slot, LUv, LUc, Lptr, Uptr, perm, dinv, slot_mark,
-                            slot_used, marking, stats, info, work, colmax, pvec, repivot):
+                            slot_used, marking, stats, info, work, colmax, pvec, repivot, f_fac, slot_gen,
+                            gen_perm, gen_here):
                 if extrapolated:
                     # the extrapolated guess may leave the domain of the model (a current
                     # through zero into a log()): the step again from the last point
@@ -592,7 +635,10 @@ def kernel(f_src, f_nl, f_jac, f_guard, f_res, x, xd, marking, is_state, Gp, Gc,
                 for k in range(n):
                     r = act[k]
                     F[k] = sbuf[r] + hist[k] - rbuf[r] - alpha * rbuf[m + r]
-            _solve_slot(slot, LUv, LUc, Lptr, Uptr, perm, dinv, F, tmp)
+            if slot_gen[slot]:
+                f_sol(F.ctypes.data, 0.0, LUv[slot].ctypes.data)
+            else:
+                _solve_slot(slot, LUv, LUc, Lptr, Uptr, perm, dinv, F, tmp)
             size = 0.0
             ok = True
             for j in range(n):
@@ -658,7 +704,8 @@ def kernel(f_src, f_nl, f_jac, f_guard, f_res, x, xd, marking, is_state, Gp, Gc,
                 stats[3] += 1
                 if not _refresh(f_jac, z, x, t, alpha, kind, is_state, Gp, Gc, Gv, Dp, Dc, Dv, act,
                                 actpos, jr, jp, jc, jbuf, J, xx, slot, LUv, LUc, Lptr, Uptr, perm, dinv,
-                                slot_mark, slot_used, marking, stats, info, work, colmax, pvec, False):
+                                slot_mark, slot_used, marking, stats, info, work, colmax, pvec, False,
+                                f_fac, slot_gen, gen_perm, gen_here):
                     if extrapolated:
                         retry_plain = True
                         break
@@ -762,6 +809,7 @@ def kernel(f_src, f_nl, f_jac, f_guard, f_res, x, xd, marking, is_state, Gp, Gc,
                     info[1] = k_act
                     status = 5
                     break
+                gen_here = _gen_applies(act, gen_act)
                 nl_active = False
                 for k in range(n):
                     if has_nl[act[k]]:
@@ -813,7 +861,8 @@ def workspace(n: int, n_modes: int, nslots: int) -> tuple:
     the first update it was measured after. kstate: the marking version (one more at each
     change of marking), the next slot to fill, the retry flags (fresh factors, a plain first
     guess), then per step kind the cached slot of the current marking, the marking version it
-    was found at, and the last slot used."""
+    was found at, and the last slot used. slot_gen: whether a slot's factors are those of the
+    generated code (values, then 1 / U's diagonal, then the pivot check, in LUv)."""
     cap = n * n + 1
     rates = np.ones((2, nslots))
     rates[0] = -1.0
@@ -822,7 +871,8 @@ def workspace(n: int, n_modes: int, nslots: int) -> tuple:
     return (np.zeros((nslots, cap)), np.zeros((nslots, cap), np.int64),
             np.zeros((nslots, n + 1), np.int64), np.zeros((nslots, n + 1), np.int64),
             np.zeros((nslots, n), np.int64), np.zeros((nslots, n)),
-            np.full((nslots, n_modes + 1), -1, np.int64), np.zeros(nslots, np.bool_), rates, kstate)
+            np.full((nslots, n_modes + 1), -1, np.int64), np.zeros(nslots, np.bool_), rates, kstate,
+            np.zeros(nslots, np.bool_))
 
 
 @numba.njit(types.void(_fn, _f64[:, ::1], _v, _f64[:, ::1]), cache=True, error_model="numpy")

@@ -120,13 +120,14 @@ def _target_machine() -> llvm.TargetMachine:
 class _Module:
     """One compiled module: the execution engine (which owns the code) and function addresses."""
 
-    def __init__(self, ir_text: str, names: Sequence[str]):
+    def __init__(self, ir_text: str, names: Sequence[str], optimize: bool = True):
         tm = _target_machine()
         mod = llvm.parse_assembly(ir_text)
         mod.verify()
-        pto = llvm.create_pipeline_tuning_options(speed_level=2)
-        pb = llvm.create_pass_builder(tm, pto)
-        pb.getModulePassManager().run(mod, pb)
+        if optimize:
+            pto = llvm.create_pipeline_tuning_options(speed_level=2)
+            pb = llvm.create_pass_builder(tm, pto)
+            pb.getModulePassManager().run(mod, pb)
         self.engine = llvm.create_mcjit_compiler(mod, tm)
         self.engine.finalize_object()
         self.ir = ir_text
@@ -546,6 +547,19 @@ def native_ir(functions: Sequence[tuple[str, Sequence[tuple[int, E.Expr]]]],
     return "\n\n".join(parts) + "\n", sizes
 
 
+def _module_for(ir_text: str, names: Sequence[str], optimize: bool = True) -> _Module:
+    """The compiled module of this IR text: from the cache, or compiled now (once per process);
+    ``optimize``: run LLVM's O2 pipeline on the IR before code generation."""
+    digest = hashlib.sha256(f"{optimize:d}\n{ir_text}".encode()).hexdigest()
+    with _lock:
+        _init()
+        module = _cache.get(digest)
+        if module is None:
+            module = _Module(ir_text, names, optimize)
+            _cache[digest] = module
+    return module
+
+
 def compile_native(functions: Sequence[tuple[str, Sequence[tuple[int, E.Expr]]]],
                    places: Mapping[str, int],
                    tables: Sequence[tuple[Sequence[float], Sequence[float]]],
@@ -561,12 +575,273 @@ def compile_native(functions: Sequence[tuple[str, Sequence[tuple[int, E.Expr]]]]
     if len(set(names)) != len(names):
         raise CodegenError("two generated functions with the same name")
     ir_text, sizes = native_ir(functions, places, tables, table_index)
-    digest = hashlib.sha256(ir_text.encode()).hexdigest()
-    with _lock:
-        _init()
-        module = _cache.get(digest)
-        if module is None:
-            module = _Module(ir_text, [f"fn{i}" for i in range(len(functions))])
-            _cache[digest] = module
+    module = _module_for(ir_text, [f"fn{i}" for i in range(len(functions))])
     return {name: NativeFunction(name, module, module.addresses[i], *sizes[i])
             for i, name in enumerate(names)}
+
+
+# ---------------------------------------------------------------------------------------------
+# sparse LU for a fixed row order
+#
+# The kernel factorises each Jacobian into a pattern fixed per slot (kernel._symbolic, then
+# kernel._refactor row by row) and solves with kernel._solve_slot; both loop over index arrays.
+# For one pattern the same arithmetic unrolls into code without loops or index arrays: the work
+# row w lives in SSA registers, and the only branches are the kernel's skip of a zero multiplier.
+# The operations are the kernel's, one for one and in its order, with no fast-math flag (LLVM
+# neither reassociates nor contracts to FMA), so the results are bit-identical.
+# Measured (n = 35, 240 terms, 274 LU non-zeros, 800 flops): factor 0.38 µs against 2.0 µs for
+# _refactor, solve 0.16 µs against 0.45 µs; compiling takes 0.2 s for 1,500 flops, 2.7 s for
+# 18,000 (mostly instruction selection and register allocation).
+
+_Ints = Sequence[int] | np.ndarray
+# the terms of one row of A: (column, kind, value), see compile_lu
+_Row = Sequence[tuple[int, int, float]]
+
+# +Inf, for the finiteness test of a pivot
+_INF = "0x7FF0000000000000"
+
+
+def _lu_rows(n: int, Lptr: _Ints, Uptr: _Ints,
+             LUc: _Ints) -> tuple[list[list[int]], list[list[int]], list[int]]:
+    """Per row of the pattern its L columns and its U columns, and Lptr; checked to be the
+    row-compressed layout of kernel._symbolic (ascending columns, L left of the diagonal, U right)
+    and closed under elimination (row k's U columns land in the pattern of any row that has an L
+    entry in column k, as the symbolic factorisation ensures)."""
+    lp = [int(v) for v in np.asarray(Lptr).ravel()]
+    up = [int(v) for v in np.asarray(Uptr).ravel()]
+    cols = [int(v) for v in np.asarray(LUc).ravel()]
+    if n < 0 or len(lp) < n + 1 or len(up) < n:
+        raise CodegenError(f"LU pattern: Lptr needs {n + 1} entries and Uptr {n}")
+    if lp[0] != 0 or len(cols) < lp[n]:
+        raise CodegenError("LU pattern: Lptr must start at 0 and end within LUc")
+    L: list[list[int]] = []
+    U: list[list[int]] = []
+    for i in range(n):
+        if not lp[i] <= up[i] <= lp[i + 1]:
+            raise CodegenError(f"LU pattern: row {i}'s pointers are out of order")
+        lc, uc = cols[lp[i]:up[i]], cols[up[i]:lp[i + 1]]
+        if (any(a >= b for a, b in zip(lc, lc[1:])) or any(a >= b for a, b in zip(uc, uc[1:]))
+                or (lc and (lc[0] < 0 or lc[-1] >= i)) or (uc and (uc[0] <= i or uc[-1] >= n))):
+            raise CodegenError(f"LU pattern: row {i}'s columns are not L ascending < {i} < "
+                               f"U ascending")
+        L.append(lc)
+        U.append(uc)
+    for i in range(n):
+        here = {i, *L[i], *U[i]}
+        for k in L[i]:
+            if not here.issuperset(U[k]):
+                raise CodegenError(f"LU pattern: the fill of row {i} from row {k} is missing")
+    return L, U, lp[:n + 1]
+
+
+def lu_flops(Lptr: _Ints, Uptr: _Ints, LUc: _Ints) -> int:
+    """Multiply-adds of the numeric factorisation of this pattern (to decide whether to generate
+    it): one per L entry (i, k), its multiplier ``w[k] * dinv[k]``, plus one per update
+    ``w[c] -= l(i, k) * u(k, c)``, i.e. the sum over the L entries (i, k) of 1 + (U entries of
+    row k).  A dense n×n pattern has n(n-1)/2 + Σ_k (n-1-k)² = (n³ - n)/3.
+
+    ``Lptr``, ``Uptr``, ``LUc``: one slot's pattern as kernel._symbolic writes it (n = len(Lptr)
+    - 1).  Divisions, comparisons and the solve are not counted."""
+    lp = np.asarray(Lptr, dtype=np.int64).ravel()
+    up = np.asarray(Uptr, dtype=np.int64).ravel()
+    cols = np.asarray(LUc, dtype=np.int64).ravel()
+    n = lp.shape[0] - 1
+    u_len = lp[1:n + 1] - up[:n]  # U entries per row
+    total = 0
+    for i in range(n):
+        k = cols[lp[i]:up[i]]
+        total += k.shape[0] + int(u_len[k].sum())
+    return total
+
+
+class _Lines:
+    """A straight-line function body: ``op`` emits ``%vN = text`` and returns %vN."""
+
+    def __init__(self):
+        self.lines: list[str] = []
+        self.n = 0
+
+    def op(self, text: str) -> str:
+        self.n += 1
+        self.lines.append(f"  %v{self.n} = {text}")
+        return f"%v{self.n}"
+
+    def load(self, base: str, j: int) -> str:
+        p = self.op(f"getelementptr inbounds double, ptr {base}, i64 {j}")
+        return self.op(f"load double, ptr {p}, align 8")
+
+    def store(self, base: str, j: int, v: str) -> None:
+        p = self.op(f"getelementptr inbounds double, ptr {base}, i64 {j}")
+        self.lines.append(f"  store double {v}, ptr {p}, align 8")
+
+    def fabs(self, v: str) -> str:
+        return self.op(f"call double @llvm.fabs.f64(double {v})")
+
+    def function(self, name: str, args: str) -> str:
+        head = [f"define void @{name}({args}) nounwind {{", "entry:",
+                "  %x = inttoptr i64 %xa to ptr", "  %o = inttoptr i64 %oa to ptr"]
+        return "\n".join(head + self.lines + ["  ret void", "}"])
+
+
+def _factor_ir(n: int, rows: Sequence[_Row], L: list[list[int]], U: list[list[int]],
+               lp: list[int], small: float) -> tuple[str, int]:
+    """IR of ``lufactor(jbuf, alpha, out)``: kernel._refactor unrolled; returns (text, entries
+    of jbuf read).
+
+    Each value is stored to out as soon as it is final; a U value is read back from out by the
+    later rows that need it (as the kernel reads LUv) rather than held in a register across the
+    function: the same numbers, and half the compile time of the register allocator's own
+    spilling (it is the costly part of code generation here)."""
+    nnz = lp[n]
+    em = _Lines()
+    jload: dict[int, str] = {}
+    small_c = _const(small)
+    dinv: list[str] = [ONE] * n
+    colmax: list[str] = [ZERO] * n  # a constant until a row has an entry in the column
+    good: list[str] = []            # i1 conditions whose conjunction is the ok flag
+    block = "entry"                 # the current basic block (for the phis of a skip)
+    for i in range(n):
+        # assembly: the kernel's `w[c] += term` into a zeroed row, term by term in the given
+        # order; a column without a term stays the constant +0.0
+        w: dict[int, str] = {}
+        for term in rows[i]:
+            col, kind, value = term
+            col = int(col)
+            if col != i and col not in L[i] and col not in U[i]:
+                raise CodegenError(f"LU: entry ({i}, {col}) is outside the pattern")
+            if kind == 0:
+                t = _const(value)
+            elif kind == 1:
+                t = em.op(f"fmul double %alpha, {_const(value)}")
+            elif kind == 2:
+                j = int(value)
+                if j != value or j < 0:
+                    raise CodegenError(f"LU: jbuf index {value!r} is not a non-negative integer")
+                if j not in jload:
+                    jload[j] = em.load("%x", j)
+                t = jload[j]
+            else:
+                raise CodegenError(f"LU: unknown term kind {kind!r}")
+            w[col] = em.op(f"fadd double {w.get(col, ZERO)}, {t}")
+        # column maxima of the assembled row (`if a > colmax: colmax = a`: a NaN is not taken);
+        # a column without a term is +0.0 here and cannot raise its maximum
+        for c in (i, *L[i], *U[i]):
+            if c in w:
+                a = em.fabs(w[c])
+                gt = em.op(f"fcmp ogt double {a}, {colmax[c]}")
+                colmax[c] = em.op(f"select i1 {gt}, double {a}, double {colmax[c]}")
+        # elimination by the rows k of the L columns, ascending
+        for p, k in enumerate(L[i], start=lp[i]):
+            lv = em.op(f"fmul double {w.get(k, ZERO)}, {dinv[k]}")
+            em.store("%o", p, lv)
+            if not U[k]:
+                continue
+            # the kernel skips row k when lv == 0.0 (!=, so not for a NaN), and so does this
+            # branch: an update by lv = ±0 leaves w as it is (w is never -0.0: sums from +0.0
+            # round to +0.0) except through 0 * Inf = NaN, and an overflowed u(k, c) is an Inf
+            # from finite input.  A select per update instead costs 1.6x the run time.
+            nz = em.op(f"fcmp une double {lv}, {ZERO}")
+            em.lines += [f"  br i1 {nz}, label %u{p}, label %s{p}", f"u{p}:"]
+            new = []
+            for p2, c in enumerate(U[k], start=lp[k + 1] - len(U[k])):
+                m = em.op(f"fmul double {lv}, {em.load('%o', p2)}")
+                new.append(em.op(f"fsub double {w.get(c, ZERO)}, {m}"))
+            em.lines += [f"  br label %s{p}", f"s{p}:"]
+            for c, v in zip(U[k], new):
+                w[c] = em.op(f"phi double [{v}, %u{p}], [{w.get(c, ZERO)}, %{block}]")
+            block = f"s{p}"
+        for p, c in enumerate(U[i], start=lp[i + 1] - len(U[i])):
+            em.store("%o", p, w.get(c, ZERO))
+        # pivot: zero or not finite -> not ok, and 1.0 in its place
+        d = w.get(i, ZERO)
+        nonzero = em.op(f"fcmp one double {d}, {ZERO}")
+        finite = em.op(f"fcmp olt double {em.fabs(d)}, {_INF}")
+        g = em.op(f"and i1 {nonzero}, {finite}")
+        good.append(g)
+        d1 = em.op(f"select i1 {g}, double {d}, double {ONE}")
+        dinv[i] = em.op(f"fdiv double {ONE}, {d1}")
+        em.store("%o", nnz + i, dinv[i])
+    # the kernel's final check, (small * colmax) * |dinv| < 1 (a NaN fails it)
+    for i in range(n):
+        sc = em.op(f"fmul double {small_c}, {colmax[i]}")
+        r = em.op(f"fmul double {sc}, {em.fabs(dinv[i])}")
+        good.append(em.op(f"fcmp ogt double {ONE}, {r}"))
+    ok = "true"
+    for g in good:
+        ok = em.op(f"and i1 {ok}, {g}")
+    em.store("%o", nnz + n, em.op(f"select i1 {ok}, double {ONE}, double {ZERO}"))
+    return em.function("lufactor", "i64 %xa, double %alpha, i64 %oa"), max(jload, default=-1) + 1
+
+
+def _solve_ir(n: int, perm: list[int], L: list[list[int]], U: list[list[int]],
+              lp: list[int]) -> str:
+    """IR of ``lusolve(b, t, lu)``: kernel._solve_slot unrolled, in place on b (all of b is
+    loaded before the first store)."""
+    nnz = lp[n]
+    em = _Lines()
+    b = [em.load("%x", j) for j in range(n)]
+    tmp = [b[perm[i]] for i in range(n)]
+    for i in range(n):
+        s = tmp[i]
+        for q, c in enumerate(L[i], start=lp[i]):
+            m = em.op(f"fmul double {em.load('%o', q)}, {tmp[c]}")
+            s = em.op(f"fsub double {s}, {m}")
+        tmp[i] = s
+    for i in range(n - 1, -1, -1):
+        s = tmp[i]
+        for q, c in enumerate(U[i], start=lp[i + 1] - len(U[i])):
+            m = em.op(f"fmul double {em.load('%o', q)}, {tmp[c]}")
+            s = em.op(f"fsub double {s}, {m}")
+        tmp[i] = em.op(f"fmul double {s}, {em.load('%o', nnz + i)}")
+    for i in range(n):
+        em.store("%x", i, tmp[i])
+    return em.function("lusolve", "i64 %xa, double %t, i64 %oa")
+
+
+def lu_ir(n: int, perm: _Ints, rows: Sequence[_Row], Lptr: _Ints, Uptr: _Ints, LUc: _Ints,
+          small: float = 1e-9) -> tuple[str, int, int]:
+    """The LLVM IR text of :func:`compile_lu`'s module, with the entries of jbuf f_factor reads
+    and the pattern's non-zeros."""
+    pr = [int(v) for v in np.asarray(perm).ravel()]
+    if sorted(pr) != list(range(n)):
+        raise CodegenError(f"LU: perm is not a permutation of range({n})")
+    if len(rows) != n:
+        raise CodegenError(f"LU: {len(rows)} rows for n = {n}")
+    L, U, lp = _lu_rows(n, Lptr, Uptr, LUc)
+    factor, x_len = _factor_ir(n, rows, L, U, lp, small)
+    text = "\n\n".join(["declare double @llvm.fabs.f64(double)", factor,
+                        _solve_ir(n, pr, L, U, lp)]) + "\n"
+    return text, x_len, lp[n]
+
+
+def compile_lu(n: int, perm: _Ints, rows: Sequence[_Row], Lptr: _Ints, Uptr: _Ints, LUc: _Ints,
+               small: float = 1e-9) -> tuple[NativeFunction, NativeFunction]:
+    """(f_factor, f_solve) for the matrix A = P·J in row order perm, of pattern (Lptr, Uptr, LUc).
+
+    ``perm[i]`` is the row of J that is row i of A; ``rows[i]`` lists the terms of row i of A as
+    ``(col, kind, value)``: kind 0 the constant value, kind 1 ``alpha * value``, kind 2
+    ``jbuf[int(value)]``; A(i, col) is the sum of its column's terms in the order given, from
+    +0.0 (the kernel's ``_scatter_row``: G, then D, then the Jacobian entries).  ``Lptr``,
+    ``Uptr``, ``LUc`` are one slot's pattern from kernel._symbolic (nnz = Lptr[n] positions); an
+    entry of A outside it and off the diagonal is a CodegenError.
+
+    ``f_factor(jbuf, alpha, out)`` does kernel._refactor's arithmetic (``small`` is its pivot
+    threshold), bit for bit: ``out[p]`` (p < nnz) is the L or U value at pattern position p,
+    ``out[nnz + i]`` is dinv[i] = 1 / U(i, i) (1 / 1.0 for a zero or non-finite pivot), and
+    ``out[nnz + n]`` is 1.0 where _refactor returns True (every pivot non-zero and finite, and
+    ``small * colmax[i] * |dinv[i]| < 1`` for every column i, colmax[i] the largest |A(r, i)|
+    over the pattern), else 0.0; x_len = 1 + the largest jbuf index, out_len = nnz + n + 1.
+
+    ``f_solve(b, t, lu)`` solves J·x = b (A·x = P·b) in place on b (x_len = n) with f_factor's
+    output (out_len = nnz + n: the ok flag is not read), as kernel._solve_slot does; t is
+    unused, and called from Python it returns lu (the NativeFunction convention).
+
+    Both live in one module, compiled once per process for given pattern, terms and small.
+    """
+    ir_text, x_len, nnz = lu_ir(n, perm, rows, Lptr, Uptr, LUc, small)
+    # no IR pipeline: the code is already what it should be (each operation the kernel's, once),
+    # GVN would put the U values back into registers, and the pipeline costs a third of the
+    # compile time; instruction selection still folds the constant operations (exactly)
+    module = _module_for(ir_text, ["lufactor", "lusolve"], optimize=False)
+    return (NativeFunction("lu_factor", module, module.addresses[0], x_len, nnz + n + 1),
+            NativeFunction("lu_solve", module, module.addresses[1], n, nnz + n))

@@ -767,7 +767,9 @@ class _Run:
                 "markings": len(self.markings) if self.STEPPING.startswith("python") else None,
                 "wall_time_s": wall, "source": s.net.source_name, "backend": s.backend,
                 "places_solved": s.n, "places": len(s.all_names), "stepping": self.STEPPING,
-                "jacobian_refreshes": int(getattr(self, "refreshes", 0))}
+                "jacobian_refreshes": int(getattr(self, "refreshes", 0)),
+                # the step from which the kernel factorised and solved with generated code
+                "generated_lu_from_step": getattr(self, "generated_lu_from", None)}
         if reason:
             meta["error"] = reason
         return Result(cols, meta)
@@ -812,6 +814,64 @@ def _native_rows(f, ts, xs, out: np.ndarray) -> np.ndarray:
     from .kernel import apply_rows
     apply_rows(f, np.ascontiguousarray(xs, float), np.ascontiguousarray(ts, float), out)
     return out
+
+
+# the cost model that decides whether the generated LU pays (measured on this kind of machine,
+# llvmgen's notes): compiling costs about LU_COMPILE_BASE + LU_COMPILE_PER_FLOP per multiply-add
+# of the factorisation; it saves about LU_SAVED_PER_FLOP per multiply-add at each factorisation
+# and LU_SAVED_PER_NNZ per non-zero of the factors at each solve
+LU_COMPILE_BASE = 0.04
+LU_COMPILE_PER_FLOP = 1.5e-4
+LU_SAVED_PER_FLOP = 2e-9
+LU_SAVED_PER_NNZ = 1e-9
+
+
+def _generated_lu(s: System, ws: tuple, mats: tuple, none: tuple, stats: np.ndarray,
+                  steps_done: int, steps_left: int, flops_seen: dict) -> tuple:
+    """Native code for the sparse LU of the kernel's trapezoidal slot of the current marking, in
+    the row order and pattern the kernel found for it (:func:`eleves_cir.llvmgen.compile_lu`):
+    (f_factor, f_solve, row order, active rows), or ``none`` when there is no such slot, or when
+    the rest of the run would not win back the compile time, at the rates of factorisations and
+    solves (Newton iterations) of the steps done so far (asked again after each chunk: a run's
+    first steps are often its easiest; flops_seen keeps the multiply-adds of the patterns
+    already counted). The slots of that row order are switched to the generated
+    code, which does the kernel's operations in the kernel's order: the numbers are the same to
+    the bit either way."""
+    from .llvmgen import compile_lu, lu_flops
+    LUv, LUc, Lptr, Uptr, perm, dinv, slot_mark, slot_used, _rates, kstate, slot_gen = ws
+    Gp, Gc, Gv, Dp, Dc, Dv, jp, jc = mats
+    n = s.n
+    nm = slot_mark.shape[1] - 1
+    slot = int(kstate[4 + 1])  # the cached trapezoidal slot, if it is for the current marking
+    if n == 0 or slot < 0 or kstate[7 + 1] != kstate[0] or not slot_used[slot]:
+        return none
+    nnz = int(Lptr[slot, n])
+    key = (slot, nnz, perm[slot].tobytes())
+    if key not in flops_seen:
+        flops_seen[key] = lu_flops(Lptr[slot], Uptr[slot], LUc[slot, :nnz])
+    flops = flops_seen[key]
+    per_step = (stats[1] * flops * LU_SAVED_PER_FLOP
+                + stats[0] * nnz * LU_SAVED_PER_NNZ) / max(steps_done, 1)
+    if per_step * steps_left < LU_COMPILE_BASE + LU_COMPILE_PER_FLOP * flops:
+        return none
+    act = np.flatnonzero(s.active(slot_mark[slot, :nm])).astype(np.int64)
+    order = perm[slot].copy()
+    # the terms of each row of P·J, in the order of the kernel's _scatter_row
+    rows = []
+    for i in range(n):
+        r = act[order[i]]
+        terms = [(int(Gc[q]), 0, float(Gv[q])) for q in range(Gp[r], Gp[r + 1])]
+        terms += [(int(Dc[q]), 1, float(Dv[q])) for q in range(Dp[r], Dp[r + 1])]
+        terms += [(int(jc[q]), 2, float(q)) for q in range(jp[r], jp[r + 1])]
+        rows.append(terms)
+    f_fac, f_sol = compile_lu(n, order, rows, Lptr[slot].copy(), Uptr[slot].copy(),
+                              LUc[slot, :nnz].copy())
+    for k in range(LUv.shape[0]):
+        if (slot_used[k] and slot_mark[k, nm] != 0 and np.array_equal(perm[k], order)
+                and np.array_equal(slot_mark[k, :nm], slot_mark[slot, :nm])):
+            LUv[k, nnz:nnz + n] = dinv[k]
+            slot_gen[k] = True
+    return f_fac, f_sol, order, act
 
 
 def _csr(M: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -869,6 +929,10 @@ class _CompiledRun(_Run):
         nslots = max(2, min(64 if s.mode_names else 4, int(2.5e7 // max(n * n, 1))))
         from .kernel import workspace
         ws = workspace(n, len(s.mode_names), nslots)
+        # the generated LU: none until the first chunk has found a row order (never called then)
+        none = (s.f_src, s.f_src, np.zeros(0, np.int64), np.zeros(0, np.int64))
+        gen = none
+        flops_seen: dict = {}
         t0_wall = _time.perf_counter()
         krec = 0
         done = 0
@@ -880,7 +944,7 @@ class _CompiledRun(_Run):
             while first or done < nsteps:
                 todo = 0 if first else min(chunk, nsteps - done)
                 status, last, krec = s.kernel(
-                    s.f_src, s.f_nl, s.f_jac, s.f_guard, s.f_res, x, xd, marking, s.is_state, Gp, Gc,
+                    s.f_src, s.f_nl, s.f_jac, s.f_guard, s.f_res, *gen, x, xd, marking, s.is_state, Gp, Gc,
                     Gv, Dp, Dc, Dv, rmp, rmi, has_nl, jr, jp, jc,
                     eip, eii, eop, eoi, h, o.start, done, todo, nsteps, first, every,
                     int(o.damp_steps), o.rtol, o.atol, int(o.max_newton), int(o.max_firings), *ws,
@@ -892,11 +956,17 @@ class _CompiledRun(_Run):
                     break
                 if not first:
                     done += todo
+                    if gen is none and done < nsteps:
+                        gen = _generated_lu(s, ws, (Gp, Gc, Gv, Dp, Dc, Dv, jp, jc), none, stats, done,
+                                            nsteps - done, flops_seen)
+                        if gen is not none:
+                            self.generated_lu_from = done
                     if self.progress is not None:
                         self.progress(done / nsteps)
                     el = _time.perf_counter() - t0_wall
                     if el > 0:
-                        chunk = int(min(max(chunk, done / el * self.CHUNK_SECONDS), 10 ** 7))
+                        # at most 4 times longer each time: the generated LU is weighed again soon
+                        chunk = int(min(max(chunk, done / el * self.CHUNK_SECONDS), 4 * chunk, 10 ** 7))
                 first = False
         except KeyboardInterrupt:
             reason = RunError(f"interrupted at t = {self.t:.9g} s")

@@ -87,3 +87,23 @@ def test_chunks_do_not_change_the_steps(name, monkeypatch):
         assert a.meta[key] == b.meta[key], key
     for col in a.names:
         assert np.array_equal(a[col], b[col]), col
+
+
+def test_generated_lu_gives_the_kernels_numbers_to_the_bit(monkeypatch):
+    """The kernel switches to the generated sparse LU after a chunk, when the cost model says it
+    pays (over the paper's 35 s it does; here it is made free, so that 1 s of the run uses it
+    from step 2,000 on); with it made too dear to compile, the run is the same to the bit."""
+    from eleves_cir import solver
+    net = load_net(NETLISTS / "ev4wd_paper.net")
+    opts = run_options(net, stop=1.0, backend="numba")
+    monkeypatch.setattr(solver, "LU_COMPILE_BASE", 0.0)
+    monkeypatch.setattr(solver, "LU_COMPILE_PER_FLOP", 0.0)
+    with_gen = simulate(net, options=opts)
+    assert with_gen.meta["generated_lu_from_step"] == solver._CompiledRun.FIRST_CHUNK
+    monkeypatch.setattr(solver, "LU_COMPILE_BASE", 1e9)
+    without = simulate(net, options=opts)
+    assert without.meta["generated_lu_from_step"] is None
+    for key in ("newton_iterations", "factorisations"):
+        assert with_gen.meta[key] == without.meta[key], key
+    for col in with_gen.names:
+        assert np.array_equal(with_gen[col], without[col]), col
