@@ -112,12 +112,19 @@ def worker(spec: dict) -> dict:
     out["path"] = _path(system)
 
     if spec.get("run", True):
-        c, t = time.process_time(), time.perf_counter()
-        res = simulate(net, options=full, system=system)
-        out["run_s"] = time.perf_counter() - t
-        out["run_cpu_s"] = time.process_time() - c
+        # the same run REPEATS times: the least disturbed one is reported (min), the spread beside
+        # it; the steps are the same to the bit each time (the kernel does not depend on timing)
+        runs = []
+        for _ in range(spec.get("repeat", 1)):
+            c, t = time.process_time(), time.perf_counter()
+            res = simulate(net, options=full, system=system)
+            runs.append((time.perf_counter() - t, time.process_time() - c, res.meta["wall_time_s"]))
+        best = min(runs)
+        out["run_s"], out["run_cpu_s"] = best[0], best[1]
         m = res.meta
-        out["stepping_s"] = m["wall_time_s"]
+        out["stepping_s"] = best[2]
+        out["stepping_runs_s"] = [r[2] for r in runs]
+        out["generated_lu_from_step"] = m.get("generated_lu_from_step")
         for k in ("steps", "newton_iterations", "factorisations", "firings", "markings"):
             out[k] = m[k]
         if spec.get("summary"):
@@ -207,13 +214,19 @@ class CaseResult:
     error: str | None = None
 
 
+# the warm process steps each case this many times and reports the fastest (a shared VM: the
+# same steps have taken up to 1.7 times longer from one run to the next)
+REPEATS = 3
+
+
 def bench_cases(args, sel: list[Case]) -> list[CaseResult]:
     """Per case three processes: cold (empty caches), new net (the package's kernel cached, the
     net's generated module not: a user's first run of a new net), warm (everything cached)."""
     results = []
     for c in sel:
         print(f"  {c.name} ...", end="", flush=True)
-        spec = {"path": c.path, "step": c.step, "stop": c.stop, "summary": c.name == "ev_udds"}
+        spec = {"path": c.path, "step": c.step, "stop": c.stop, "summary": c.name == "ev_udds",
+                "repeat": REPEATS}
         tmp = tempfile.mkdtemp(prefix="eleves-bench-")
         cache, numba_cache = os.path.join(tmp, "a"), os.path.join(tmp, "numba")
         try:
@@ -234,7 +247,9 @@ def bench_cases(args, sel: list[Case]) -> list[CaseResult]:
         cold["run_s"] = warm["run_s"]
         cold["total_s"] = cold["compile_s"] + cold["codegen_jit_s"] + warm["run_s"]
         results.append(CaseResult(c, cold, warm, scale, new=new))
-        print(f" stepping {warm['stepping_s']:.2f} s; codegen+JIT cold {cold['codegen_jit_s']:.1f} s, "
+        spread = "/".join(f"{v:.2f}" for v in warm["stepping_runs_s"])
+        print(f" stepping {warm['stepping_s']:.2f} s (runs {spread}); "
+              f"codegen+JIT cold {cold['codegen_jit_s']:.1f} s, "
               f"new net {new.get('codegen_jit_s', float('nan')):.1f} s, warm {warm['codegen_jit_s']:.2f} s",
               flush=True)
     return results
@@ -292,6 +307,8 @@ def print_cases(res: list[CaseResult], quick: bool) -> str:
     if imp:
         notes.append(f"Python + numba + eleves_cir import, per process, not in the totals: "
                      f"{min(imp):.2f}-{max(imp):.2f} s")
+    notes.append(f"stepping: the fastest of {REPEATS} runs in the warm process (the same steps each "
+                 "time; the references are timed the same way)")
     notes.append("the cold and new-net processes stop after the JIT; their totals add the warm "
                  "process's stepping (the same work)" + ("; --quick: no new-net process" if quick else ""))
     out += ["- " + n for n in notes]
@@ -361,7 +378,8 @@ def bench_refs(args, res: list[CaseResult]) -> tuple[str, dict]:
         r = by[name]
         stop = r.warm["steps"] * r.warm["step"]
         print(f"  scipy {name} ...", end="", flush=True)
-        wall, cpu, final, nfev = fn(stop)
+        # the fastest of REPEATS runs, as for our own stepping
+        wall, cpu, final, nfev = min((fn(stop) for _ in range(REPEATS)), key=lambda v: v[0])
         print(f" {wall:.2f} s", flush=True)
         ours = r.warm["stepping_s"]
         dev = _deviation(r.warm, final)
@@ -370,6 +388,12 @@ def bench_refs(args, res: list[CaseResult]) -> tuple[str, dict]:
                      f"{nfev:,} RHS calls", fmt_s(ours), f"{wall / ours:.3g}",
                      fmt_s(r.warm["total_s"]), f"{wall / r.warm['total_s']:.3g}", dev])
     ng = run_ngspice()
+    if ng is not None:
+        for _ in range(REPEATS - 1):
+            again = run_ngspice()
+            if again is not None and (again.get("analysis_s", again["wall_s"])
+                                      < ng.get("analysis_s", ng["wall_s"])):
+                ng = again
     if ng is None:
         print("skip: ngspice is not on PATH (apt-get install -y ngspice); no ngspice comparison")
     elif "rlc_series" in by:
