@@ -570,7 +570,8 @@ def bench_scaling(args) -> tuple[str, dict]:
 
 def bench_big(args) -> tuple[str, dict]:
     """Compile time against size, up to a 10,000-component netlist (battery chain of 2000 cells),
-    in one process after a warm-up compile (the grammar and the library loaded once); in the
+    in one process after a warm-up compile (the grammar and the library loaded once), the fastest
+    of REPEATS compiles of each; in the
     default run also build the numeric system of the largest (numpy backend) to show where the
     size goes."""
     import generate
@@ -620,13 +621,23 @@ def big_worker(spec: dict) -> dict:
     from eleves_cir.solver import build_system
     out: dict = {"compiles": []}
     net = None
+    from eleves_cir import parser
     for k, (cells, comps, path) in enumerate(spec["paths"]):
-        t = time.perf_counter()
-        net = compile_file(path).net
-        dt = time.perf_counter() - t
         if k == 0:
-            out["warmup_compile_s"] = dt
+            t = time.perf_counter()
+            net = compile_file(path).net
+            out["warmup_compile_s"] = time.perf_counter() - t
             continue
+        # the fastest of REPEATS compiles, each parsing the netlist afresh (the parser keeps
+        # the statements of texts it has read: the library's, and here the netlist's)
+        dt = math.inf
+        text = Path(path).read_text()
+        for _ in range(REPEATS):
+            for key in [key for key in parser._PARSED if key[1] == text]:
+                del parser._PARSED[key]
+            t = time.perf_counter()
+            net = compile_file(path).net
+            dt = min(dt, time.perf_counter() - t)
         out["compiles"].append({"cells": cells, "components": comps, "compile_s": dt,
                                 "places": len(net.places), "transitions": len(net.transitions)})
     if spec.get("build"):

@@ -17,6 +17,7 @@ Every pass collects its problems and the compiler fails once with all of them.
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import gc
 import math
@@ -1089,12 +1090,24 @@ class Compiled:
     instances: tuple[InstanceInfo, ...]
 
 
-def compile_program(prog: Program) -> Compiled:
-    # The passes build millions of small frozen objects and free none of them until the end:
-    # the cyclic garbage collector would only rescan them (it made compile time superlinear).
+@contextlib.contextmanager
+def _gc_paused():
+    """The parser and the passes build millions of small objects and free few of them before the
+    end: the cyclic garbage collector would only rescan them, more often the larger the net
+    (with it, compile time grew as N^1.07 from 1,250 to 10,000 components, parsing included;
+    without, N^1.00). It is switched back on as it was, whatever happens."""
     was_enabled = gc.isenabled()
     gc.disable()
     try:
+        yield
+    finally:
+        if was_enabled:
+            gc.enable()
+
+
+def compile_program(prog: Program) -> Compiled:
+    """Run the compiler's passes on a parsed program and lower it to a net."""
+    with _gc_paused():
         ir = IR(prog)
         for _name, run in PASSES:
             run(ir)
@@ -1105,14 +1118,12 @@ def compile_program(prog: Program) -> Compiled:
         square_check(ir, net)
         ir.diags.raise_if_any()
         return Compiled(net, tuple(sorted(ir.instances, key=lambda i: i.path)))
-    finally:
-        if was_enabled:
-            gc.enable()
 
 
 def compile_file(path: str | Path, search_path: list[Path] | None = None) -> Compiled:
     """Parse and compile a ``.cir`` file (and its includes) to a net."""
-    return compile_program(load_program(path, search_path))
+    with _gc_paused():
+        return compile_program(load_program(path, search_path))
 
 
 __all__ = ["compile_file", "compile_program", "Compiled", "ModelError", "DOMAINS"]
