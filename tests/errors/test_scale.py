@@ -9,9 +9,9 @@ no absolute wall-time target is asserted.
 
 from __future__ import annotations
 
-import gc
+import cProfile
+import pstats
 import sys
-import time
 from contextlib import contextmanager
 from pathlib import Path
 
@@ -127,29 +127,28 @@ def test_long_expressions_and_big_junctions_on_a_shallow_stack():
     assert len(kcl) == 3000 + 2
 
 
-def _time_compile(text: str) -> float:
-    """CPU time to compile and write ``text``, with the garbage collector paused (its full
-    collections would add noise that grows with the heap, not with the algorithm)."""
-    gc.collect()
-    gc.disable()
+def _work_of_compile(text: str) -> int:
+    """The work of compiling and writing ``text``, counted: the Python and C function calls made
+    (cProfile), a number that is the same on every run, where a wall time moves with the load of
+    the machine."""
+    pr = cProfile.Profile()
+    pr.enable()
     try:
-        t0 = time.process_time()
         compiled = _compile(text)
         write_net(compiled.net)
-        return time.process_time() - t0
     finally:
-        gc.enable()
+        pr.disable()
+    return sum(entry[1] for entry in pstats.Stats(pr).stats.values())
 
 
 def test_long_netlist_compiles_in_linear_time():
-    """5,000 and 20,000 lines (about 3,300 and 13,300 resistors, one 6,700-port ground node)."""
+    """2,500 and 10,000 lines (about 1,700 and 6,700 resistors, one 3,300-port ground node): four
+    times the lines, at most 4.4 times the work (quadratic work would be 16 times)."""
     _lark()
     _compile(ladder(300))  # warm caches (the library parse, imports)
     # a different first line each run: the parse cache must not serve a repeated text
-    small = [f"* run {k}\n" + ladder(5_000) for k in range(2)]
-    large = [f"* run {k}\n" + ladder(20_000) for k in range(2)]
     with shallow_stack(300):
-        t_small = min(_time_compile(t) for t in small)
-        t_large = min(_time_compile(t) for t in large)
-    ratio = t_large / max(t_small, 1e-3)
-    assert ratio < 6, f"compile time grows faster than linear: {t_small:.2f}s -> {t_large:.2f}s"
+        small = _work_of_compile("* small\n" + ladder(2_500))
+        large = _work_of_compile("* large\n" + ladder(10_000))
+    ratio = large / small
+    assert 3.6 < ratio < 4.4, f"compile work grows faster than linear: {small:,} -> {large:,} calls"
