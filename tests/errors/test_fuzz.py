@@ -6,7 +6,8 @@ error) fails the test.  Inputs: the example netlists mutated by characters and b
 token soup, and ``.net`` texts written by ``write_net`` and then mutated.
 
 About 2,700 examples in all (``max_examples`` below; ``ELEVES_FUZZ_SCALE=10`` for a deeper
-local run), in about ten seconds.
+local run), in about ten seconds. The examples are derandomized (the same ones on every run, so
+that CI judges the change, not the draw); ``ELEVES_FUZZ_RANDOM=1`` draws new ones.
 """
 
 from __future__ import annotations
@@ -29,7 +30,8 @@ EXAMPLES = ROOT / "netlists" / "examples"
 SOURCES = {p.name: p.read_text(encoding="utf-8") for p in sorted(EXAMPLES.glob("*.cir"))}
 NAMES = sorted(SOURCES)
 _BASE = settings(deadline=None, suppress_health_check=[HealthCheck.too_slow,
-                                                      HealthCheck.data_too_large])
+                                                      HealthCheck.data_too_large],
+                 derandomize=os.environ.get("ELEVES_FUZZ_RANDOM", "") != "1")
 
 
 SCALE = float(os.environ.get("ELEVES_FUZZ_SCALE", "1"))  # more examples for a deep local run
