@@ -31,11 +31,14 @@ import ctypes
 import ctypes.util
 import hashlib
 import math
+import os
 import struct
 import threading
 import weakref
 from collections.abc import Mapping, Sequence
+from pathlib import Path
 
+import llvmlite
 import llvmlite.binding as llvm
 import numpy as np
 from numba.core import types
@@ -117,19 +120,79 @@ def _target_machine() -> llvm.TargetMachine:
                                         opt=CODEGEN_OPT, codemodel="jitdefault")
 
 
+# the on-disk cache of machine code: at most this many objects are kept (the oldest go first)
+DISK_CACHE_ENTRIES = 512
+
+
+def _disk_key(ir_text: str, optimize: bool) -> str:
+    """What the machine code depends on: the IR, the pipeline, the code generator and the CPU."""
+    cpu = f"{llvm.get_host_cpu_name()} {llvm.get_host_cpu_features().flatten()}"
+    head = f"eleves-native 1\n{llvmlite.__version__}\n{cpu}\n{CODEGEN_OPT} {optimize:d}\n"
+    return hashlib.sha256((head + ir_text).encode()).hexdigest()
+
+
+def _disk_dir() -> Path | None:
+    """codegen's cache directory (``ELEVES_CACHE``, else ~/.cache/eleves-cir), or None if it
+    cannot be made: then nothing is cached on disk."""
+    from .codegen import cache_dir
+    try:
+        d = cache_dir() / "native"
+        d.mkdir(parents=True, exist_ok=True)
+        return d
+    except OSError:
+        return None
+
+
+def _disk_read(path: Path) -> bytes | None:
+    """The object stored at path, if its checksum holds (a damaged file is ignored)."""
+    try:
+        data = path.read_bytes()
+    except OSError:
+        return None
+    digest, obj = data[:32], data[32:]
+    return obj if len(data) > 32 and hashlib.sha256(obj).digest() == digest else None
+
+
+def _disk_write(path: Path, obj: bytes) -> None:
+    """Store obj atomically (a temporary file, then a rename), then trim the cache."""
+    try:
+        tmp = path.with_suffix(f".{os.getpid()}.{threading.get_ident()}.tmp")
+        tmp.write_bytes(hashlib.sha256(obj).digest() + obj)
+        os.replace(tmp, path)
+        kept = sorted(path.parent.glob("*.o"), key=lambda p: p.stat().st_mtime)
+        for old in kept[:max(0, len(kept) - DISK_CACHE_ENTRIES)]:
+            old.unlink(missing_ok=True)
+    except OSError:
+        pass  # a read-only or full cache costs a compile next time, nothing else
+
+
 class _Module:
-    """One compiled module: the execution engine (which owns the code) and function addresses."""
+    """One compiled module: the execution engine (which owns the code) and function addresses.
+
+    The machine code is kept on disk by the digest of the IR and of what else it depends on
+    (the pipeline, llvmlite's version, the host CPU): a second process that builds the same net
+    parses the IR and loads the object, skipping the optimisation and the code generation
+    (``from_disk``). Objects carry a checksum; a damaged one is compiled again."""
 
     def __init__(self, ir_text: str, names: Sequence[str], optimize: bool = True):
         tm = _target_machine()
         mod = llvm.parse_assembly(ir_text)
         mod.verify()
-        if optimize:
+        folder = _disk_dir()
+        path = folder / f"{_disk_key(ir_text, optimize)}.o" if folder is not None else None
+        cached = _disk_read(path) if path is not None else None
+        if optimize and cached is None:
             pto = llvm.create_pipeline_tuning_options(speed_level=2)
             pb = llvm.create_pass_builder(tm, pto)
             pb.getModulePassManager().run(mod, pb)
         self.engine = llvm.create_mcjit_compiler(mod, tm)
+        compiled: list[bytes] = []
+        self.engine.set_object_cache(notify_func=lambda _m, obj: compiled.append(bytes(obj)),
+                                     getbuffer_func=lambda _m: cached)
         self.engine.finalize_object()
+        self.from_disk = cached is not None
+        if compiled and path is not None:
+            _disk_write(path, compiled[0])
         self.ir = ir_text
         self.addresses = [self.engine.get_function_address(nm) for nm in names]
         if not all(self.addresses):

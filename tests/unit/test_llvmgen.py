@@ -289,6 +289,34 @@ def test_same_ir_is_compiled_once_and_python_calls_are_checked():
     assert f1(np.array([0.5, 0.0, 0.0]), 2.0, np.zeros(1))[0] == math.sin(1.0)
 
 
+def test_machine_code_is_kept_on_disk_and_a_damaged_object_is_compiled_again(tmp_path, monkeypatch):
+    """A second process building the same net loads its machine code from the cache directory
+    instead of compiling it; a damaged file there is not loaded but compiled and written again."""
+    monkeypatch.setenv("ELEVES_CACHE", str(tmp_path))
+    # a constant no other test uses, so that the IR (and its digest) is this test's own
+    fns = [("g", [(0, bop("+", call("sin", bop("*", A, T)), E.Num(0.123456789)))])]
+    x = np.array([0.5, 0.0, 0.0])
+    want = math.sin(1.0) + 0.123456789
+    f = native(fns)["g"]
+    assert not f._module.from_disk
+    files = list((tmp_path / "native").glob("*.o"))
+    assert len(files) == 1 and files[0].stat().st_size > 32
+    del f
+    llvmgen._cache.clear()  # as in a new process
+    g = native(fns)["g"]
+    assert g._module.from_disk
+    assert g(x, 2.0, np.zeros(1))[0] == want
+    del g
+    llvmgen._cache.clear()
+    data = bytearray(files[0].read_bytes())
+    data[40] ^= 0xFF  # one flipped byte of the object
+    files[0].write_bytes(bytes(data))
+    h = native(fns)["g"]
+    assert not h._module.from_disk
+    assert h(x, 2.0, np.zeros(1))[0] == want
+    assert llvmgen._disk_read(files[0]) is not None  # written again, whole
+
+
 # ---------------------------------------------------------------------------------------------
 # random trees (hypothesis)
 
