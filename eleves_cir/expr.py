@@ -126,8 +126,29 @@ def walk(e: Expr) -> Iterable[Expr]:
 
 
 def symbols(e: Expr) -> set[str]:
-    """Names used by ``e`` (table names given to ``lookup`` included)."""
-    return {n.name for n in walk(e) if isinstance(n, Sym)}
+    """Names used by ``e`` (table names given to ``lookup`` included).
+
+    A sub-tree shared by several parents (substitution shares them: an eliminated place's
+    definition in each of its users) is visited once."""
+    names: set[str] = set()
+    seen: set[int] = set()
+    stack = [e]
+    while stack:
+        n = stack.pop()
+        if isinstance(n, Sym):
+            names.add(n.name)
+        elif isinstance(n, Num) or id(n) in seen:
+            continue
+        else:
+            seen.add(id(n))
+            if isinstance(n, Neg):
+                stack.append(n.a)
+            elif isinstance(n, Bin):
+                stack.append(n.b)
+                stack.append(n.a)
+            elif isinstance(n, Call):
+                stack.extend(n.args)
+    return names
 
 
 def der_targets(e: Expr) -> set[str]:
@@ -145,11 +166,19 @@ def substitute(e: Expr, f: Callable[[Sym], Expr | None]) -> Expr:
 
 
 def _map(e: Expr, f: Callable[[Sym], Expr | None]) -> Expr:
-    """Rebuild ``e`` bottom-up with ``f`` applied to its symbols (iterative: deep trees are fine)."""
+    """Rebuild ``e`` bottom-up with ``f`` applied to its symbols (iterative: deep trees are fine).
+
+    A sub-tree shared by several parents is rebuilt once and its result shared (memo by
+    identity; the nodes live as long as ``e``): the work is the size of the DAG, not of the
+    tree it stands for."""
     out: list[Expr] = []
+    memo: dict[int, Expr] = {}
     stack: list[tuple[Expr, bool]] = [(e, False)]
     while stack:
         n, done = stack.pop()
+        if not done and id(n) in memo:
+            out.append(memo[id(n)])
+            continue
         if isinstance(n, Sym):
             r = f(n)
             out.append(n if r is None else r)
@@ -189,6 +218,7 @@ def _map(e: Expr, f: Callable[[Sym], Expr | None]) -> Expr:
                     head = head if r is None else r
                 args = (head, *args)
             out.append(call(n.fn, args, n.span))
+        memo[id(n)] = out[-1]
     return out[0]
 
 

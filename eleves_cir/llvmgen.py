@@ -35,7 +35,7 @@ import os
 import struct
 import threading
 import weakref
-from collections.abc import Mapping, Sequence
+from collections.abc import Collection, Mapping, Sequence
 from pathlib import Path
 
 import llvmlite
@@ -112,22 +112,22 @@ def _init() -> None:
     _ready = True
 
 
-def _target_machine() -> llvm.TargetMachine:
+def _target_machine(opt: int = CODEGEN_OPT) -> llvm.TargetMachine:
     """A target machine for the host CPU (each execution engine owns its own)."""
     target = llvm.Target.from_default_triple()
     return target.create_target_machine(cpu=llvm.get_host_cpu_name(),
                                         features=llvm.get_host_cpu_features().flatten(),
-                                        opt=CODEGEN_OPT, codemodel="jitdefault")
+                                        opt=opt, codemodel="jitdefault")
 
 
 # the on-disk cache of machine code: at most this many objects are kept (the oldest go first)
 DISK_CACHE_ENTRIES = 512
 
 
-def _disk_key(ir_text: str, optimize: bool) -> str:
+def _disk_key(ir_text: str, optimize: bool, codegen_opt: int) -> str:
     """What the machine code depends on: the IR, the pipeline, the code generator and the CPU."""
     cpu = f"{llvm.get_host_cpu_name()} {llvm.get_host_cpu_features().flatten()}"
-    head = f"eleves-native 1\n{llvmlite.__version__}\n{cpu}\n{CODEGEN_OPT} {optimize:d}\n"
+    head = f"eleves-native 1\n{llvmlite.__version__}\n{cpu}\n{codegen_opt} {optimize:d}\n"
     return hashlib.sha256((head + ir_text).encode()).hexdigest()
 
 
@@ -174,12 +174,14 @@ class _Module:
     parses the IR and loads the object, skipping the optimisation and the code generation
     (``from_disk``). Objects carry a checksum; a damaged one is compiled again."""
 
-    def __init__(self, ir_text: str, names: Sequence[str], optimize: bool = True):
-        tm = _target_machine()
+    def __init__(self, ir_text: str, names: Sequence[str], optimize: bool = True,
+                 codegen_opt: int = CODEGEN_OPT):
+        tm = _target_machine(codegen_opt)
         mod = llvm.parse_assembly(ir_text)
         mod.verify()
         folder = _disk_dir()
-        path = folder / f"{_disk_key(ir_text, optimize)}.o" if folder is not None else None
+        path = (folder / f"{_disk_key(ir_text, optimize, codegen_opt)}.o"
+                if folder is not None else None)
         cached = _disk_read(path) if path is not None else None
         if optimize and cached is None:
             pto = llvm.create_pipeline_tuning_options(speed_level=2)
@@ -439,25 +441,60 @@ class _Emitter:
         raise CodegenError(f"no code for {fn}()")
 
 
+# a function whose body would pass this many IR lines is cut into parts, each a function of its
+# own: LLVM's code generator is superlinear in the size of a basic block (the full state of a
+# 256-cell battery chain, 20,000 lines: 2.5 s in one block, 1.5 s in parts of 2,000 lines); the
+# paper EV's functions (700 to 1,400 lines) stay whole, with their common sub-expressions shared
+PART_LINES = 2000
+
+
 def _function_ir(index: int, assignments: Sequence[tuple[int, E.Expr]],
                  places: Mapping[str, int], table_index: Mapping[str, int], n_tables: int,
                  used_tables: set[int], decls: set[str]) -> tuple[str, int, int]:
-    """IR of ``fn<index>``; returns (text, entries of x read, entries of out written)."""
-    em = _Emitter(places, table_index, n_tables, used_tables, decls)
+    """IR of ``fn<index>``; returns (text, entries of x read, entries of out written).
+
+    The assignments are emitted in order; a body that grows past PART_LINES is closed as a part
+    (``fn<index>.p<j>``, its own common sub-expressions, its stores at its end) and the next
+    assignments go to a new one; ``fn<index>`` then calls the parts in order, so that the last
+    assignment to an entry still wins."""
+    head = ["entry:", "  %x = inttoptr i64 %xa to ptr", "  %o = inttoptr i64 %oa to ptr"]
+    parts: list[list[str]] = []
+    x_len = out_len = 0
+    em: _Emitter | None = None
     stores: list[tuple[int, str]] = []
+
+    def close() -> None:
+        nonlocal em, stores, x_len
+        if em is None:
+            return
+        # all values first, then the stores in order (the last assignment to an entry wins)
+        for k, v in stores:
+            p = em.op(f"getelementptr inbounds double, ptr %o, i64 {k}")
+            em.lines.append(f"  store double {v}, ptr {p}, align 8")
+        parts.append(em.lines)
+        x_len = max(x_len, em.x_len)
+        em, stores = None, []
+
     for k, e in assignments:
         k = int(k)
         if k < 0:
             raise CodegenError(f"negative output index {k}")
+        if em is None:
+            em = _Emitter(places, table_index, n_tables, used_tables, decls)
         stores.append((k, em.value(e)))
-    # all values first, then the stores in order (the last assignment to an entry wins)
-    for k, v in stores:
-        p = em.op(f"getelementptr inbounds double, ptr %o, i64 {k}")
-        em.lines.append(f"  store double {v}, ptr {p}, align 8")
-    out_len = max((k for k, _ in stores), default=-1) + 1
-    head = [f"define void @fn{index}(i64 %xa, double %t, i64 %oa) nounwind {{", "entry:",
-            "  %x = inttoptr i64 %xa to ptr", "  %o = inttoptr i64 %oa to ptr"]
-    return "\n".join(head + em.lines + ["  ret void", "}"]), em.x_len, out_len
+        out_len = max(out_len, k + 1)
+        if len(em.lines) > PART_LINES:
+            close()
+    close()
+    sig = "(i64 %xa, double %t, i64 %oa) nounwind"
+    if len(parts) <= 1:
+        body = parts[0] if parts else []
+        return "\n".join([f"define void @fn{index}{sig} {{", *head, *body, "  ret void", "}"]), x_len, out_len
+    texts = [f"define internal void @fn{index}.p{j}{sig} noinline {{\n" + "\n".join(head + lines)
+             + "\n  ret void\n}" for j, lines in enumerate(parts)]
+    calls = [f"  call void @fn{index}.p{j}(i64 %xa, double %t, i64 %oa)" for j in range(len(parts))]
+    texts.append("\n".join([f"define void @fn{index}{sig} {{", "entry:", *calls, "  ret void", "}"]))
+    return "\n\n".join(texts), x_len, out_len
 
 
 def _table_ir(k: int, xs: Sequence[float], ys: Sequence[float]) -> str:
@@ -610,15 +647,17 @@ def native_ir(functions: Sequence[tuple[str, Sequence[tuple[int, E.Expr]]]],
     return "\n\n".join(parts) + "\n", sizes
 
 
-def _module_for(ir_text: str, names: Sequence[str], optimize: bool = True) -> _Module:
+def _module_for(ir_text: str, names: Sequence[str], optimize: bool = True,
+                codegen_opt: int = CODEGEN_OPT) -> _Module:
     """The compiled module of this IR text: from the cache, or compiled now (once per process);
-    ``optimize``: run LLVM's O2 pipeline on the IR before code generation."""
-    digest = hashlib.sha256(f"{optimize:d}\n{ir_text}".encode()).hexdigest()
+    ``optimize``: run LLVM's O2 pipeline on the IR before code generation; ``codegen_opt``: the
+    code generator's level (0: fast instruction selection and register allocation)."""
+    digest = hashlib.sha256(f"{optimize:d} {codegen_opt}\n{ir_text}".encode()).hexdigest()
     with _lock:
         _init()
         module = _cache.get(digest)
         if module is None:
-            module = _Module(ir_text, names, optimize)
+            module = _Module(ir_text, names, optimize, codegen_opt)
             _cache[digest] = module
     return module
 
@@ -626,21 +665,33 @@ def _module_for(ir_text: str, names: Sequence[str], optimize: bool = True) -> _M
 def compile_native(functions: Sequence[tuple[str, Sequence[tuple[int, E.Expr]]]],
                    places: Mapping[str, int],
                    tables: Sequence[tuple[Sequence[float], Sequence[float]]],
-                   table_index: Mapping[str, int]) -> dict[str, NativeFunction]:
+                   table_index: Mapping[str, int],
+                   cold: Collection[str] = ()) -> dict[str, NativeFunction]:
     """Compile ``[(name, [(k, expr), ...]), ...]`` to native functions ``out[k] = expr(x, t)``.
 
     ``places`` maps a place name to its index in x (``time`` is t; any other name is a
     :class:`~eleves_cir.codegen.CodegenError`), ``tables`` holds the net's tables as (xs, ys)
-    and ``table_index`` maps a table name to its position there.  All functions go into one
-    module, compiled once per process for a given IR text.  Returns name -> NativeFunction.
+    and ``table_index`` maps a table name to its position there.  The functions go into one
+    module, compiled once per process for a given IR text (and kept on disk), with LLVM's O2
+    pipeline; the functions named in ``cold`` (evaluated rarely: the outputs and the full state
+    at the recorded samples) go into a second module compiled without the pipeline and with
+    fast code generation: the full state of a 256-cell battery chain compiles in 0.1 s instead
+    of 2.5 s. Without fast-math flags the levels compute the same numbers, bit for bit.
+    Returns name -> NativeFunction.
     """
     names = [name for name, _ in functions]
     if len(set(names)) != len(names):
         raise CodegenError("two generated functions with the same name")
-    ir_text, sizes = native_ir(functions, places, tables, table_index)
-    module = _module_for(ir_text, [f"fn{i}" for i in range(len(functions))])
-    return {name: NativeFunction(name, module, module.addresses[i], *sizes[i])
-            for i, name in enumerate(names)}
+    out: dict[str, NativeFunction] = {}
+    for group, optimize, level in (([f for f in functions if f[0] not in cold], True, CODEGEN_OPT),
+                                   ([f for f in functions if f[0] in cold], False, 0)):
+        if not group:
+            continue
+        ir_text, sizes = native_ir(group, places, tables, table_index)
+        module = _module_for(ir_text, [f"fn{i}" for i in range(len(group))], optimize, level)
+        for i, (name, _) in enumerate(group):
+            out[name] = NativeFunction(name, module, module.addresses[i], *sizes[i])
+    return {name: out[name] for name in names}
 
 
 # ---------------------------------------------------------------------------------------------

@@ -265,7 +265,8 @@ def build_system(net: Net, overrides: Mapping[str, float] | None = None,
         # the outputs and full state evaluated on the samples after the run
         from .llvmgen import compile_native
         model += (("f_res", _residual_assign(G, D, names, nl_assign)),)
-        funcs = compile_native(model, index, [(t.xs, t.ys) for t in net.tables], tables)
+        funcs = compile_native(model, index, [(t.xs, t.ys) for t in net.tables], tables,
+                               cold=("f_out", "f_all"))
     else:
         raise UsageError(f"unknown backend '{backend}'", hint="use numpy or numba")
     return System(
