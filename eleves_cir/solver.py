@@ -441,24 +441,29 @@ class _Run:
             name, origin = self.s.transition_names[bad], self.s.transition_origins[bad]
             raise _nan_error(name, origin, t, self.step_no) from None
 
-    def jac(self, x, t, base: np.ndarray, rows_active: np.ndarray) -> np.ndarray:
+    def jac(self, x, t, base, rows_active: np.ndarray):
+        """base plus the derivatives of the nonlinear parts at x (dense, or sparse as base)."""
         J = base.copy()
         if len(self.jbuf):
             try:
                 vals = self.s.f_jac(x, t, self.jbuf)
             except (ArithmeticError, ValueError):
                 vals = np.full(len(self.jbuf), np.nan)
+            if sp.issparse(base):
+                full = sp.csr_matrix((vals, (self.s.jac_rows, self.s.jac_cols)), shape=(self.m, self.n))
+                return (J + full[rows_active]).tocsr()
             full = np.zeros((self.m, self.n))
             np.add.at(full, (self.s.jac_rows, self.s.jac_cols), vals)
             J += full[rows_active]
         return J
 
-    def factor(self, key, A: np.ndarray, marking, t) -> _Factor:
+    def factor(self, key, matrix: Callable[[], np.ndarray], marking, t) -> _Factor:
+        """The factors kept for key, or those of matrix() (kept for key unless it is None)."""
         fac = self.factors.get(key) if key is not None else None
         if fac is None:
             self.nfactor += 1
             try:
-                fac = _Factor(A)
+                fac = _Factor(matrix())
             except (np.linalg.LinAlgError, RuntimeError, sla.LinAlgWarning):
                 raise self._singular(marking, t) from None
             if key is not None:
@@ -493,12 +498,14 @@ class _Run:
             it += 1
             F = residual(z)
             if not self.has_nl_active:
-                fac = self.factor(key, jacobian(z), marking, t)
+                # the Jacobian only when the factors of this key are not kept yet (of a large
+                # linear net, a dense copy of n² entries each step)
+                fac = self.factor(key, lambda: jacobian(z), marking, t)
                 dz = fac.solve(-F)
                 z = z + dz
                 self.newton_iters += 1
                 return z
-            fac = self.factor(None, jacobian(z), marking, t)
+            fac = self.factor(None, lambda: jacobian(z), marking, t)
             dz = fac.solve(-F)
             z = z + dz
             self.newton_iters += 1
@@ -538,16 +545,29 @@ class _Run:
         n_act = int(self.act.sum())
         if n_act != self.n:
             raise self._singular(marking, self.t)
-        self.Ga = self.s.G[self.act]
-        self.Da = self.s.D[self.act]
+        if self.n > DENSE_LIMIT:
+            # a large net: sparse rows, and sparse LU (dense n x n copies each step cost more
+            # than the solve: 0.25 s a step at 6,500 places, 0.6 ms now)
+            if not hasattr(self, "G_sparse"):
+                self.G_sparse, self.D_sparse = sp.csr_matrix(self.s.G), sp.csr_matrix(self.s.D)
+            rows = np.flatnonzero(self.act)
+            self.Ga, self.Da = self.G_sparse[rows], self.D_sparse[rows]
+        else:
+            self.Ga = self.s.G[self.act]
+            self.Da = self.s.D[self.act]
+        self.step_matrix: dict[float, object] = {}  # G + alpha·D of this marking, per alpha
         self.has_nl_active = bool(self.has_nl and np.any(self.act[self.s.nl_rows]))
 
     def consistent(self, x, t):
         """Solve algebraic places and state derivatives at t with the states held."""
         st = self.s.is_state
         Ga, Da, act = self.Ga, self.Da, self.act
-        base = Ga.copy()
-        base[:, st] = Da[:, st]
+        if sp.issparse(Ga):
+            keep, take = sp.diags((~st).astype(float)), sp.diags(st.astype(float))
+            base = (Ga @ keep + Da @ take).tocsr()
+        else:
+            base = Ga.copy()
+            base[:, st] = Da[:, st]
         s_t = self.src(t)[act]
         z0 = x.copy()
         z0[st] = 0.0
@@ -567,6 +587,8 @@ class _Run:
             xx, _ = unpack(z)
             J = self.jac(xx, t, base, act)
             if self.has_nl_active:
+                if sp.issparse(J):
+                    return (J @ keep + Da @ take).tocsr()
                 J[:, st] = Da[:, st]
             return J
 
@@ -578,7 +600,9 @@ class _Run:
         alpha, beta = (1.0 / h, 0.0) if damped else (2.0 / h, 1.0)
         act = self.act
         Ga, Da = self.Ga, self.Da
-        A = Ga + alpha * Da
+        A = self.step_matrix.get(alpha)
+        if A is None:
+            A = self.step_matrix[alpha] = Ga + alpha * Da
         hist = Da @ (alpha * x + beta * xd)
         s_t = self.src(t1)[act]
 

@@ -107,3 +107,28 @@ def test_generated_lu_gives_the_kernels_numbers_to_the_bit(monkeypatch):
         assert with_gen.meta[key] == without.meta[key], key
     for col in with_gen.names:
         assert np.array_equal(with_gen[col], without[col]), col
+
+
+@pytest.mark.parametrize("name", ["ev4wd_paper.net", "ev4wd_paper_hysteresis.net",
+                                  "examples/buck_switched.net"])
+def test_sparse_reference_agrees_with_the_kernel(name, monkeypatch):
+    """Above solver.DENSE_LIMIT places the reference loop keeps its matrices sparse (the path of
+    nets too large for the kernel); with the limit lowered, these nets take it: the nonlinear
+    paper EV, its switched version (firings, re-initialisations) and the switched buck."""
+    from eleves_cir import solver
+    monkeypatch.setattr(solver, "DENSE_LIMIT", 4)
+    net = load_net(NETLISTS / name)
+    step = net.analysis_dict["step"]
+    stop = round(max(NONLINEAR.get(name, 2e-3), 20 * step) / step) * step
+    runs = _compare(net, stop, rtol=1e-11, atol=1e-11)
+    a, b = runs["numpy"], runs["numba"]
+    assert a.meta["stepping"].startswith("python") and b.meta["stepping"] == "compiled kernel"
+    # the sparse Jacobian is the dense one: the same Newton iterations as the dense reference
+    monkeypatch.setattr(solver, "DENSE_LIMIT", 10 ** 6)
+    dense = simulate(net, options=run_options(net, stop=stop, backend="numpy", rtol=1e-11, atol=1e-11))
+    assert dense.meta["newton_iterations"] == a.meta["newton_iterations"]
+    floor = 1e-12 * max(np.max(np.abs(a[c])) for c in a.names if c != "time")
+    for col in a.names:
+        peak = max(np.max(np.abs(a[col])), 1e-300)
+        err = np.max(np.abs(a[col] - b[col]))
+        assert err <= 1e-9 * peak + floor, f"{name}.{col}: {err:.3g} vs peak {peak:.3g}"
