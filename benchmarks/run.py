@@ -608,9 +608,10 @@ def bench_big(args) -> tuple[str, dict]:
                      f"generation): {r['build_s']:.1f} s, {nsol:,} places solved, peak memory "
                      f"{r['maxrss_mb']:,.0f} MB")
         kernel_gb = (4 * (nsol ** 2 + 1) * 16 + nsol ** 2 * 8) / 1e9
-        lines.append(f"- not stepped: the numba kernel would allocate dense factor storage of "
-                     f"4 x (n^2 + 1) x 16 B + n^2 x 8 B = {kernel_gb:.1f} GB at n = {nsol:,}, "
-                     "and factorise densely (O(n^3))")
+        lines.append(f"- beyond the kernel (its dense slots would take {kernel_gb:.1f} GB at n = {nsol:,}): "
+                     f"{r['big_steps']:,} steps in the {r['big_path']} path, "
+                     f"{r['big_stepping_s'] / max(r['big_steps'], 1) * 1e3:.2f} ms/step "
+                     "(sparse matrices and LU; the run includes the first factorisation)")
     return "\n".join(lines), r
 
 
@@ -646,6 +647,14 @@ def big_worker(spec: dict) -> dict:
         out["build_s"] = time.perf_counter() - t
         out["places_solved"] = s.n
         out["maxrss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+        # beyond the kernel's limit: the reference loop with sparse matrices and LU
+        from eleves_cir.solver import run_options, simulate
+        o = run_options(net, backend="numpy")
+        res = simulate(net, options=run_options(net, stop=o.start + 200 * o.step, backend="numpy"),
+                       system=s)
+        out["big_steps"] = res.meta["steps"]
+        out["big_stepping_s"] = res.meta["wall_time_s"]
+        out["big_path"] = res.meta["stepping"]
     return out
 
 
