@@ -484,6 +484,9 @@ def kernel(f_src, f_nl, f_jac, f_guard, f_res, f_fac, f_sol, gen_perm, gen_act, 
     xx = np.zeros(n)
     xnew = np.zeros(n)
     nslots = LUv.shape[0]
+    # False, but not a literal: numba compiles a second copy of a helper called with a literal
+    # where another call passes a variable (4.5 s of the kernel's 12 s compile were such copies)
+    never = nslots < 0
     pvec = np.zeros(n, np.int64)
     work = np.zeros(n)  # the factorisation's dense row (kept zero between uses)
     tmp = np.zeros(n)
@@ -627,8 +630,11 @@ def kernel(f_src, f_nl, f_jac, f_guard, f_res, f_fac, f_sol, gen_perm, gen_act, 
         while it < max_newton:
             it += 1
             if kind == 0:
-                _point(z, x, True, is_state, xx)
-                _residual(f_nl, z, xx, t, alpha, True, Gp, Gc, Gv, Dp, Dc, Dv, act, fbuf, sbuf, hist, F)
+                # (kind == 0 rather than the literal True: numba would compile a second copy of
+                # each helper for a literal argument)
+                _point(z, x, kind == 0, is_state, xx)
+                _residual(f_nl, z, xx, t, alpha, kind == 0, Gp, Gc, Gv, Dp, Dc, Dv, act, fbuf, sbuf, hist,
+                          F)
             else:
                 # the step's residual from the generated code (the matrices' numbers inlined)
                 f_res(z.ctypes.data, t, rbuf.ctypes.data)
@@ -704,8 +710,8 @@ def kernel(f_src, f_nl, f_jac, f_guard, f_res, f_fac, f_sol, gen_perm, gen_act, 
                 stats[3] += 1
                 if not _refresh(f_jac, z, x, t, alpha, kind, is_state, Gp, Gc, Gv, Dp, Dc, Dv, act,
                                 actpos, jr, jp, jc, jbuf, J, xx, slot, LUv, LUc, Lptr, Uptr, perm, dinv,
-                                slot_mark, slot_used, marking, stats, info, work, colmax, pvec, False,
-                                f_fac, slot_gen, gen_perm, gen_here):
+                                slot_mark, slot_used, marking, stats, info, work, colmax, pvec,
+                                never, f_fac, slot_gen, gen_perm, gen_here):
                     if extrapolated:
                         retry_plain = True
                         break
