@@ -1,6 +1,6 @@
 """Benchmarks of eleves-cir: compile, code generation + JIT, stepping; references; scaling.
 
-    python benchmarks/run.py            # default run (about 3-5 minutes on 2 CPUs)
+    python benchmarks/run.py            # default run (about 4-6 minutes on 2 CPUs)
     python benchmarks/run.py --quick    # shorter horizons, N <= 64, no new-net process (about 2 minutes)
     python benchmarks/run.py --full     # the hysteresis paper run over its whole 35 s (7 M steps)
 
