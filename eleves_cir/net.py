@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import math
 import os
+import stat
 import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -186,6 +187,17 @@ def _write(n: Net, origins: bool) -> str:
     return "\n".join(out) + "\n"
 
 
+def _file_mode(path: Path) -> int:
+    """The permissions a written file gets: those of the file it replaces, else what open()
+    would give a new file (0o666 less the umask; mkstemp's own 0o600 would surprise)."""
+    try:
+        return stat.S_IMODE(path.stat().st_mode)
+    except OSError:
+        mask = os.umask(0)
+        os.umask(mask)
+        return 0o666 & ~mask
+
+
 def atomic_write(path: str | Path, data: str | bytes) -> None:
     """Write through a temporary file in the same folder, then rename: never a half file."""
     path = Path(path)
@@ -194,6 +206,7 @@ def atomic_write(path: str | Path, data: str | bytes) -> None:
     try:
         with os.fdopen(fd, mode, **({} if mode == "wb" else {"encoding": "utf-8", "newline": "\n"})) as f:
             f.write(data)
+        os.chmod(tmp, _file_mode(path))
         os.replace(tmp, path)
     except BaseException:
         try:
