@@ -849,6 +849,9 @@ LU_COMPILE_BASE = 0.04
 LU_COMPILE_PER_FLOP = 1.5e-4
 LU_SAVED_PER_FLOP = 2e-9
 LU_SAVED_PER_NNZ = 1e-9
+# and never beyond this many multiply-adds (straight-line code of that size takes LLVM minutes
+# and gigabytes, whatever the run would win back)
+LU_MAX_FLOPS = 200_000
 
 
 def _generated_lu(s: System, ws: tuple, mats: tuple, none: tuple, stats: np.ndarray,
@@ -875,6 +878,8 @@ def _generated_lu(s: System, ws: tuple, mats: tuple, none: tuple, stats: np.ndar
     if key not in flops_seen:
         flops_seen[key] = lu_flops(Lptr[slot], Uptr[slot], LUc[slot, :nnz])
     flops = flops_seen[key]
+    if flops > LU_MAX_FLOPS:
+        return none
     per_step = (stats[1] * flops * LU_SAVED_PER_FLOP
                 + stats[0] * nnz * LU_SAVED_PER_NNZ) / max(steps_done, 1)
     if per_step * steps_left < LU_COMPILE_BASE + LU_COMPILE_PER_FLOP * flops:
