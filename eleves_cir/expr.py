@@ -110,11 +110,19 @@ class ExprError(ValueError):
 # ---------------------------------------------------------------------------------------------
 # traversal
 
-def walk(e: Expr) -> Iterable[Expr]:
-    """All nodes of ``e``, iteratively (deep trees must not hit the recursion limit)."""
+def walk(e: Expr, once: bool = False) -> Iterable[Expr]:
+    """All nodes of ``e``, iteratively (deep trees must not hit the recursion limit).
+
+    ``once``: a sub-tree shared by several parents (substitution shares them: an eliminated
+    place's definition in each of its users) is visited once, by identity."""
     stack = [e]
+    seen: set[int] = set()
     while stack:
         n = stack.pop()
+        if once and isinstance(n, (Neg, Bin, Call)):
+            if id(n) in seen:
+                continue
+            seen.add(id(n))
         yield n
         if isinstance(n, Neg):
             stack.append(n.a)
@@ -126,29 +134,9 @@ def walk(e: Expr) -> Iterable[Expr]:
 
 
 def symbols(e: Expr) -> set[str]:
-    """Names used by ``e`` (table names given to ``lookup`` included).
-
-    A sub-tree shared by several parents (substitution shares them: an eliminated place's
-    definition in each of its users) is visited once."""
-    names: set[str] = set()
-    seen: set[int] = set()
-    stack = [e]
-    while stack:
-        n = stack.pop()
-        if isinstance(n, Sym):
-            names.add(n.name)
-        elif isinstance(n, Num) or id(n) in seen:
-            continue
-        else:
-            seen.add(id(n))
-            if isinstance(n, Neg):
-                stack.append(n.a)
-            elif isinstance(n, Bin):
-                stack.append(n.b)
-                stack.append(n.a)
-            elif isinstance(n, Call):
-                stack.extend(n.args)
-    return names
+    """Names used by ``e`` (table names given to ``lookup`` included); shared sub-trees are
+    visited once."""
+    return {n.name for n in walk(e, once=True) if isinstance(n, Sym)}
 
 
 def der_targets(e: Expr) -> set[str]:

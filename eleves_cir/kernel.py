@@ -51,6 +51,12 @@ REFRESH_RATE = 0.1
 # stale factors are refreshed when their rate predicts more than this many further updates
 SLOW_UPDATES = 4
 
+# the layout of the kernel's kstate (see workspace()): marking version, next slot to fill, the
+# retry flags, then per step kind (3) the cached slot, the version it was found at, the last slot
+KS_MVER, KS_NEXT_SLOT, KS_FRESH, KS_PLAIN = 0, 1, 2, 3
+KS_CACHE_SLOT, KS_CACHE_VER, KS_LAST_SLOT = 4, 7, 10
+KS_LEN = 13
+
 # first-class function arguments are what let one compiled kernel serve every net
 warnings.filterwarnings("ignore", category=NumbaExperimentalFeatureWarning)
 
@@ -401,29 +407,23 @@ def _refresh(f_jac, z, x, t, alpha, kind, is_state, Gp, Gc, Gv, Dp, Dc, Dv, act,
     slot_mark[slot, nm] = kind
     slot_used[slot] = True
     n = pvec.shape[0]
-    if gen_here and not mode_init:
-        same_order = True
+    if gen_here and not mode_init and _same_ints(pvec, gen_perm):
+        # the generated solve reads 1 / U's diagonal after the factors' values
+        nnz = Lptr[slot, n]
         for i in range(n):
-            if pvec[i] != gen_perm[i]:
-                same_order = False
-                break
-        if same_order:
-            # the generated solve reads 1 / U's diagonal after the factors' values
-            nnz = Lptr[slot, n]
-            for i in range(n):
-                LUv[slot, nnz + i] = dinv[slot, i]
-            slot_gen[slot] = True
+            LUv[slot, nnz + i] = dinv[slot, i]
+        slot_gen[slot] = True
     return True
 
 
 @numba.njit(cache=True, error_model="numpy")
-def _gen_applies(act, gen_act):
-    """Whether the generated factorisation (for the active rows gen_act; none if empty) is
-    for these active rows."""
-    if gen_act.shape[0] != act.shape[0]:
+def _same_ints(a, b):
+    """Whether two integer arrays are equal (the generated LU applies to a slot whose active
+    rows and row order are its own; an empty gen_act is no generated LU)."""
+    if a.shape[0] != b.shape[0]:
         return False
-    for k in range(act.shape[0]):
-        if act[k] != gen_act[k]:
+    for k in range(a.shape[0]):
+        if a[k] != b[k]:
             return False
     return True
 
@@ -493,19 +493,19 @@ def kernel(f_src, f_nl, f_jac, f_guard, f_res, f_fac, f_sol, gen_perm, gen_act, 
     colmax = np.zeros(n)
     slot_rate = slot_rates[0]
     slot_first = slot_rates[1]
-    cache_slot = kstate[4:7]
-    cache_ver = kstate[7:10]
-    last_slot = kstate[10:13]
-    mver = kstate[0]
-    next_slot = kstate[1]
-    force_fresh = kstate[2] != 0
-    plain_guess = kstate[3] != 0  # this step again from the last point, not from an extrapolation
+    cache_slot = kstate[KS_CACHE_SLOT:KS_CACHE_SLOT + 3]
+    cache_ver = kstate[KS_CACHE_VER:KS_CACHE_VER + 3]
+    last_slot = kstate[KS_LAST_SLOT:KS_LAST_SLOT + 3]
+    mver = kstate[KS_MVER]
+    next_slot = kstate[KS_NEXT_SLOT]
+    force_fresh = kstate[KS_FRESH] != 0
+    plain_guess = kstate[KS_PLAIN] != 0  # this step again from the last point, not extrapolated
     k_act = _select(marking, row_mode_ptr, row_mode_idx, act, actpos)
     if k_act != n:
         info[0] = tstart
         info[1] = k_act
         return 5, 0, 0
-    gen_here = _gen_applies(act, gen_act)
+    gen_here = _same_ints(act, gen_act)
     nl_active = False
     for k in range(n):
         if has_nl[act[k]]:
@@ -815,7 +815,7 @@ def kernel(f_src, f_nl, f_jac, f_guard, f_res, f_fac, f_sol, gen_perm, gen_act, 
                     info[1] = k_act
                     status = 5
                     break
-                gen_here = _gen_applies(act, gen_act)
+                gen_here = _same_ints(act, gen_act)
                 nl_active = False
                 for k in range(n):
                     if has_nl[act[k]]:
@@ -845,10 +845,10 @@ def kernel(f_src, f_nl, f_jac, f_guard, f_res, f_fac, f_sol, gen_perm, gen_act, 
             krec += 1
     info[6] = damp
     info[7] = have_prev
-    kstate[0] = mver
-    kstate[1] = next_slot
-    kstate[2] = 1 if force_fresh else 0
-    kstate[3] = 1 if plain_guess else 0
+    kstate[KS_MVER] = mver
+    kstate[KS_NEXT_SLOT] = next_slot
+    kstate[KS_FRESH] = 1 if force_fresh else 0
+    kstate[KS_PLAIN] = 1 if plain_guess else 0
     for j in range(n):
         xprev_in[j] = xprev[j]
         xprev_in[n + j] = xprev2[j]
@@ -857,7 +857,7 @@ def kernel(f_src, f_nl, f_jac, f_guard, f_res, f_fac, f_sol, gen_perm, gen_act, 
 
 def workspace(n: int, n_modes: int, nslots: int) -> tuple:
     """The kernel's factorisation slots and the state of its choices, kept from one call to the
-    next: (LUv, LUc, Lptr, Uptr, perm, dinv, slot_mark, slot_used, slot_rates, kstate).
+    next: (LUv, LUc, Lptr, Uptr, perm, dinv, slot_mark, slot_used, slot_rates, kstate, slot_gen).
 
     A slot holds the sparse LU of one (marking, step kind) Jacobian (step kinds: 0 the
     initialisation, 1 trapezoidal, 2 backward Euler): values and columns of L and U (row i's L
@@ -867,13 +867,13 @@ def workspace(n: int, n_modes: int, nslots: int) -> tuple:
     the first update it was measured after. kstate: the marking version (one more at each
     change of marking), the next slot to fill, the retry flags (fresh factors, a plain first
     guess), then per step kind the cached slot of the current marking, the marking version it
-    was found at, and the last slot used. slot_gen: whether a slot's factors are those of the
+    was found at, and the last slot used (indices KS_*). slot_gen: whether a slot's factors are those of the
     generated code (values, then 1 / U's diagonal, then the pivot check, in LUv)."""
     cap = n * n + 1
     rates = np.ones((2, nslots))
     rates[0] = -1.0
-    kstate = np.full(13, -1, np.int64)
-    kstate[:4] = 0
+    kstate = np.full(KS_LEN, -1, np.int64)
+    kstate[:KS_CACHE_SLOT] = 0
     return (np.zeros((nslots, cap)), np.zeros((nslots, cap), np.int64),
             np.zeros((nslots, n + 1), np.int64), np.zeros((nslots, n + 1), np.int64),
             np.zeros((nslots, n), np.int64), np.zeros((nslots, n)),

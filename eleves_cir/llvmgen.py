@@ -442,8 +442,8 @@ class _Emitter:
 
 
 # a function whose body would pass this many IR lines is cut into parts, each a function of its
-# own: LLVM's code generator is superlinear in the size of a basic block (the full state of a
-# 256-cell battery chain, 20,000 lines: 2.5 s in one block, 1.5 s in parts of 2,000 lines); the
+# own: LLVM's code generator is superlinear in the size of a basic block (the step residual of a
+# 256-cell battery chain, 17,000 lines: 1.9 s in one block, 1.0 s in parts of 2,000 lines); the
 # paper EV's functions (700 to 1,400 lines) stay whole, with their common sub-expressions shared
 PART_LINES = 2000
 

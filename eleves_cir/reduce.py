@@ -54,6 +54,17 @@ def _numeric(split: E.Split) -> tuple[dict[str, float], dict[str, float]]:
     return {p: w for p, w in lin.items() if w != 0}, {p: w for p, w in der.items() if w != 0}
 
 
+def _solve_for(candidates: list[str], lin: dict[str, float], rest: E.Expr) -> tuple[str, E.Expr]:
+    """The place to eliminate from a relation ``Σ lin·p = rest`` (the candidate of largest
+    coefficient: the better-conditioned solve; ties by name) and its definition
+    ``(rest - Σ others) / coefficient``, the other terms taken in lin's order."""
+    target = max(candidates, key=lambda p: (abs(lin[p]), p))
+    for p, w in lin.items():
+        if p != target:
+            rest = E.binop("-", rest, E.binop("*", E.Num(w), E.Sym(p)))
+    return target, E.binop("/", rest, E.Num(lin[target]))
+
+
 def eliminate_aliases(rows: list[Row], places: list[str], states: set[str]) -> Reduction:
     """Eliminate places fixed by trivial relations; return the reduced rows.
 
@@ -76,14 +87,7 @@ def eliminate_aliases(rows: list[Row], places: list[str], states: set[str]) -> R
         candidates = [p for p in sorted(lin) if p not in states and p not in sub]
         if not candidates or len(lin) > 2:
             continue
-        # eliminate the place with the largest coefficient (the better-conditioned solve)
-        target = max(candidates, key=lambda p: (abs(lin[p]), p))
-        c = lin[target]
-        rest: E.Expr = sp.source
-        for p, w in lin.items():
-            if p != target:
-                rest = E.binop("-", rest, E.binop("*", E.Num(w), E.Sym(p)))
-        sub[target] = E.binop("/", rest, E.Num(c))
+        target, sub[target] = _solve_for(candidates, lin, sp.source)
         removed.add(k)
     # resolve chains once: every eliminated place in terms of kept places only
     final: dict[str, E.Expr] = {}
@@ -185,12 +189,7 @@ def eliminate_explicit(red: Reduction, states: set[str], max_size: int = 60,
                       and uses.get(p, 0) - 1 <= max_uses]
         if not candidates:
             continue
-        target = max(candidates, key=lambda p: (abs(lin[p]), p))
-        rest = E.binop("-", source, nonlinear)
-        for p, w in lin.items():
-            if p != target:
-                rest = E.binop("-", rest, E.binop("*", E.Num(w), E.Sym(p)))
-        definition = E.binop("/", rest, E.Num(lin[target]))
+        target, definition = _solve_for(candidates, lin, E.binop("-", source, nonlinear))
         if _size(definition) > max_size:
             continue
         # the definitions made so far that use target take its definition, and must stay within
@@ -251,12 +250,8 @@ def eliminate_terminal(red: Reduction, states: set[str]) -> Reduction:
                       and p not in nl_syms and readers.get(p) == {k}]
         if not candidates:
             continue
-        target = max(candidates, key=lambda p: (abs(row.lin[p]), p))
-        rest = E.binop("-", row.source, row.nonlinear)
-        for p, w in sorted(row.lin.items()):
-            if p != target:
-                rest = E.binop("-", rest, E.binop("*", E.Num(w), E.Sym(p)))
-        sub[target] = E.binop("/", rest, E.Num(row.lin[target]))
+        target, sub[target] = _solve_for(candidates, dict(sorted(row.lin.items())),
+                                         E.binop("-", row.source, row.nonlinear))
         removed.add(k)
         kept.discard(target)
         for p in set(row.lin) | nl_syms:

@@ -406,6 +406,8 @@ class _Run:
         self.newton_iters = 0
         self.firings = 0
         self.nfactor = 0
+        self.generated_lu_from: int | None = None  # compiled run: the step the generated LU began
+        self.G_sparse = self.D_sparse = None  # above DENSE_LIMIT: G and D as CSR, made once
 
     # residual pieces ------------------------------------------------------------------------
     def f(self, x, t):
@@ -548,7 +550,7 @@ class _Run:
         if self.n > DENSE_LIMIT:
             # a large net: sparse rows, and sparse LU (dense n x n copies each step cost more
             # than the solve: 0.25 s a step at 6,500 places, 0.6 ms now)
-            if not hasattr(self, "G_sparse"):
+            if self.G_sparse is None:
                 self.G_sparse, self.D_sparse = sp.csr_matrix(self.s.G), sp.csr_matrix(self.s.D)
             rows = np.flatnonzero(self.act)
             self.Ga, self.Da = self.G_sparse[rows], self.D_sparse[rows]
@@ -794,7 +796,7 @@ class _Run:
                 "places_solved": s.n, "places": len(s.all_names), "stepping": self.STEPPING,
                 "jacobian_refreshes": int(getattr(self, "refreshes", 0)),
                 # the step from which the kernel factorised and solved with generated code
-                "generated_lu_from_step": getattr(self, "generated_lu_from", None)}
+                "generated_lu_from_step": self.generated_lu_from}
         if reason:
             meta["error"] = reason
         return Result(cols, meta)
@@ -870,8 +872,10 @@ def _generated_lu(s: System, ws: tuple, mats: tuple, none: tuple, stats: np.ndar
     Gp, Gc, Gv, Dp, Dc, Dv, jp, jc = mats
     n = s.n
     nm = slot_mark.shape[1] - 1
-    slot = int(kstate[4 + 1])  # the cached trapezoidal slot, if it is for the current marking
-    if n == 0 or slot < 0 or kstate[7 + 1] != kstate[0] or not slot_used[slot]:
+    from .kernel import KS_CACHE_SLOT, KS_CACHE_VER, KS_MVER
+    # the cached trapezoidal slot (step kind 1), if it is for the current marking
+    slot = int(kstate[KS_CACHE_SLOT + 1])
+    if n == 0 or slot < 0 or kstate[KS_CACHE_VER + 1] != kstate[KS_MVER] or not slot_used[slot]:
         return none
     nnz = int(Lptr[slot, n])
     key = (slot, nnz, perm[slot].tobytes())

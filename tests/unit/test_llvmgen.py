@@ -416,7 +416,7 @@ def test_real_net_matches_the_python_system(net_name):
     tindex = {tb.name: k for k, tb in enumerate(net.tables)}
     t0 = time.perf_counter()
     ir, _ = llvmgen.native_ir(funcs, s.index, tables, tindex)
-    llvmgen._cache.pop(__import__("hashlib").sha256(ir.encode()).hexdigest(), None)  # cold
+    llvmgen._cache.clear()  # not compiled in this process (the disk cache may still serve it)
     nf = llvmgen.compile_native(funcs, s.index, tables, tindex)
     dt = time.perf_counter() - t0
     print(f"\n{net_name}: native compile of f_src, f_nl, f_jac ({len(s.nl_exprs)} + {len(jac)} "
