@@ -29,6 +29,7 @@ from . import syntax as S
 from .errors import DiagnosticBag, ModelError, SourceRegistry, Span, did_you_mean
 from .net import Net, NetArc, NetEvent, NetMode, NetOutput, NetParam, NetPlace, NetTable, NetTransition
 from .parser import Program, load_program
+from .sources import read_source
 from .units import TABLE_UNIT, UnitError, convert, parse_unit
 
 # domain -> (across name, through name, across unit, through unit); power = across x through
@@ -614,7 +615,7 @@ def _read_csv_table(ir: IR, stmt: S.TableDecl, base: Path):
     try:
         if not full.is_file() and (base / path).is_file():
             full = base / path
-        raw = full.read_text(encoding="utf-8")
+        raw = read_source(full)
     except (OSError, ValueError):  # ValueError: not UTF-8, or a NUL in the name
         ir.diags.error(f"table '{stmt.name}': cannot read CSV file '{path}'", settings["file"].span,
                        f"looked in {display_dir(src_dir)}" + (

@@ -10,7 +10,6 @@ from __future__ import annotations
 import difflib
 from collections.abc import Iterable
 from dataclasses import dataclass, field
-from pathlib import Path
 
 
 @dataclass(frozen=True)
@@ -47,7 +46,8 @@ class SourceRegistry:
         text = cls._texts.get(name)
         if text is None:
             try:
-                text = Path(name).read_text(encoding="utf-8")
+                from .sources import read_source
+                text = read_source(name)
             except (OSError, ValueError):
                 return None
         # the grammar's newline is \n (or \r\n): split on those only, as the parser does

@@ -9,6 +9,7 @@ from .errors import UsageError, did_you_mean
 from .expr import to_text
 from .parser import parse_text
 from .paths import library_dir
+from .sources import read_source
 
 
 @dataclass(frozen=True)
@@ -25,7 +26,7 @@ def list_components() -> list[ComponentDoc]:
     lib = library_dir()
     for path in sorted(lib.rglob("*.cir")):
         rel = path.relative_to(lib).as_posix()
-        for stmt in parse_text(path.read_text(encoding="utf-8"), f"lib/{rel}"):
+        for stmt in parse_text(read_source(path), f"lib/{rel}"):
             if isinstance(stmt, S.ComponentDef):
                 out.append(ComponentDoc(stmt.name, rel, stmt.doc, stmt))
     return sorted(out, key=lambda c: c.name)

@@ -229,7 +229,9 @@ def read_net(text: str, file: str = "<net>") -> Net:
     """Parse a ``.net``; errors are :class:`ModelError` at ``file:line:col``."""
     from .errors import SourceRegistry
     from .parser import parse_expr
+    from .sources import normalize_source
 
+    text = normalize_source(text)
     SourceRegistry.add(file, text)
     lines = text.splitlines()
     if not lines or not lines[0].startswith(FORMAT + " "):
@@ -338,9 +340,13 @@ def read_net(text: str, file: str = "<net>") -> Net:
 
 def load_net(path: str | Path) -> Net:
     from .parser import display_path
+    from .sources import NotUTF8, read_source
     p = Path(path)
     try:
-        text = p.read_text(encoding="utf-8")
+        text = read_source(p)
     except OSError as exc:
         raise ModelError(f"cannot read '{path}': {exc.strerror}") from None
+    except NotUTF8 as exc:
+        raise ModelError(f"'{display_path(p)}' is not UTF-8 text (byte {exc.byte})",
+                         Span(display_path(p), exc.line, exc.col)) from None
     return read_net(text, display_path(p))

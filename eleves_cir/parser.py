@@ -659,14 +659,14 @@ def load_program(path: str | Path, search_path: list[Path] | None = None,
     def load(p: Path, chain: tuple[Path, ...], src_text: str | None = None) -> list:
         disp = display_path(p)
         origin_names[disp] = origin_of(p)
-        try:
-            body = src_text if src_text is not None else p.read_text(encoding="utf-8")
+        from .sources import NotUTF8, normalize_source, read_source
+        try:  # a byte-order mark and mixed line endings are dropped there, in one place
+            body = normalize_source(src_text) if src_text is not None else read_source(p)
         except OSError as exc:
             raise ModelError(f"cannot read '{disp}': {exc.strerror}", Span(disp, 1, 1)) from None
-        except UnicodeDecodeError as exc:
-            line = p.read_bytes()[:exc.start].count(b"\n") + 1
-            raise ModelError(f"'{disp}' is not UTF-8 text (byte {exc.start + 1})",
-                             Span(disp, line, 1), "save the file as UTF-8") from None
+        except NotUTF8 as exc:
+            raise ModelError(f"'{disp}' is not UTF-8 text (byte {exc.byte})",
+                             Span(disp, exc.line, exc.col), "save the file as UTF-8") from None
         stmts = parse_text(body, disp)
         top: list = []
         for s in stmts:
