@@ -54,6 +54,7 @@ import scipy.sparse.linalg as spla
 from . import codegen
 from . import expr as E
 from .errors import RunError, UsageError, did_you_mean
+from .index import IndexReduction
 from .net import Net
 
 DENSE_LIMIT = 300  # below this many places dense LU is faster than sparse
@@ -170,6 +171,8 @@ class System:
     backend: str = "numpy"
     kernel: Callable | None = None
     f_res: Callable | None = None        # numba: the linear and nonlinear parts of a step's rows
+    index_reduction: IndexReduction = IndexReduction()  # what the index reduction did
+    warnings: tuple[str, ...] = ()       # said to the user before the run (tied initial values)
 
     @property
     def n(self) -> int:
@@ -182,7 +185,7 @@ class System:
 def build_system(net: Net, overrides: Mapping[str, float] | None = None,
                  backend: str = "numpy", reduce: bool = True, explicit: bool = True) -> System:
     """Substitute parameter values, reduce (alias elimination), build matrices, generate code."""
-    from .reduce import Row, eliminate_aliases, eliminate_explicit, eliminate_terminal
+    from .reduce import Reduction, Row, eliminate_aliases, eliminate_explicit, eliminate_terminal
     pv = param_values(net, overrides)
     pnum = {k: E.Num(v) for k, v in pv.items()}
 
@@ -203,14 +206,38 @@ def build_system(net: Net, overrides: Mapping[str, float] | None = None,
         w = E.evaluate(num(a.weight), {}) if a.weight is not None else 0.0
         bucket = rows_by_name[a.transition].lin if a.kind == "lin" else rows_by_name[a.transition].der
         bucket[a.place] = bucket.get(a.place, 0.0) + w
+    # a derivative of weight zero (a rotor inertia Jm = 0) is no derivative: the place is a
+    # state only where some relation keeps a non-zero weight on its derivative
+    for row in rows:
+        if any(w == 0 for w in row.der.values()):
+            row.der = {p: w for p, w in row.der.items() if w != 0}
+    declared = states
+    states = {p for row in rows for p in row.der}
+    start = {p.name: E.evaluate(num(p.init), {}) for p in net.places}
     if reduce:
         red = eliminate_aliases(rows, all_names, states)
+        rows, names = red.rows, red.kept
+    else:
+        names = all_names
+    rows, names, states, index_report, warnings, start = _reduce_index(
+        net, rows, names, states, declared, start)
+    if reduce:
+        if index_report.changed:
+            # the states made algebraic are often aliases now (C2.v = C1.v): a second pass
+            red2 = eliminate_aliases(rows, names, states)
+            first = red.eliminated
+            composed = {p: E.substitute(e, lambda s: red2.eliminated.get(s.name))
+                        for p, e in first.items()}
+            composed.update(red2.eliminated)
+            red = Reduction(red2.rows, red2.kept, composed, red.removed_rows + red2.removed_rows)
+        else:
+            red = Reduction(rows, names, red.eliminated, red.removed_rows)
         if explicit:
             red = eliminate_explicit(red, states)
             red = eliminate_terminal(red, states)
         rows, names, elim = red.rows, red.kept, red.eliminated
     else:
-        names, elim = all_names, {}
+        elim = {}
 
     def kept(e: E.Expr) -> E.Expr:
         return E.substitute(num(e), lambda s: elim.get(s.name)) if elim else num(e)
@@ -249,8 +276,7 @@ def build_system(net: Net, overrides: Mapping[str, float] | None = None,
     guards = [(k, kept(ev.guard)) for k, ev in enumerate(net.events)]
     outs = [(k, kept(o.expr)) for k, o in enumerate(net.outputs)]
     places_all = [(k, kept(E.Sym(nm))) for k, nm in enumerate(all_names)]
-    by_name = {p.name: p for p in net.places}
-    init = np.array([E.evaluate(num(by_name[nm].init), {}) for nm in names]) if n else np.zeros(0)
+    init = np.array([start.get(nm, 0.0) for nm in names]) if n else np.zeros(0)
     model = (("f_src", src_assign), ("f_nl", nl_assign), ("f_jac", jac_assign), ("f_guard", guards),
              ("f_out", outs), ("f_all", places_all))
     if backend == "numpy":
@@ -281,7 +307,37 @@ def build_system(net: Net, overrides: Mapping[str, float] | None = None,
         {k: kept(E.Sym(k)) for k in elim}, funcs["f_all"],
         backend,
         _kernel() if backend == "numba" else None,
-        funcs.get("f_res"))
+        funcs.get("f_res"), index_report, tuple(warnings))
+
+
+def _reduce_index(net: Net, rows: list, places: list[str], states: set[str], declared: set[str],
+                  start: dict[str, float]):
+    """Index reduction for the initial marking (eleves_cir/index.py): the rows, places and states
+    of the index-1 system, its account, the warnings on tied initial values, and the initial
+    values (the declared ones projected onto the constraints that tie states)."""
+    from .index import consistent_start, reduce_index
+    marking0 = {md.name for md in net.modes if md.tokens > 0}
+    active = [not row.modes or any(m in marking0 for m in row.modes) for row in rows]
+    weights: dict[str, float] = {}
+    for row in rows:
+        for p, w in row.der.items():
+            weights[p] = weights.get(p, 0.0) + abs(w)
+    tables = {t.name: (t.xs, t.ys) for t in net.tables}
+    t0 = float(net.analysis_dict.get("start", 0.0))
+    try:
+        red = reduce_index(rows, places, states, active, start, weights, t0, tables,
+                           tuple(sorted(marking0)) if net.modes else ())
+    except E.ExprError as exc:
+        raise RunError(f"index reduction: {exc}") from None
+    if not red.report.changed:
+        return rows, places, states, red.report, [], start
+    origin_of = {p.name: p.origin for p in net.places if p.origin}
+    new_start = dict(start)
+    for p in red.places:
+        new_start.setdefault(p, 0.0)
+    values, warnings = consistent_start(red, new_start, weights, declared, t0, tables, origin_of)
+    new_start.update(values)
+    return red.rows, red.places, red.states, red.report, warnings, new_start
 
 
 def _residual_assign(G: np.ndarray, D: np.ndarray, names: list[str],
