@@ -9,8 +9,9 @@ Tolerances, and why:
 
 - "rounding": the tied net and its hand-reduced net are the same equations once reduced, and so
   are two backends on one net: 1e-9 of the column's peak (1e-12 absolute for a column that is
-  zero).  The wheel nets are nonlinear: they run with Newton tolerances of 1e-12, so that
-  Newton's stopping error stays below that too.
+  zero).  Every net runs on "numpy" and on "numba", each column of the two within that (and the
+  same warnings).  The wheel nets are nonlinear: they run with Newton tolerances of 1e-12, so
+  that Newton's stopping error stays below that too.
 - "trapezoidal recursion": on a linear first-order step response, y' = (Y - y)/τ, the trapezoidal
   rule gives exactly y_n = Y·(1 - r^n), r = (1 - h/2τ)/(1 + h/2τ) (constant forcing): that
   closed form is held to rounding (1e-9 of the peak).  It differs from the continuous
@@ -406,15 +407,15 @@ M1 p mass M={M} v0={V0}
 .output f_src = VS.port.f
 """)
     opts = {"step": h, "stop": 0.5}
-    rh = run(hand, **opts)
+    rh = run_both(hand, **opts)
     n = len(rh["time"])
     assert_close(rh["f_src"], np.full(n, F), "hand-reduced, force on the source")
-    r = run(held, **opts)
+    r = run_both(held, **opts)
     assert_close(r["v"], np.full(n, V0), "mass held at V, v")
     assert peak(r["f_mass"]) <= FLOOR
     assert_close(r["f_src"], rh["f_src"], "mass held at V, force on the source")
     assert nstates(held) == nstates(hand) == 0
-    r = run(sine, **opts)
+    r = run_both(sine, **opts)
     t = r["time"]
     assert_close(r["v"], V0 + VA * np.sin(w * t), "mass on a sine velocity, v")
     assert_close(r["f_mass"], M * VA * w * np.cos(w * t), "force on the mass, M·v'",
@@ -442,9 +443,9 @@ def test_two_wheels_on_one_shaft_one_body(tmp_path):
     tied = compile_text(tmp_path, "tied", inc + WHEELS.replace(" r2 ", " r1 ") + "M1 r1 mass M=500\n"
                         + out + ".output w2 = W2.w\n.output Ft1 = W1.Ft\n.output Ft2 = W2.Ft\n")
     opts = {"step": 1e-3, "stop": 1.0, **TIGHT}
-    rh = run(hand, **opts)
+    rh = run_both(hand, **opts)
     assert rh["v"][-1] > 1.0 and rh["w"][-1] > rh["v"][-1] / 0.294  # it moves, with slip > 0
-    rt = run(tied, **opts)
+    rt = run_both(tied, **opts)
     for k in ("w", "v", "Ft"):
         assert_close(rt[k], rh[k], f"two wheels on one axle against one, {k}")
     assert_close(rt["w2"], rh["w"], "two wheels on one axle, W2's speed")
@@ -469,8 +470,8 @@ M2 r2 mass M=150
 .output v2 = M2.v
 """)
     opts = {"step": 1e-3, "stop": 1.0, **TIGHT}
-    rh = run(hand, **opts)
-    rt = run(tied, **opts)
+    rh = run_both(hand, **opts)
+    rt = run_both(tied, **opts)
     for k in ("w", "v"):
         assert_close(rt[k], rh[k], f"two wheels on one axle, own bodies, against one, {k}")
     assert_close(rt["v2"], rh["v"], "two wheels on one axle, the second body")
@@ -496,10 +497,10 @@ J2 n2 inertia J={J2}
 .output tau2 = J2.flange.tau
 """)
     opts = {"step": h, "stop": 0.5}
-    rh = run(hand, **opts)
+    rh = run_both(hand, **opts)
     t = rh["time"]
     assert_close(rh["w1"], acc * t, "hand-reduced chain, w1")
-    rt = run(tied, **opts)
+    rt = run_both(tied, **opts)
     assert_close(rt["w1"], rh["w1"], "chain against hand-reduced, w1")
     assert_close(rt["w0"], N1 * acc * t, "chain, input speed N1·w1")
     assert_close(rt["w2"], acc * t / N2, "chain, output speed w1/N2")
@@ -538,8 +539,8 @@ G0 gnd ground
     print("warnings:", warns)
     assert any("C1.v" in w and "C2.v" in w for w in warns)
     r = run_both(tied(5, 5), **opts)
-    assert r["v1"][0] == r["v2"][0] == 5.0
     assert not r.meta.get("warnings")
+    assert r["v1"][0] == r["v2"][0] == 5.0
 
 
 PROJECTIONS = {
@@ -592,9 +593,9 @@ def test_tied_initial_values_projected(tmp_path, case):
     tied = compile_text(tmp_path, "tied", tied_text)
     hand = compile_text(tmp_path, "hand", hand_text)
     opts = {"step": 1e-3, "stop": 0.2}
-    rh = run(hand, **opts)
+    rh = run_both(hand, **opts)
     assert rh["x"][0] == pytest.approx(x0, rel=ROUND)
-    r = run(tied, **opts)
+    r = run_both(tied, **opts)
     assert r["x"][0] == pytest.approx(x0, rel=ROUND)
     assert_close(r["x"], rh["x"], f"{case}: against the hand-reduced net")
     warns = [str(w) for w in r.meta.get("warnings", [])]
