@@ -59,21 +59,13 @@ warning in ``result.meta["warnings"]`` naming both states; equal values give no 
 After t = 0 each run is its hand-reduced net started from the projected value (rounding).
 """
 
-import importlib.util
 import math
 
 import numpy as np
 import pytest
 
 from eleves_cir.compiler import compile_file
-from eleves_cir.errors import RunError
 from eleves_cir.solver import build_system, run_options, simulate
-
-# Until issue 14's reduction lands, the tied nets fail at t = 0 ("singular system ... numerically
-# dependent"): expected, and only that error; the hand-reduced checks run before it and must pass.
-pytestmark = pytest.mark.xfail(importlib.util.find_spec("eleves_cir.index") is None,
-                               reason="issue 14: index reduction not landed yet",
-                               raises=RunError, strict=True)
 
 ROUND = 1e-9  # same equations, rounding only (of the peak)
 FLOOR = 1e-12  # absolute floor for a column that is zero
