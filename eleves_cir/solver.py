@@ -50,6 +50,7 @@ import numpy as np
 import scipy.linalg as sla
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
+from scipy.sparse.csgraph import maximum_bipartite_matching
 
 from . import codegen
 from . import expr as E
@@ -173,6 +174,33 @@ class System:
     f_res: Callable | None = None        # numba: the linear and nonlinear parts of a step's rows
     index_reduction: IndexReduction = IndexReduction()  # what the index reduction did
     warnings: tuple[str, ...] = ()       # said to the user before the run (tied initial values)
+    # the solved places' starting point from the values of places (by name), projected onto the
+    # constraints that tie states: a restart where a firing changed the structure
+    start_from: Callable[[Mapping[str, float]], np.ndarray] | None = None
+    reduced_for: tuple[int, ...] = ()    # the marking the index reduction was made for
+
+    def index1(self, marking: np.ndarray) -> bool:
+        """Whether the active rows of ``marking`` determine the algebraic places and the state
+        derivatives with the states held (square, and a perfect matching of the pattern)."""
+        key = tuple(int(v) for v in marking)
+        memo = self.__dict__.setdefault("_index1", {})
+        if key not in memo:
+            act = self.active(marking)
+            rows = np.flatnonzero(act)
+            ok = len(rows) == self.n
+            if ok and self.n:
+                st = self.is_state
+                pat = (np.abs(self.G[rows]) > 0) & ~st[None, :] | (np.abs(self.D[rows]) > 0) & st[None, :]
+                if len(self.jac_rows):
+                    pos = {int(r): k for k, r in enumerate(rows)}
+                    for r, c in zip(self.jac_rows, self.jac_cols):
+                        if int(r) in pos and not st[c]:
+                            pat[pos[int(r)], c] = True
+                match = maximum_bipartite_matching(sp.csr_matrix(pat.astype(float)),
+                                                   perm_type="column")
+                ok = bool(np.all(np.asarray(match) >= 0))
+            memo[key] = ok
+        return memo[key]
 
     @property
     def n(self) -> int:
@@ -183,8 +211,10 @@ class System:
 
 
 def build_system(net: Net, overrides: Mapping[str, float] | None = None,
-                 backend: str = "numpy", reduce: bool = True, explicit: bool = True) -> System:
-    """Substitute parameter values, reduce (alias elimination), build matrices, generate code."""
+                 backend: str = "numpy", reduce: bool = True, explicit: bool = True,
+                 marking: Mapping[str, int] | None = None) -> System:
+    """Substitute parameter values, reduce (alias elimination, index reduction for ``marking``,
+    the initial one by default), build matrices, generate code."""
     from .reduce import Reduction, Row, eliminate_aliases, eliminate_explicit, eliminate_terminal
     pv = param_values(net, overrides)
     pnum = {k: E.Num(v) for k, v in pv.items()}
@@ -219,8 +249,10 @@ def build_system(net: Net, overrides: Mapping[str, float] | None = None,
         rows, names = red.rows, red.kept
     else:
         names = all_names
-    rows, names, states, index_report, warnings, start = _reduce_index(
-        net, rows, names, states, declared, start)
+    if marking is None:
+        marking = {md.name: md.tokens for md in net.modes}
+    rows, names, states, index_report, warnings, start, restart = _reduce_index(
+        net, rows, names, states, declared, start, marking)
     if reduce:
         if index_report.changed:
             # the states made algebraic are often aliases now (C2.v = C1.v): a second pass
@@ -307,16 +339,19 @@ def build_system(net: Net, overrides: Mapping[str, float] | None = None,
         {k: kept(E.Sym(k)) for k in elim}, funcs["f_all"],
         backend,
         _kernel() if backend == "numba" else None,
-        funcs.get("f_res"), index_report, tuple(warnings))
+        funcs.get("f_res"), index_report, tuple(warnings),
+        lambda values: np.array([restart(values).get(nm, 0.0) for nm in names]),
+        tuple(int(marking.get(md.name, 0)) for md in net.modes))
 
 
 def _reduce_index(net: Net, rows: list, places: list[str], states: set[str], declared: set[str],
-                  start: dict[str, float]):
-    """Index reduction for the initial marking (eleves_cir/index.py): the rows, places and states
-    of the index-1 system, its account, the warnings on tied initial values, and the initial
-    values (the declared ones projected onto the constraints that tie states)."""
+                  start: dict[str, float], marking: Mapping[str, int]):
+    """Index reduction for ``marking`` (eleves_cir/index.py): the rows, places and states of the
+    index-1 system, its account, the warnings on tied initial values, the initial values (the
+    declared ones projected onto the constraints that tie states), and the function that does
+    that projection again from other values (a restart after a firing changed the structure)."""
     from .index import consistent_start, reduce_index
-    marking0 = {md.name for md in net.modes if md.tokens > 0}
+    marking0 = {m for m, k in marking.items() if k > 0}
     active = [not row.modes or any(m in marking0 for m in row.modes) for row in rows]
     weights: dict[str, float] = {}
     for row in rows:
@@ -330,14 +365,18 @@ def _reduce_index(net: Net, rows: list, places: list[str], states: set[str], dec
     except E.ExprError as exc:
         raise RunError(f"index reduction: {exc}") from None
     if not red.report.changed:
-        return rows, places, states, red.report, [], start
+        return rows, places, states, red.report, [], start, lambda values: values
     origin_of = {p.name: p.origin for p in net.places if p.origin}
-    new_start = dict(start)
-    for p in red.places:
-        new_start.setdefault(p, 0.0)
-    values, warnings = consistent_start(red, new_start, weights, declared, t0, tables, origin_of)
-    new_start.update(values)
-    return red.rows, red.places, red.states, red.report, warnings, new_start
+
+    def project(values: Mapping[str, float], t: float = t0) -> tuple[dict[str, float], list[str]]:
+        out = {p: float(values.get(p, 0.0)) for p in red.places}
+        moved, warnings = consistent_start(red, out, weights, declared, t, tables, origin_of)
+        out.update(moved)
+        return out, warnings
+
+    new_start, warnings = project(start)
+    return (red.rows, red.places, red.states, red.report, warnings, new_start,
+            lambda values: project(values)[0])
 
 
 def _residual_assign(G: np.ndarray, D: np.ndarray, names: list[str],
@@ -707,6 +746,9 @@ class _Run:
                                f"than {self.o.max_firings} firings in one step, among: {desc}",
                                hint="the guards of these transitions re-enable each other; add "
                                "hysteresis or make them exclusive")
+            if not s.index1(marking):
+                self.firings += len(fired_names)
+                raise _Restructure(marking)
             self.set_marking(marking)
             x[:], self.xd = self.consistent(x, t)
 
@@ -728,29 +770,39 @@ class _Run:
         nrec = nsteps // every + 1 + (1 if nsteps % every else 0)
         return nsteps, every, nrec
 
-    def run(self) -> Result:
+    def run(self, segment: _Segment | None = None) -> Result:
+        """The run from t = start, or from a segment's start (a restart where a firing changed
+        the structure: see :func:`simulate`)."""
         o, s = self.o, self.s
         h = o.step
         nsteps, every, nrec = self._grid()
+        step0 = segment.step if segment else 0
         rec_t = np.empty(nrec)
         rec_x = np.empty((nrec, self.n))
         k_rec = 0
-        self.t = o.start
-        self.step_no = 0
+        t_first = o.start + step0 * h
+        self.t = t_first
+        self.step_no = step0
         t0_wall = _time.perf_counter()
         reason = None
-        self.set_marking(s.marking0.astype(int))
-        x = s.init.astype(float).copy()
+        self.set_marking(segment.marking if segment else s.marking0.astype(int))
+        x = (segment.x0 if segment else s.init).astype(float).copy()
         try:
-            x, self.xd = self.consistent(x, o.start)
-            fired0 = self.fire(x, o.start)
+            x, self.xd = self.consistent(x, t_first)
+            try:
+                fired0 = self.fire(x, t_first)
+            except _Restructure as r:
+                r.partial = self._finish(rec_t[:0], rec_x[:0], None, 0.0)
+                r.step, r.values = step0, self._values(x, t_first)
+                raise
             self.firings += fired0
-            rec_t[0] = o.start
-            rec_x[0] = x
-            k_rec = 1
-            damp = int(o.damp_steps) if fired0 else 0
+            if step0 == 0 or step0 % every == 0 or step0 == nsteps:
+                rec_t[0] = t_first
+                rec_x[0] = x
+                k_rec = 1
+            damp = int(o.damp_steps) if fired0 or segment else 0
             report_every = max(nsteps // 200, 1)
-            for n in range(1, nsteps + 1):
+            for n in range(step0 + 1, nsteps + 1):
                 t1 = o.start + n * h
                 self.step_no = n
                 self.t = t1
@@ -763,7 +815,13 @@ class _Run:
                                    f"t = {t1:.9g} s (step {n})",
                                    hint="a division by zero or an unstable model; try a smaller step")
                 x, self.xd = x1, xd1
-                fired = self.fire(x, t1)
+                try:
+                    fired = self.fire(x, t1)
+                except _Restructure as r:
+                    r.partial = self._finish(rec_t[:k_rec], rec_x[:k_rec], None,
+                                             _time.perf_counter() - t0_wall)
+                    r.step, r.values = n, self._values(x, t1)
+                    raise
                 if fired:
                     self.firings += fired
                     damp = int(o.damp_steps)
@@ -778,6 +836,11 @@ class _Run:
         except KeyboardInterrupt:
             reason = RunError(f"interrupted at t = {self.t:.9g} s")
         return self._finish(rec_t[:k_rec], rec_x[:k_rec], reason, _time.perf_counter() - t0_wall)
+
+    def _values(self, x: np.ndarray, t: float) -> dict[str, float]:
+        """Every place of the net by name at the point x (for a restart)."""
+        full = self._all_places(np.array([t]), x[None, :].copy())[0]
+        return dict(zip(self.s.all_names, (float(v) for v in full)))
 
     def _all_places(self, ts, xs) -> np.ndarray:
         """Every place of the net (eliminated ones computed back) at the recorded samples."""
@@ -852,7 +915,10 @@ class _Run:
                 "places_solved": s.n, "places": len(s.all_names), "stepping": self.STEPPING,
                 "jacobian_refreshes": int(getattr(self, "refreshes", 0)),
                 # the step from which the kernel factorised and solved with generated code
-                "generated_lu_from_step": self.generated_lu_from}
+                "generated_lu_from_step": self.generated_lu_from,
+                "states": int(np.sum(s.is_state)), "warnings": list(s.warnings)}
+        if s.index_reduction.changed:
+            meta["index_reduction"] = s.index_reduction.as_meta()
         if reason:
             meta["error"] = reason
         return Result(cols, meta)
@@ -887,9 +953,74 @@ def simulate(net: Net, overrides: Mapping[str, float] | None = None,
     """
     opts = options or run_options(net)
     sysm = system or build_system(net, overrides, opts.backend)
-    if sysm.kernel is not None and 0 < sysm.n <= KERNEL_LIMIT and on_fire is None:
-        return _CompiledRun(sysm, opts, progress).run()
-    return _Run(sysm, opts, progress, on_fire).run()
+    # a firing may change which states the relations tie (an ideal switch closing between two
+    # capacitors): the run then goes on from that point in the system reduced for the new
+    # marking, its states projected onto the new constraints (the charge is shared at the
+    # closing); each marking's system is built once
+    systems = {sysm.reduced_for: sysm}
+    parts: list[Result] = []
+    times: list[float] = []
+    segment = None
+    while True:
+        if sysm.kernel is not None and 0 < sysm.n <= KERNEL_LIMIT and on_fire is None:
+            run: _Run = _CompiledRun(sysm, opts, progress)
+        else:
+            run = _Run(sysm, opts, progress, on_fire)
+        try:
+            result = run.run(segment)
+        except _Restructure as r:
+            parts.append(r.partial)
+            times.append(opts.start + r.step * opts.step)
+            key = tuple(int(v) for v in r.marking)
+            if key not in systems:
+                mk = {md.name: int(v) for md, v in zip(net.modes, key)}
+                systems[key] = build_system(net, overrides, opts.backend, marking=mk)
+            sysm = systems[key]
+            segment = _Segment(r.step, sysm.start_from(r.values), np.array(key, np.int64))
+            continue
+        except RunError as err:
+            if parts and err.partial is not None:
+                err.partial = _joined(parts + [err.partial], times)
+            raise
+        return _joined(parts + [result], times) if parts else result
+
+
+@dataclass(frozen=True)
+class _Segment:
+    """Where a run restarts: the step, the solved places' values there, the marking."""
+
+    step: int
+    x0: np.ndarray
+    marking: np.ndarray
+
+
+class _Restructure(Exception):
+    """A firing led to a marking whose relations tie other states than the system's."""
+
+    def __init__(self, marking: np.ndarray):
+        super().__init__("restructure")
+        self.marking = marking
+        self.partial: Result | None = None
+        self.step = 0
+        self.values: dict[str, float] = {}
+
+
+_SUMMED = ("newton_iterations", "firings", "factorisations", "jacobian_refreshes", "wall_time_s")
+
+
+def _joined(parts: list[Result], times: list[float]) -> Result:
+    """The results of the segments of a run, one after the other; ``times``: where each
+    segment after the first began [s]."""
+    cols = {k: np.concatenate([p.columns[k] for p in parts]) for k in parts[-1].columns}
+    meta = dict(parts[-1].meta)
+    for k in _SUMMED:
+        if all(isinstance(p.meta.get(k), (int, float)) for p in parts):
+            meta[k] = sum(p.meta[k] for p in parts)
+    meta["restructures"] = len(parts) - 1
+    meta["restructured_at"] = times
+    # when the structure changed, and the states of each stretch
+    meta["warnings"] = list(parts[0].meta.get("warnings", []))
+    return Result(cols, meta)
 
 
 def _native_rows(f, ts, xs, out: np.ndarray) -> np.ndarray:
@@ -989,7 +1120,7 @@ class _CompiledRun(_Run):
 
     STEPPING = "compiled kernel"
 
-    def run(self) -> Result:
+    def run(self, segment: _Segment | None = None) -> Result:
         o, s = self.o, self.s
         h = o.step
         nsteps, every, nrec = self._grid()
@@ -1008,9 +1139,9 @@ class _CompiledRun(_Run):
         # the derivative entries are generated row by row: their row pointer per transition
         assert np.all(np.diff(jr) >= 0)
         jp = np.searchsorted(jr, np.arange(len(s.transition_names) + 1)).astype(np.int64)
-        x = s.init.astype(float).copy()
+        x = (segment.x0 if segment else s.init).astype(float).copy()
         xd = np.zeros(n)
-        marking = s.marking0.astype(np.int64).copy()
+        marking = (segment.marking if segment else s.marking0).astype(np.int64).copy()
         stats = np.zeros(4)
         info = np.zeros(8)
         fired_log = np.zeros(4096, np.int64)
@@ -1025,10 +1156,12 @@ class _CompiledRun(_Run):
         flops_seen: dict = {}
         t0_wall = _time.perf_counter()
         krec = 0
-        done = 0
+        done = segment.step if segment else 0
+        if segment:
+            info[6] = o.damp_steps  # damped steps after the firing that changed the structure
         chunk = max(1, min(nsteps, self.FIRST_CHUNK))
         reason = None
-        self.t = o.start
+        self.t = o.start + done * h
         try:
             first = True
             while first or done < nsteps:
@@ -1042,6 +1175,15 @@ class _CompiledRun(_Run):
                 self.step_no = last
                 self.t = o.start + last * h
                 if status != 0:
+                    if status in (2, 5) and not s.index1(marking):
+                        # a firing changed which states are tied: the run goes on in the system
+                        # reduced for the new marking (simulate); x is the point before it
+                        self._counts(stats)
+                        r = _Restructure(marking.copy())
+                        r.partial = self._finish(rec_t[:krec], rec_x[:krec], None,
+                                                 _time.perf_counter() - t0_wall)
+                        r.step, r.values = last, self._values(x, o.start + last * h)
+                        raise r
                     reason = self._kernel_error(status, info, fired_log, stats, marking, last)
                     break
                 if not first:
@@ -1060,11 +1202,14 @@ class _CompiledRun(_Run):
                 first = False
         except KeyboardInterrupt:
             reason = RunError(f"interrupted at t = {self.t:.9g} s")
+        self._counts(stats)
+        return self._finish(rec_t[:krec], rec_x[:krec], reason, _time.perf_counter() - t0_wall)
+
+    def _counts(self, stats: np.ndarray) -> None:
         self.newton_iters = int(stats[0])
         self.nfactor = int(stats[1])
         self.firings = int(stats[2])
         self.refreshes = int(stats[3])
-        return self._finish(rec_t[:krec], rec_x[:krec], reason, _time.perf_counter() - t0_wall)
 
     def _kernel_error(self, status, info, fired_log, stats, marking, step) -> RunError:
         s = self.s
