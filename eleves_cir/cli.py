@@ -7,6 +7,7 @@ Exit status: 0 ok, 1 model or run error, 2 usage error.  User errors are printed
 from __future__ import annotations
 
 import difflib
+import functools
 import sys
 import time
 from pathlib import Path
@@ -64,10 +65,12 @@ def _load_net(model: str, include_dirs: tuple[str, ...]):
 @click.option("--check", is_flag=True, help="do not write: exit 1 with a diff if the .net is stale")
 @click.option("--stats", is_flag=True, help="print each component instance with its number and "
               "its count of flow lines")
+@click.option("--explain", is_flag=True, help="print what the index reduction does in each "
+              "reachable marking: the relations differentiated, the states made algebraic")
 @click.option("--no-origins", is_flag=True, help="leave out the '; file:line' origin fields")
 @click.option("-I", "--include-dir", multiple=True, help="extra folder searched by .include")
 def compile_cmd(source: str, output: str | None, check: bool, stats: bool, no_origins: bool,
-                include_dir: tuple[str, ...]) -> None:
+                include_dir: tuple[str, ...], explain: bool = False) -> None:
     """Compile SOURCE (.cir) to its flattened, canonical .net."""
     from .compiler import compile_file
     from .net import atomic_write, write_net
@@ -79,6 +82,8 @@ def compile_cmd(source: str, output: str | None, check: bool, stats: bool, no_or
     target = Path(output) if output and output != "-" else src.with_suffix(".net")
     if stats:
         _print_stats(compiled)
+    if explain:
+        _print_explain(compiled.net, err=output == "-")
     if check:
         try:
             old = target.read_text(encoding="utf-8")
@@ -101,6 +106,28 @@ def compile_cmd(source: str, output: str | None, check: bool, stats: bool, no_or
     if not stats:
         click.echo(f"wrote {target}: {len(net.places)} places, {len(net.transitions)} transitions, "
                    f"{len(net.arcs)} arcs, {len(net.modes)} modes, {len(net.events)} events")
+
+
+def _print_explain(net, limit: int = 64, err: bool = False) -> None:
+    """The index reduction of each marking reachable from the initial one (at most ``limit``);
+    on standard error when the .net goes to standard output."""
+    echo = functools.partial(click.echo, err=err)
+    from .solver import index_analysis, reachable_markings
+    markings, more = reachable_markings(net, limit)
+    plain = 0
+    for mk in markings:
+        report, warnings = index_analysis(net, marking=mk)
+        if report.changed or len(markings) == 1:
+            for line in report.lines():
+                echo(line)
+        else:
+            plain += 1
+        for w in warnings:
+            echo(f"  warning: {w}")
+    if plain:
+        echo(f"{plain} of the {len(markings)} markings shown need no index reduction")
+    if more:
+        echo(f"(the first {len(markings)} reachable markings are shown; there are more)")
 
 
 def _print_stats(compiled) -> None:
@@ -176,8 +203,8 @@ class _Progress:
 
 @main.command("run")
 @click.argument("model", type=click.Path(dir_okay=False))
-@click.option("-o", "--output", help="result file: .csv, .npz or .mat (default: MODEL's name "
-              "with .csv, in the current folder)")
+@click.option("-o", "--output", help="result file: .csv (with its metadata in .csv.json), .npz, "
+              ".mat or .parquet (default: MODEL's name with .csv, in the current folder)")
 @click.option("--set", "sets", multiple=True, metavar="NAME=VALUE",
               help="override a parameter (repeatable), e.g. --set M1.R=0.2 or --set V=24")
 @click.option("--stop", type=float, help="stop time [s] (overrides .tran)")
@@ -218,12 +245,15 @@ def run_cmd(model, output, sets, stop, step, interval, backend, progress, plot_d
                        "(marked incomplete)", err=True)
         _fail(err)
     bar.close()
+    for w in result.meta.get("warnings", ()):
+        click.echo(f"warning: {w}", err=True)
     if summary:
         from .summary import format_summary, summarize
         result.meta["summary"] = summarize(result)
     write_result(result, out)
     n = len(result.columns["time"])
-    click.echo(f"wrote {out}: {n} samples of {len(result.names) - 1} columns, t = "
+    side = f" (metadata in {out.name}.json)" if out.suffix.lower() == ".csv" else ""
+    click.echo(f"wrote {out}{side}: {n} samples of {len(result.names) - 1} columns, t = "
                f"{opts.start:g} to {result.meta['t_end']:g} s, {result.meta['steps']} steps in "
                f"{result.meta['wall_time_s']:.3g} s")
     if summary:
@@ -275,8 +305,22 @@ def check_cmd(source: str, include_dir: tuple[str, ...]) -> None:
     if problems:
         from .errors import Diagnostic
         raise ModelError([Diagnostic(m, None, notes=n) for m, n in problems])
+    # the index reduction of every reachable marking (at most 16): what is singular however
+    # the relations are differentiated is an error here, not at t = 0 of a run
+    from .solver import index_analysis, reachable_markings
+    reduced = None
+    for k, mk in enumerate(reachable_markings(net, 16)[0]):
+        report, warnings = index_analysis(net, marking=mk)
+        if k == 0:
+            reduced = report
+            for w in warnings:
+                click.echo(f"warning: {w}", err=True)
+    note = ""
+    if reduced is not None and reduced.changed:
+        note = (f"; index reduced: {len(reduced.differentiated)} relation(s) differentiated, "
+                f"{len(reduced.demoted)} state(s) made algebraic (elevesc compile --explain)")
     click.echo(f"{source}: ok ({len(net.places)} places, {len(net.transitions)} transitions, "
-               f"{len(net.modes)} modes)")
+               f"{len(net.modes)} modes{note})")
 
 
 # ---------------------------------------------------------------------------------------------
@@ -298,21 +342,32 @@ def lib_cmd(name: str | None) -> None:
 # ---------------------------------------------------------------------------------------------
 @main.command("plot")
 @click.argument("result", type=click.Path(exists=True, dir_okay=False))
-@click.option("-o", "--output", required=True, help="a .png or .svg file, or a folder for the "
-              "standard figures")
+@click.option("-o", "--output", required=True, help="a .png, .svg or .pdf file, or a folder for "
+              "the standard figures")
 @click.option("-y", "columns", multiple=True, help="columns to draw against time (repeatable); "
-              "without -y and with a folder: the standard figures")
-def plot_cmd(result: str, output: str, columns: tuple[str, ...]) -> None:
-    """Draw columns of a result file (CSV, NPZ or MAT)."""
-    from .plot import plot_columns, plot_result
+              "without -y: every column, stacked in one file or one figure each in a folder")
+@click.option("--format", "fmt", type=click.Choice(["png", "svg", "pdf"]), default="png",
+              show_default=True, help="the figures' format in a folder")
+def plot_cmd(result: str, output: str, columns: tuple[str, ...], fmt: str = "png") -> None:
+    """Draw columns of a result file (CSV, NPZ, MAT or Parquet), in the result's column order."""
+    from .plot import FIGURE_SUFFIXES, check_drawable, is_figure, plot_columns, plot_result, plot_stack
     from .results import read_result
     res = read_result(result)
+    check_drawable(res, f"'{result}'")
+    out = Path(output)
+    if not columns and out.suffix and not is_figure(out) and not out.is_dir():
+        raise UsageError(f"cannot draw '{output}': a figure's name ends in "
+                         f"{', '.join(FIGURE_SUFFIXES)}", hint="or give a folder (without a "
+                         "suffix) for one figure a column")
     if columns:
-        f = plot_columns(res, list(columns), Path(output))
-        click.echo(f"wrote {f}")
+        f = plot_columns(res, list(columns), out)
+    elif is_figure(out):
+        f = plot_stack(res, out)
+    else:
+        for f in plot_result(res, out, fmt):
+            click.echo(f"wrote {f}")
         return
-    for f in plot_result(res, Path(output)):
-        click.echo(f"wrote {f}")
+    click.echo(f"wrote {f}")
 
 
 if __name__ == "__main__":  # pragma: no cover

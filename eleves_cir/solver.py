@@ -210,12 +210,10 @@ class System:
         return np.array([not m or any(marking[k] > 0 for k in m) for m in self.row_modes], bool)
 
 
-def build_system(net: Net, overrides: Mapping[str, float] | None = None,
-                 backend: str = "numpy", reduce: bool = True, explicit: bool = True,
-                 marking: Mapping[str, int] | None = None) -> System:
-    """Substitute parameter values, reduce (alias elimination, index reduction for ``marking``,
-    the initial one by default), build matrices, generate code."""
-    from .reduce import Reduction, Row, eliminate_aliases, eliminate_explicit, eliminate_terminal
+def _numeric_rows(net: Net, overrides: Mapping[str, float] | None):
+    """The net's relations with the parameter values in, as rows (Σ lin·p + Σ der·p' + f = s),
+    with the states, the declared states and every place's initial value."""
+    from .reduce import Row
     pv = param_values(net, overrides)
     pnum = {k: E.Num(v) for k, v in pv.items()}
 
@@ -244,6 +242,55 @@ def build_system(net: Net, overrides: Mapping[str, float] | None = None,
     declared = states
     states = {p for row in rows for p in row.der}
     start = {p.name: E.evaluate(num(p.init), {}) for p in net.places}
+    return num, all_names, rows, states, declared, start
+
+
+def index_analysis(net: Net, overrides: Mapping[str, float] | None = None,
+                   marking: Mapping[str, int] | None = None) -> tuple[IndexReduction, list[str]]:
+    """What the index reduction does for ``marking`` (the initial one by default), and the
+    warnings on tied initial values, without generating code (``elevesc check`` and
+    ``elevesc compile --explain``).  Raises :class:`RunError` for a structurally singular net."""
+    from .reduce import eliminate_aliases
+    _, all_names, rows, states, declared, start = _numeric_rows(net, overrides)
+    red = eliminate_aliases(rows, all_names, states)
+    if marking is None:
+        marking = {md.name: md.tokens for md in net.modes}
+    out = _reduce_index(net, red.rows, red.kept, states, declared, start, marking)
+    return out[3], out[4]
+
+
+def reachable_markings(net: Net, limit: int = 64) -> tuple[list[dict[str, int]], bool]:
+    """The markings reachable from the initial one by firing events (guards taken as true),
+    breadth first, at most ``limit``; and whether there are more."""
+    first = {md.name: md.tokens for md in net.modes}
+    seen = {tuple(sorted(first.items()))}
+    out, queue = [first], [first]
+    while queue:
+        mk = queue.pop(0)
+        for ev in net.events:
+            if all(mk.get(m, 0) > 0 for m in ev.inputs):
+                nxt = dict(mk)
+                for m in ev.inputs:
+                    nxt[m] -= 1
+                for m in ev.outputs:
+                    nxt[m] = nxt.get(m, 0) + 1
+                key = tuple(sorted(nxt.items()))
+                if key not in seen:
+                    if len(out) >= limit:
+                        return out, True
+                    seen.add(key)
+                    out.append(nxt)
+                    queue.append(nxt)
+    return out, False
+
+
+def build_system(net: Net, overrides: Mapping[str, float] | None = None,
+                 backend: str = "numpy", reduce: bool = True, explicit: bool = True,
+                 marking: Mapping[str, int] | None = None) -> System:
+    """Substitute parameter values, reduce (alias elimination, index reduction for ``marking``,
+    the initial one by default), build matrices, generate code."""
+    from .reduce import Reduction, eliminate_aliases, eliminate_explicit, eliminate_terminal
+    num, all_names, rows, states, declared, start = _numeric_rows(net, overrides)
     if reduce:
         red = eliminate_aliases(rows, all_names, states)
         rows, names = red.rows, red.kept
@@ -366,7 +413,16 @@ def _reduce_index(net: Net, rows: list, places: list[str], states: set[str], dec
         raise RunError(f"index reduction: {exc}") from None
     if not red.report.changed:
         return rows, places, states, red.report, [], start, lambda values: values
-    origin_of = {p.name: p.origin for p in net.places if p.origin}
+    # a state's initial value is named where it was given: the line of the parameter its
+    # initial value reads (an instance's v0=5), else the state's own declaration
+    params = {q.name: q for q in net.params}
+    origin_of = {}
+    for p in net.places:
+        src = params.get(p.init.name) if isinstance(p.init, E.Sym) else None
+        if src is not None and src.origin:
+            origin_of[p.name] = f"{src.name}, {src.origin}"
+        elif p.origin:
+            origin_of[p.name] = p.origin
 
     def project(values: Mapping[str, float], t: float = t0) -> tuple[dict[str, float], list[str]]:
         out = {p: float(values.get(p, 0.0)) for p in red.places}
@@ -757,6 +813,8 @@ class _Run:
         """Number of steps, steps per output sample, and number of samples."""
         o = self.o
         h = o.step
+        from .limits import check_analysis, check_run_size
+        check_analysis(h, o.stop, o.start, o.interval)
         nsteps = int(round((o.stop - o.start) / h))
         if nsteps < 1 or abs(nsteps * h - (o.stop - o.start)) > 1e-9 * max(o.stop, h):
             raise UsageError(f"the stop time {o.stop:g} s is not a whole number of steps of "
@@ -768,6 +826,9 @@ class _Run:
                 raise UsageError(f"the output interval {o.interval:g} s is not a whole number of "
                                  f"steps of {h:g} s")
         nrec = nsteps // every + 1 + (1 if nsteps % every else 0)
+        # before anything is allocated: the record, every place and the outputs at each sample
+        check_run_size(nsteps, nrec, 1 + self.n + len(self.s.all_names) + 2 * len(self.s.output_names),
+                       h, o.stop - o.start)
         return nsteps, every, nrec
 
     def run(self, segment: _Segment | None = None) -> Result:
