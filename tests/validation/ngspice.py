@@ -1,0 +1,140 @@
+"""A small harness to check eleves-cir against ngspice (batch mode), for the validation tests.
+
+``run(circuit, vectors, step=..., stop=...)`` writes a deck in a temporary folder: the circuit's
+element lines, the accuracy options, ``.tran`` with a small maximum step (``UIC``: the initial
+state is the one the elements' ``IC=`` give, as in eleves-cir, with no operating point), and a
+``.control`` block that runs it and writes the vectors with ``wrdata``.  It runs ``ngspice -b``,
+parses the file into numpy arrays and returns them with ngspice's own time points.
+``Waves.at(name, t)`` interpolates one vector linearly onto a time grid (ours); it refuses times
+outside what ngspice computed.  With ``UIC``, ngspice 39 does not store its t = 0 point: its first
+point is its first step (1 ns here), so a sample at t = 0 has no ngspice value; ``Waves.covers``
+says which samples do.
+
+When ngspice is not on PATH, ``require()`` skips the calling test with a visible reason; nothing
+is ever faked.
+
+Integration: the trapezoidal rule (``method=trap``, ngspice's default, said explicitly), a maximum
+step of 1/20 of the given step (ours) unless given, ``reltol=1e-6 abstol=1e-12 vntol=1e-9``: far
+tighter than the comparisons need, so that the difference measured is ours (the tests check each
+deck against an exact solution).
+"""
+
+from __future__ import annotations
+
+import re
+import shutil
+import subprocess
+import tempfile
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+SKIP_REASON = "ngspice not on PATH: apt-get install -y ngspice"
+OPTIONS = ".options method=trap reltol=1e-6 abstol=1e-12 vntol=1e-9"
+
+# log lines that mean the run is not to be trusted, whatever the exit status
+_BAD = re.compile(r"error|timestep too small|singular matrix|aborted|no convergence|"
+                  r"unknown|could not|can't find", re.I)
+
+
+class NgspiceError(RuntimeError):
+    """ngspice failed or said something that makes its result unusable."""
+
+
+def executable() -> str | None:
+    return shutil.which("ngspice")
+
+
+def require() -> str:
+    """The path of ngspice, or skip the calling test with the reason (never a silent pass)."""
+    exe = executable()
+    if exe is None:
+        import pytest
+        pytest.skip(SKIP_REASON)
+    return exe
+
+
+@dataclass(frozen=True)
+class Waves:
+    """ngspice's vectors at its own time points (``time`` included)."""
+
+    time: np.ndarray
+    columns: dict[str, np.ndarray]
+    deck: str = field(repr=False)
+    log: str = field(repr=False)
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        return self.columns[name]
+
+    def covers(self, t: np.ndarray) -> np.ndarray:
+        """Which of the times ``t`` lie within ngspice's computed interval."""
+        t = np.asarray(t, dtype=float)
+        return (t >= self.time[0]) & (t <= self.time[-1])
+
+    def at(self, name: str, t: np.ndarray) -> np.ndarray:
+        """Vector ``name`` interpolated linearly at the times ``t`` (all within ngspice's run)."""
+        t = np.asarray(t, dtype=float)
+        if not np.all(self.covers(t)):
+            raise ValueError(f"times outside ngspice's run [{self.time[0]:.3g}, {self.time[-1]:.3g}] s")
+        return np.interp(t, self.time, self.columns[name])
+
+
+def deck_text(circuit: str, vectors: Mapping[str, str], step: float, stop: float,
+              max_step: float | None = None, uic: bool = True, out: str = "waves.txt") -> str:
+    """The full deck: title, ``circuit``'s element lines, options, ``.tran`` and the control block.
+
+    ``vectors`` maps our names to ngspice expressions (``v(bus)``, ``i(vsense)``).
+    """
+    max_step = step / 20 if max_step is None else max_step
+    names = list(vectors)
+    lines = ["* eleves-cir validation deck (tests/validation/ngspice.py)",
+             circuit.strip("\n"),
+             OPTIONS,
+             f".tran {step:.12g} {stop:.12g} 0 {max_step:.12g}" + (" UIC" if uic else ""),
+             ".control",
+             "set wr_singlescale",
+             "set wr_vecnames",
+             "option numdgt=15",
+             "run",
+             f"wrdata {out} " + " ".join(vectors[n] for n in names),
+             "quit 0",
+             ".endc",
+             ".end", ""]
+    return "\n".join(lines)
+
+
+def run(circuit: str, vectors: Mapping[str, str], step: float, stop: float,
+        max_step: float | None = None, uic: bool = True, timeout: float = 120) -> Waves:
+    """Simulate ``circuit`` (element lines only) in ngspice and return the named vectors."""
+    exe = require()
+    deck = deck_text(circuit, vectors, step, stop, max_step, uic)
+    with tempfile.TemporaryDirectory(prefix="eleves-ngspice-") as d:
+        path = Path(d) / "deck.cir"
+        path.write_text(deck, encoding="utf-8")
+        p = subprocess.run([exe, "-b", str(path)], capture_output=True, text=True,
+                           timeout=timeout, cwd=d)
+        log = p.stdout + p.stderr
+        out = Path(d) / "waves.txt"
+        bad = [ln for ln in log.splitlines() if _BAD.search(ln)]
+        if p.returncode != 0 or bad or not out.exists():
+            raise NgspiceError(f"ngspice exit {p.returncode}: " + "; ".join(bad[:5]) +
+                               f"\n--- deck\n{deck}\n--- log\n{log[-3000:]}")
+        text = out.read_text(encoding="utf-8").splitlines()
+    header = text[0].split()
+    data = np.loadtxt(text[1:], ndmin=2)
+    if header[0] != "time" or data.shape[1] != len(vectors) + 1:
+        raise NgspiceError(f"unexpected wrdata layout: {header}")
+    t = data[:, 0]
+    if not np.all(np.diff(t) > 0) or t[-1] < stop * (1 - 1e-9):
+        raise NgspiceError(f"ngspice stopped at {t[-1]:.6g} s of {stop:.6g} s\n{log[-3000:]}")
+    cols = {name: data[:, k + 1] for k, name in enumerate(vectors)}
+    return Waves(t, cols, deck, log)
+
+
+def peak_error(ours: np.ndarray, ref: np.ndarray) -> float:
+    """max |ours - ref| over the reference's peak |ref| (the comparisons' measure)."""
+    ours, ref = np.asarray(ours, dtype=float), np.asarray(ref, dtype=float)
+    peak = float(np.max(np.abs(ref)))
+    return float(np.max(np.abs(ours - ref))) / peak if peak > 0 else float(np.max(np.abs(ours)))
