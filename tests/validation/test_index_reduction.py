@@ -506,7 +506,8 @@ J2 n2 inertia J={J2}
 def test_parallel_capacitors_initial_charge_redistribution(tmp_path):
     """C1 = 1 mF at 0 V beside C2 = 3 mF at 5 V, discharged by 10 Ω: at t = 0 they share
     (1m·0 + 3m·5)/4m = 3.75 V, a warning names C1.v and C2.v, and the run is one 4 mF capacitor
-    from 3.75 V (rounding); both at 5 V: no warning, 5 V."""
+    from 3.75 V (rounding), and the warning gives the lines of C1 and C2; both at 5 V: no
+    warning, 5 V."""
     def tied(v1, v2):
         return compile_text(tmp_path, f"tied{v1}_{v2}", ELEC + f"""R1 a gnd resistor R=10
 C1 a gnd capacitor C=1m v0={v1}
@@ -530,6 +531,8 @@ G0 gnd ground
     warns = [str(w) for w in r.meta.get("warnings", [])]
     print("warnings:", warns)
     assert any("C1.v" in w and "C2.v" in w for w in warns)
+    # and the lines that declared them (issue 14): C1 and C2 are lines 3 and 4 of the tied net
+    assert any("tied0_5.cir:3" in w and "tied0_5.cir:4" in w for w in warns)
     r = run_both(tied(5, 5), **opts)
     assert not r.meta.get("warnings")
     assert r["v1"][0] == r["v2"][0] == 5.0
