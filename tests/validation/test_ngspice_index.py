@@ -15,30 +15,41 @@ second-order error (the error ratio is 4).
 - (a) ``dclink_esr``: a DC link of 470 uF / 50 mohm, 10 uF / 5 mohm and 1 uF / 0.5 ohm in
   parallel, a 20 A, 20 kHz chopped current (a current source and two complementary switches
   driven by ``pwm``), and a 2 ohm bleed resistor. The step is 25 ns, fine enough for the bank's
-  0.39 and 0.69 us modes.
+  0.39 and 0.69 us modes. No reduction is needed.
   The brief suggested a 1 uF / 1 mohm ceramic. Beside the film it shares current in 5.5 ns, far
-  below any practical fixed step. After each edge our first sample would carry about
-  ΔI·τ/(h + τ) of that mode (0.74 A of 14 A measured at 0.1 us with the default backward-Euler
-  damping steps). So the third branch here is a 0.5 ohm damping branch, resolved by the step.
+  below any practical fixed step. Within the first microseconds after each edge, its current
+  then errs by 6e-2 of its peak at 25 ns (5.7e-1 at 0.1 us) with the default backward-Euler
+  damping steps. With damp_steps=0 the undamped stiff mode rings: 0.35 of its peak at 25 ns,
+  9.3 times its peak at 0.1 us. More than 5 us after an edge it agrees within 1e-5 either way.
+  So the third branch here is a 0.5 ohm damping branch, which the step resolves.
   Switching instants fall on the grid, and our sample there holds the value just after the
   switch. ngspice's current edge is a 1 ns ramp centred on the instant, so those 1-in-250 samples
   are compared with the exact solution's right limit instead of with ngspice.
-  With ``damp_steps=0`` (pure trapezoidal) the measured error against ngspice is vbus 1.1e-5,
-  ic1 6.4e-5, ic2 1.0e-4 and ic3 3.7e-4 of the peak, against tolerances of 5e-5, 2e-4, 3e-4 and
-  1e-3. With the default ``damp_steps=2`` (two backward-Euler steps after each firing, here 20
-  per ms) the error is 20 times larger and still second order: 2.9e-4, 1.7e-3, 2.6e-3 and 7.7e-3
-  at 25 ns, against tolerances of 5e-4, 3e-3, 4e-3 and 1e-2. That default run goes through the
-  numba backend, which also matches numpy within 1e-9 of the peak.
-- (b) ``dclink_ideal``: the same bank with the film and ceramic capacitors without ESR, truly in
-  parallel (this needs the index reduction). Tolerances as in (a), and ic2/ic3 = C2/C3 exactly.
-- (c) ``lcl_series``: 100 V, 500 Hz sine into L1 = 1 mH, then L1b = 0.5 mH directly in series
-  (this needs the index reduction), then 10 uF + 2 ohm to ground, then L2 = 0.5 mH and a 10 ohm
-  load, at a 1 us step. i1 = i1b at every sample.
-- (d) ``cap_across_sine``: 10 uF straight across a 10 V, 1 kHz sine, beside 100 ohm (this needs
-  the index reduction). Its current is C·dv/dt, compared with the analytic value including t = 0,
-  and with ngspice.
+- (b) ``dclink_ideal``: the same bank with the film and the ceramic without ESR, truly in
+  parallel. The index reduction differentiates the two capacitor relations and keeps 2 states.
+- (c) ``lcl_series``: a 100 V, 500 Hz sine into L1 = 1 mH, then L1b = 0.5 mH directly in series,
+  then 10 uF + 2 ohm to ground, then L2 = 0.5 mH and a 10 ohm load, at a 5 us step. The
+  reduction differentiates the junction between L1 and L1b and keeps 3 states.
+- (d) ``cap_across_sine``: 10 uF straight across a 10 V, 1 kHz sine, beside 100 ohm. The
+  reduction makes the capacitor's voltage algebraic, 0 states. Its current C·dv/dt is compared
+  with the analytic value, t = 0 included, and with ngspice.
 
-The measured numbers for (b)-(d) are filled in once the index reduction is in (see each test).
+Measured (numpy backend; numba gives the same numbers within 3e-13 of the peak):
+
+| case | column: against ngspice (tolerance) |
+| --- | --- |
+| (a) damp_steps=0 | vbus 1.1e-5 (5e-5), ic1 6.4e-5 (2e-4), ic2 1.0e-4 (3e-4), ic3 3.7e-4 (1e-3) |
+| (a) default | vbus 2.9e-4 (5e-4), ic1 1.7e-3 (3e-3), ic2 2.6e-3 (4e-3), ic3 7.7e-3 (1e-2) |
+| (b) damp_steps=0 | vbus 1.2e-5, ic1 7.0e-5, ic2 8.2e-5, ic3 8.2e-5 (as (a)) |
+| (b) default | vbus 3.2e-4, ic1 1.8e-3, ic2 2.1e-3, ic3 2.1e-3 (as (a)) |
+| (c) | i1 = i1b 3.2e-5, vc 4.2e-5, vb 3.9e-5, i2 4.4e-5 (1e-4 each) |
+| (d) | ic 2.4e-6, iv 2.3e-6 (1e-5): ngspice's own error; against the analytic 0 and 2e-16 (1e-9) |
+
+The default damp_steps=2 takes two backward-Euler steps after each firing, 20 per ms here. They
+make the error 20 times larger, still of second order. At the switching instants the error is
+3e-7, which is the leak of the open 1 Mohm switches that the exact solution leaves out (4e-11
+with Roff = 1e12). A 1 % change of one component of our netlist takes its most affected column
+9 to 1000 times past its tolerance (test_comparison_can_fail).
 """
 
 from __future__ import annotations
@@ -258,10 +269,10 @@ def dclink_errors(name, res):
 @pytest.mark.parametrize("name", DCLINKS)
 def test_dclink_against_ngspice(name):
     """Pure trapezoidal (damp_steps=0), numpy backend: each column within TOL_TRAP of its peak.
-    Measured: (a) vbus 1.1e-5, ic1 6.4e-5, ic2 1.0e-4, ic3 3.7e-4; (b) see the report.
-    At the switching instants our sample holds the value just after the switch, within 1e-6 of
-    the exact one (measured 3e-7: the leak of the open switch, 1 Mohm, which the exact solution
-    leaves out)."""
+    Measured: (a) vbus 1.1e-5, ic1 6.4e-5, ic2 1.0e-4, ic3 3.7e-4; (b) vbus 1.2e-5, ic1 7.0e-5,
+    ic2 8.2e-5, ic3 8.2e-5. At the switching instants our sample holds the value just after the
+    switch, within 1e-6 of the exact one (measured 3e-7: the leak of the open 1 Mohm switches,
+    which the exact solution leaves out)."""
     res = ours(name, damp_steps=0)
     off, on = dclink_errors(name, res)
     assert within(off, TOL_TRAP), f"{name} against ngspice: {fmt(off)}"
@@ -270,7 +281,7 @@ def test_dclink_against_ngspice(name):
 
 def test_dclink_ideal_parallel_currents_share_by_capacitance():
     """Truly parallel, the film and the ceramic carry currents in the ratio C2/C3 = 10 at every
-    sample, within 1e-9 of the peak."""
+    sample, within 1e-9 of the peak (measured 8e-14)."""
     res = ours("dclink_ideal", damp_steps=0)
     err = ngspice.peak_error(res["ic3"] * 10, res["ic2"])
     assert err <= 1e-9, f"ic2 against 10·ic3: {err:.3g}"
@@ -279,7 +290,7 @@ def test_dclink_ideal_parallel_currents_share_by_capacitance():
 @pytest.mark.parametrize("name", DCLINKS)
 def test_dclink_error_is_second_order(name):
     """Halving the step (50 ns -> 25 ns) divides the difference from ngspice by 4 ± 0.5 in
-    every column (measured (a) 3.99-4.01): it is our trapezoidal truncation error, not
+    every column (measured 4.00 in every column of both): it is our trapezoidal truncation error, not
     ngspice's."""
     w = spice(name)
     e = {}
@@ -294,8 +305,9 @@ def test_dclink_error_is_second_order(name):
 @pytest.mark.parametrize("name", DCLINKS)
 def test_dclink_default_options_numba(name):
     """The default numba backend with the default damp_steps=2: within TOL_DAMPED. Measured:
-    (a) vbus 2.9e-4, ic1 1.7e-3, ic2 2.6e-3, ic3 7.7e-3. The backward-Euler steps after each
-    firing cost accuracy on the resolved 0.4-0.7 us modes."""
+    (a) vbus 2.9e-4, ic1 1.7e-3, ic2 2.6e-3, ic3 7.7e-3; (b) vbus 3.2e-4, ic1 1.8e-3, ic2 2.1e-3,
+    ic3 2.1e-3. The backward-Euler steps after each firing cost accuracy on the resolved
+    0.4-0.7 us modes."""
     fast = ours(name, backend="numba")
     off, on = dclink_errors(name, fast)
     assert within(off, TOL_DAMPED), f"{name} against ngspice: {fmt(off)}"
@@ -305,12 +317,13 @@ def test_dclink_default_options_numba(name):
 # ---------------------------------------------------------------------------------------------
 # (c) the LCL filter with two inductors in series
 
-TOL_LCL = {"i1": 2e-4, "i1b": 2e-4, "vc": 2e-4, "vb": 2e-4, "i2": 2e-4}
+TOL_LCL = {"i1": 1e-4, "i1b": 1e-4, "vc": 1e-4, "vb": 1e-4, "i2": 1e-4}
 
 
 def test_lcl_series_against_ngspice():
-    """numpy backend at 5 us: each column within 2e-4 of its peak (see the report), and the two
-    series inductors carry one current (i1 = i1b within 1e-12 of the peak)."""
+    """numpy backend at 5 us: each column within 1e-4 of its peak (measured i1 = i1b 3.2e-5,
+    vc 4.2e-5, vb 3.9e-5, i2 4.4e-5), and the two series inductors carry one current (i1 = i1b
+    within 1e-12 of the peak, measured 0)."""
     res = ours("lcl_series")
     t = res["time"]
     w = spice("lcl_series")
@@ -322,7 +335,7 @@ def test_lcl_series_against_ngspice():
 
 def test_lcl_series_error_is_second_order():
     """Halving the step (10 us -> 5 us) divides the difference from ngspice by 4 ± 0.5 in
-    every column."""
+    every column (measured 4.00-4.01)."""
     w = spice("lcl_series")
     e = {}
     for h in (10e-6, 5e-6):
@@ -338,18 +351,19 @@ def test_lcl_series_error_is_second_order():
 
 def test_cap_across_sine_current_is_c_dv_dt():
     """The capacitor's current against C·VA·2·pi·f·cos(2·pi·f·t) at every sample, t = 0
-    included (consistent initialisation), within 2e-4 of the peak. A trapezoidal differentiation
-    would err by (ω·h)²/12 = 8.2e-5 at this 5 us step. Its voltage is the source's within
-    1e-12. And against ngspice within 2e-4."""
-    res = ours("cap_across_sine")
-    t = res["time"]
-    ex = cap_exact(t)
-    err = errors(res, ex)
-    assert err["vc"] <= 1e-12, fmt(err)
-    assert err["ic"] <= 2e-4 and err["iv"] <= 2e-4, f"against the analytic: {fmt(err)}"
+    included (consistent initialisation), within 1e-9 of the peak (measured 0, and 2e-16 on the
+    source's current). The reduction differentiates the source's expression, so the current is
+    exact at any step: 10 us gives the same. A trapezoidal differentiation would err by
+    (w·h)²/12 = 8.2e-5 at 5 us. The capacitor's voltage is the source's. Against ngspice, within
+    1e-5 (measured 2.4e-6: ngspice's own error, see test_ngspice_deck_is_exact)."""
     w = spice("cap_across_sine")
+    for h in (5e-6, 10e-6):
+        res = ours("cap_across_sine", step=h, interval=h)
+        t = res["time"]
+        err = errors(res, cap_exact(t))
+        assert all(e <= 1e-9 for e in err.values()), f"step {h:g}: against the analytic: {fmt(err)}"
     err = errors(res, w, w.covers(t))
-    assert err["ic"] <= 2e-4 and err["iv"] <= 2e-4, f"against ngspice: {fmt(err)}"
+    assert err["ic"] <= 1e-5 and err["iv"] <= 1e-5, f"against ngspice: {fmt(err)}"
 
 
 # ---------------------------------------------------------------------------------------------
@@ -359,7 +373,7 @@ def test_cap_across_sine_current_is_c_dv_dt():
 @pytest.mark.parametrize("name", sorted(VECTORS))
 def test_numba_matches_numpy(name):
     """The default numba backend gives numpy's numbers within 1e-9 of each column's peak
-    (measured (a) 1.4e-13)."""
+    (measured at most 2.5e-13)."""
     fast, ref = ours(name, backend="numba"), ours(name, backend="numpy")
     err = errors(fast, {c: ref[c] for c in VECTORS[name]})
     assert all(e <= 1e-9 for e in err.values()), f"{name}: numba against numpy: {fmt(err)}"
@@ -369,13 +383,15 @@ PERTURBED = {  # a 1 % change of one of our components, and the tolerance it mus
     "dclink_esr": ({"C2.C": 10.1e-6}, TOL_TRAP, {"damp_steps": 0}),
     "dclink_ideal": ({"C3.C": 1.01e-6}, TOL_TRAP, {"damp_steps": 0}),
     "lcl_series": ({"L1B.L": 0.505e-3}, TOL_LCL, {}),
-    "cap_across_sine": ({"C1.C": 10.1e-6}, {"ic": 2e-4, "iv": 2e-4}, {}),
+    "cap_across_sine": ({"C1.C": 10.1e-6}, {"ic": 1e-5, "iv": 1e-5}, {}),
 }
 
 
 @pytest.mark.parametrize("name", sorted(PERTURBED))
 def test_comparison_can_fail(name):
-    """A 1 % change of one component of our netlist (not of the deck) leaves the tolerance."""
+    """A 1 % change of one component of our netlist (not of the deck) leaves the tolerance.
+    Measured: C2 in (a) vbus 6.7e-4, ic1 3.1e-3, ic2 4.3e-3, ic3 5.2e-3; C3 in (b) ic3 9.2e-3;
+    L1b in (c) 1.5e-3 in every column; C1 in (d) ic 1.0e-2."""
     overrides, tol, kw = PERTURBED[name]
     net = _net(name)
     res = simulate(net, overrides, run_options(net, backend="numpy", **kw))
