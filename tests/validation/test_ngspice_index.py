@@ -259,10 +259,10 @@ DCLINKS = ["dclink_esr", "dclink_ideal"]
 def dclink_errors(name, res):
     """Errors against ngspice off the switching instants, against the exact solution on them."""
     t = res["time"]
-    w = spice(name)
     edge = chopped(name, t)[1]
-    off = errors(res, w, w.covers(t) & ~edge)
     on = errors(res, EXACT[name](t), edge)
+    w = spice(name)
+    off = errors(res, w, w.covers(t) & ~edge)
     return off, on
 
 
@@ -325,12 +325,12 @@ def test_lcl_series_against_ngspice():
     vc 4.2e-5, vb 3.9e-5, i2 4.4e-5), and the two series inductors carry one current (i1 = i1b
     within 1e-12 of the peak, measured 0)."""
     res = ours("lcl_series")
+    same = ngspice.peak_error(res["i1b"], res["i1"])
+    assert same <= 1e-12, f"i1b against i1: {same:.3g}"
     t = res["time"]
     w = spice("lcl_series")
     err = errors(res, w, w.covers(t))
     assert within(err, TOL_LCL), f"against ngspice: {fmt(err)}"
-    same = ngspice.peak_error(res["i1b"], res["i1"])
-    assert same <= 1e-12, f"i1b against i1: {same:.3g}"
 
 
 def test_lcl_series_error_is_second_order():
@@ -356,12 +356,14 @@ def test_cap_across_sine_current_is_c_dv_dt():
     exact at any step: 10 us gives the same. A trapezoidal differentiation would err by
     (w·h)²/12 = 8.2e-5 at 5 us. The capacitor's voltage is the source's. Against ngspice, within
     1e-5 (measured 2.4e-6: ngspice's own error, see test_ngspice_deck_is_exact)."""
-    w = spice("cap_across_sine")
     for h in (5e-6, 10e-6):
         res = ours("cap_across_sine", step=h, interval=h)
         t = res["time"]
         err = errors(res, cap_exact(t))
         assert all(e <= 1e-9 for e in err.values()), f"step {h:g}: against the analytic: {fmt(err)}"
+    res = ours("cap_across_sine")
+    t = res["time"]
+    w = spice("cap_across_sine")
     err = errors(res, w, w.covers(t))
     assert err["ic"] <= 1e-5 and err["iv"] <= 1e-5, f"against ngspice: {fmt(err)}"
 
