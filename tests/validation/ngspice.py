@@ -7,8 +7,9 @@ state is the one the elements' ``IC=`` give, as in eleves-cir, with no operating
 parses the file into numpy arrays and returns them with ngspice's own time points.
 ``Waves.at(name, t)`` interpolates one vector linearly onto a time grid (ours); it refuses times
 outside what ngspice computed.  With ``UIC``, ngspice 39 does not store its t = 0 point: its first
-point is its first step (1 ns here), so a sample at t = 0 has no ngspice value; ``Waves.covers``
-says which samples do.
+point is the end of its first step (a tenth of the maximum step), so a sample at t = 0 has no
+ngspice value; ``Waves.covers`` says which samples do.  A run that fails, or whose log warns of
+a singular matrix or a too small step (ngspice may still exit 0), raises ``NgspiceError``.
 
 When ngspice is not on PATH, ``require()`` skips the calling test with a visible reason; nothing
 is ever faked.

@@ -247,6 +247,14 @@ def test_require_skips_with_a_visible_reason(monkeypatch):
         ngspice.require()
 
 
+def test_a_bad_deck_raises():
+    """ngspice exits 0 on a loop of two voltage sources, warning of a singular matrix: the
+    harness raises instead of returning its numbers."""
+    ngspice.require()
+    with pytest.raises(ngspice.NgspiceError, match="singular matrix"):
+        ngspice.run("V1 a 0 DC 1\nV2 a 0 DC 2", {"v": "v(a)"}, step=1e-6, stop=1e-5)
+
+
 # ---------------------------------------------------------------------------------------------
 # (a), (b) the DC link: three capacitors behind their ESRs (no reduction needed), then the film
 # and the ceramic without ESR (truly parallel: the index reduction)
