@@ -54,22 +54,26 @@ def _numeric(split: E.Split) -> tuple[dict[str, float], dict[str, float]]:
     return {p: w for p, w in lin.items() if w != 0}, {p: w for p, w in der.items() if w != 0}
 
 
-def _solve_for(candidates: list[str], lin: dict[str, float], rest: E.Expr) -> tuple[str, E.Expr]:
-    """The place to eliminate from a relation ``Σ lin·p = rest`` (the candidate of largest
-    coefficient: the better-conditioned solve; ties by name) and its definition
-    ``(rest - Σ others) / coefficient``, the other terms taken in lin's order."""
-    target = max(candidates, key=lambda p: (abs(lin[p]), p))
+def _solve_for(candidates: list[str], lin: dict[str, float], rest: E.Expr,
+               prefer: frozenset[str] = frozenset()) -> tuple[str, E.Expr]:
+    """The place to eliminate from a relation ``Σ lin·p = rest`` (one of ``prefer`` if any, then
+    the candidate of largest coefficient: the better-conditioned solve; ties by name) and its
+    definition ``(rest - Σ others) / coefficient``, the other terms taken in lin's order."""
+    target = max(candidates, key=lambda p: (p in prefer, abs(lin[p]), p))
     for p, w in lin.items():
         if p != target:
             rest = E.binop("-", rest, E.binop("*", E.Num(w), E.Sym(p)))
     return target, E.binop("/", rest, E.Num(lin[target]))
 
 
-def eliminate_aliases(rows: list[Row], places: list[str], states: set[str]) -> Reduction:
+def eliminate_aliases(rows: list[Row], places: list[str], states: set[str],
+                      prefer: frozenset[str] = frozenset()) -> Reduction:
     """Eliminate places fixed by trivial relations; return the reduced rows.
 
     Eliminated places are reconstructed wherever they are read (outputs, guards), so no place
-    needs to be kept for their sake.
+    needs to be kept for their sake.  ``prefer``: places eliminated rather than their alias
+    (declared states whose derivative weight is zero, such as a machine's rotor speed with
+    Jm = 0: the shaft's own place stays, so the net is the one it was without that state).
     """
     sub: dict[str, E.Expr] = {}
     removed: set[int] = set()
@@ -87,7 +91,7 @@ def eliminate_aliases(rows: list[Row], places: list[str], states: set[str]) -> R
         candidates = [p for p in sorted(lin) if p not in states and p not in sub]
         if not candidates or len(lin) > 2:
             continue
-        target, sub[target] = _solve_for(candidates, lin, sp.source)
+        target, sub[target] = _solve_for(candidates, lin, sp.source, prefer)
         removed.add(k)
     # resolve chains once: every eliminated place in terms of kept places only
     final: dict[str, E.Expr] = {}

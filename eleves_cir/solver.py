@@ -252,7 +252,7 @@ def index_analysis(net: Net, overrides: Mapping[str, float] | None = None,
     ``elevesc compile --explain``).  Raises :class:`RunError` for a structurally singular net."""
     from .reduce import eliminate_aliases
     _, all_names, rows, states, declared, start = _numeric_rows(net, overrides)
-    red = eliminate_aliases(rows, all_names, states)
+    red = eliminate_aliases(rows, all_names, states, frozenset(declared - states))
     if marking is None:
         marking = {md.name: md.tokens for md in net.modes}
     out = _reduce_index(net, red.rows, red.kept, states, declared, start, marking)
@@ -292,7 +292,7 @@ def build_system(net: Net, overrides: Mapping[str, float] | None = None,
     from .reduce import Reduction, eliminate_aliases, eliminate_explicit, eliminate_terminal
     num, all_names, rows, states, declared, start = _numeric_rows(net, overrides)
     if reduce:
-        red = eliminate_aliases(rows, all_names, states)
+        red = eliminate_aliases(rows, all_names, states, frozenset(declared - states))
         rows, names = red.rows, red.kept
     else:
         names = all_names
@@ -813,7 +813,7 @@ class _Run:
         """Number of steps, steps per output sample, and number of samples."""
         o = self.o
         h = o.step
-        from .limits import check_analysis, check_run_size
+        from .limits import check_analysis, check_resolution, check_run_size
         check_analysis(h, o.stop, o.start, o.interval)
         nsteps = int(round((o.stop - o.start) / h))
         if nsteps < 1 or abs(nsteps * h - (o.stop - o.start)) > 1e-9 * max(o.stop, h):
@@ -828,7 +828,8 @@ class _Run:
         nrec = nsteps // every + 1 + (1 if nsteps % every else 0)
         # before anything is allocated: the record, every place and the outputs at each sample
         check_run_size(nsteps, nrec, 1 + self.n + len(self.s.all_names) + 2 * len(self.s.output_names),
-                       h, o.stop - o.start)
+                       h, o.stop - o.start, stop=o.stop, start=o.start)
+        check_resolution(h, o.stop, o.start)
         return nsteps, every, nrec
 
     def run(self, segment: _Segment | None = None) -> Result:
