@@ -592,8 +592,8 @@ def consistent_start(red: Reduced, init: dict[str, float], weights: dict[str, fl
                          for p, a, _ in moved)
         now = ", ".join(f"{p} = {b:.6g}" for p, _, b in moved)
         warnings.append(
-            f"the declared initial values of tied states disagree ({tied}); they start at "
-            f"{now}: the declared values projected onto the relations that tie them, weighted by "
-            "their derivative weights (capacitors share their charge, inductors their flux, "
-            "inertias their momentum)")
+            f"initial values that the relations tying these states do not allow: {tied}; the "
+            f"run starts from {now} instead: the declared values projected onto those relations, "
+            "weighted by the derivative weights (tied capacitors share their charge, inductors "
+            "their flux, inertias their momentum)")
     return out, warnings
