@@ -249,6 +249,7 @@ def instantiate(ir: IR) -> None:
         _declare_locals(ir, scope)
         body_relations = 0
         inst_names: dict[str, Span] = {}
+        out_names: dict[str, Span] = {}
         for stmt in comp.body:
             if isinstance(stmt, S.Equation):
                 body_relations += 1
@@ -286,6 +287,18 @@ def instantiate(ir: IR) -> None:
                 if path:
                     ir.diags.error("'.output' belongs to the top level of a system", stmt.span)
                     continue
+                # outputs name the result's columns, in their order: one column a name
+                if stmt.name == "time":
+                    ir.diags.error("an output cannot be named 'time': the result's first column "
+                                   "is the time", stmt.span, "give the output another name")
+                    continue
+                first = out_names.get(stmt.name)
+                if first is not None:
+                    ir.diags.error(f"output '{stmt.name}' is defined twice", stmt.span,
+                                   "give each output its own name",
+                                   notes=(f"first defined at {first}",))
+                    continue
+                out_names[stmt.name] = stmt.span
                 _no_unit_words(ir, stmt.expr, f"output '{stmt.name}'")
                 ir.outputs.append(NetOutput(stmt.name, _resolve(ir, scope, stmt.expr,
                                                                 f"output '{stmt.name}'"),

@@ -15,13 +15,24 @@ A ``.net`` is plain text, one fact a line, in sections::
 
 Transition i reads: Σ lin·I + Σ der·I' + NONLINEAR(I, t) = SOURCE(t)  (the paper's G·I = H·S;
 the arc weights are G and D, SOURCE is the row of H·S).  MODES is ``*`` (always) or the mode
-places, comma separated, in which the relation holds.  Every section is sorted by name and numbers
-have one text form, so the file is canonical: independent of declaration order, and a change of one
-parameter changes the lines that carry it.  The ``; origin`` field names the source file and line.
+places, comma separated, in which the relation holds.  Every section but ``[outputs]`` is sorted by
+name and numbers have one text form, so the file is canonical: independent of the order of
+instances, parameters and equations, and a change of one parameter changes the lines that carry it.
+The ``; origin`` field names the source file and line.
+
+``[outputs]`` keeps the order of the ``.output`` lines (with ``.include`` expanded where it
+stands): that order is the order of the result's columns after ``time``, which a user chose, so it
+is a fact of the model and belongs in the file that a run reads.  It is still canonical: one
+source gives one text.  An ``ORDER`` field on sorted lines was the other way; it was not taken
+because one output added at the top would renumber, and so change, every output line, where the
+declared order changes one line, and moving two outputs shows as exactly that move.  Older files,
+written sorted, read as before (their columns come out sorted, as they always did).  Output names
+are unique and never ``time``.
 """
 
 from __future__ import annotations
 
+import contextlib
 import math
 import os
 import stat
@@ -123,7 +134,7 @@ class Net:
     source_name: str = field(default="", compare=False)
 
     def canonical(self) -> Net:
-        """The same net with every section sorted (the form that is written)."""
+        """The same net with every section but the outputs sorted (the form that is written)."""
         return Net(
             tuple(sorted(self.params, key=lambda p: p.name)),
             tuple(sorted(self.tables, key=lambda t: t.name)),
@@ -132,7 +143,7 @@ class Net:
             tuple(sorted(self.transitions, key=lambda t: t.name)),
             tuple(sorted(self.arcs, key=lambda a: (a.transition, a.place, ARC_KINDS.index(a.kind)))),
             tuple(sorted(self.events, key=lambda e: e.name)),
-            tuple(sorted(self.outputs, key=lambda o: o.name)),
+            self.outputs,  # the declared order: the result's column order (see the docstring)
             tuple(sorted(self.analysis)),
             self.source_name,
         )
@@ -216,6 +227,33 @@ def atomic_write(path: str | Path, data: str | bytes) -> None:
         raise
 
 
+@contextlib.contextmanager
+def atomic_files(*paths: str | Path):
+    """Write several files as one: yields a temporary path beside each of ``paths`` (created
+    empty); when the block succeeds, each gets its permissions and all are renamed into place,
+    one after the other, only after every one is written.  When the block fails or is
+    interrupted, the temporary files are removed and ``paths`` are left as they were."""
+    targets = [Path(p) for p in paths]
+    tmps: list[Path] = []
+    try:
+        for p in targets:
+            fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".tmp", dir=p.parent)
+            os.close(fd)
+            tmps.append(Path(tmp))
+        yield tuple(tmps)
+        for p, tmp in zip(targets, tmps):
+            os.chmod(tmp, _file_mode(p))
+        for p, tmp in zip(targets, tmps):
+            os.replace(tmp, p)
+    except BaseException:
+        for tmp in tmps:
+            try:
+                os.unlink(tmp)
+            except OSError:
+                pass
+        raise
+
+
 # ---------------------------------------------------------------------------------------------
 # reader
 
@@ -247,6 +285,7 @@ def read_net(text: str, file: str = "<net>") -> Net:
     data: dict[str, list] = {s: [] for s in _SECTIONS}
     section = None
     seen: set[str] = set()
+    out_names: set[str] = set()
     for lineno, raw in enumerate(lines[1:], start=2):
         body, _, origin = raw.partition(";")
         body = body.rstrip()
@@ -319,6 +358,11 @@ def read_net(text: str, file: str = "<net>") -> Net:
             data[section].append(NetEvent(fields[0], tuple(fields[1].split(",")),
                                           tuple(fields[2].split(",")), ex(3), origin))
         elif section == "outputs":
+            if fields[0] == "time" or fields[0] in out_names:
+                why = "is the time column" if fields[0] == "time" else "appears twice"
+                raise ModelError(f"output '{fields[0]}' {why}: an output names one column",
+                                 Span(file, lineno, cols[0]))
+            out_names.add(fields[0])
             data[section].append(NetOutput(fields[0], ex(1), origin))
         elif section == "analysis":
             data[section].append((fields[0], num(1)))

@@ -1,6 +1,9 @@
 """Figures from a result: chosen columns against time, and the paper's Fig. 8-17 for the EV.
 
-matplotlib with the Agg backend (no display needed); files are written atomically.
+matplotlib with the Agg backend (no display needed); a figure is a ``.png``, ``.svg`` or
+``.pdf`` file, written atomically.  Columns are drawn in the result's order (the order of the
+``.output`` lines): the figures of a folder are numbered in that order (``01_vc.png``,
+``02_i.png``), and one file without ``-y`` stacks every column in that order.
 """
 
 from __future__ import annotations
@@ -24,10 +27,37 @@ PAPER_FIGURES = (
 )
 
 
+FIGURE_SUFFIXES = (".png", ".svg", ".pdf")
+STACK_MAX = 12  # columns stacked in one figure file at most
+
+
+def is_figure(path: Path) -> bool:
+    return path.suffix.lower() in FIGURE_SUFFIXES
+
+
+def _check_figure_name(path: Path) -> None:
+    if not is_figure(path):
+        raise UsageError(f"cannot draw '{path}': a figure's name ends in "
+                         f"{', '.join(FIGURE_SUFFIXES)}")
+
+
+def check_drawable(result: Result, source: str = "the result") -> None:
+    """A result can be drawn: it has a time column and at least one sample."""
+    if "time" not in result.columns:
+        raise UsageError(f"{source} has no 'time' column (its columns: "
+                         f"{', '.join(result.names) or 'none'})",
+                         hint=did_you_mean("time", result.names))
+    if len(result.columns["time"]) == 0:
+        raise UsageError(f"{source} has no samples to draw (a header only)",
+                         hint="the run that wrote it stopped before its first sample: "
+                         "see its metadata" if result.meta else None)
+    if len(result.names) < 2:
+        raise UsageError(f"{source} has no columns to draw besides 'time'")
+
+
 def _save(fig, path: Path) -> Path:
     suffix = path.suffix.lower()
-    if suffix not in (".png", ".svg"):
-        raise UsageError(f"cannot draw '{path}': use a .png or .svg name")
+    _check_figure_name(path)
     buf = io.BytesIO()
     fig.savefig(buf, format=suffix[1:], dpi=110)
     atomic_write(path, buf.getvalue())
@@ -44,6 +74,8 @@ def _plt():
 def plot_columns(result: Result, columns: list[str], path: Path, title: str | None = None,
                  ylabel: str | None = None) -> Path:
     """One figure: the given columns against time."""
+    _check_figure_name(path)
+    check_drawable(result)
     for c in columns:
         if c not in result.columns:
             raise UsageError(f"the result has no column '{c}'",
@@ -68,14 +100,49 @@ def plot_columns(result: Result, columns: list[str], path: Path, title: str | No
         plt.close(fig)
 
 
-def plot_result(result: Result, folder: Path) -> list[Path]:
-    """The paper's figures if the result has their columns, else one figure of every column."""
-    folder.mkdir(parents=True, exist_ok=True)
+def plot_stack(result: Result, path: Path, columns: list[str] | None = None) -> Path:
+    """One figure file: each column (all, in the result's order, by default) in its own panel
+    against a shared time axis."""
+    _check_figure_name(path)
+    check_drawable(result)
+    cols = columns if columns is not None else [c for c in result.names if c != "time"]
+    if len(cols) > STACK_MAX:
+        raise UsageError(f"the result has {len(cols)} columns, too many for one figure",
+                         hint=f"choose up to {STACK_MAX} with -y, or give a folder for one "
+                         "figure a column")
+    plt = _plt()
+    fig, axes = plt.subplots(len(cols), 1, sharex=True, squeeze=False,
+                             figsize=(7, 1.2 + 1.6 * len(cols)))
+    t = result.columns["time"]
+    for ax, c in zip(axes[:, 0], cols):
+        ax.plot(t, result.columns[c], lw=1)
+        ax.set_ylabel(c)
+        ax.grid(alpha=0.3)
+    axes[-1, 0].set_xlabel("time [s]")
+    fig.tight_layout()
+    try:
+        return _save(fig, path)
+    finally:
+        plt.close(fig)
+
+
+def plot_result(result: Result, folder: Path, fmt: str = "png") -> list[Path]:
+    """The paper's figures if the result has their columns, else one figure of every column,
+    numbered in the result's column order; ``fmt`` is png, svg or pdf."""
+    check_drawable(result)
+    ext = "." + fmt.lower().lstrip(".")
+    if ext not in FIGURE_SUFFIXES:
+        raise UsageError(f"unknown figure format '{fmt}': use one of "
+                         f"{', '.join(s[1:] for s in FIGURE_SUFFIXES)}")
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise UsageError(f"cannot make the folder '{folder}': {exc.strerror or exc}") from None
     out = []
     paper = [f for f in PAPER_FIGURES if all(c in result.columns for c in f[3])]
     if paper:
         for name, title, ylabel, cols in paper:
-            out.append(plot_columns(result, list(cols), folder / f"{name}.png", title, ylabel))
+            out.append(plot_columns(result, list(cols), folder / f"{name}{ext}", title, ylabel))
         if "X" in result.columns and "Y" in result.columns:
             plt = _plt()
             fig, ax = plt.subplots(figsize=(6, 6))
@@ -87,14 +154,13 @@ def plot_result(result: Result, folder: Path) -> list[Path]:
             ax.grid(alpha=0.3)
             fig.tight_layout()
             try:
-                out.append(_save(fig, folder / "fig17_path.png"))
+                out.append(_save(fig, folder / f"fig17_path{ext}"))
             finally:
                 plt.close(fig)
         return out
     cols = [c for c in result.names if c != "time"]
-    if not cols:
-        raise UsageError("the result has no columns to draw")
-    for c in cols:
+    width = max(2, len(str(len(cols))))
+    for k, c in enumerate(cols, start=1):
         safe = "".join(ch if ch.isalnum() or ch in "._-" else "_" for ch in c)
-        out.append(plot_columns(result, [c], folder / f"{safe}.png", c, c))
+        out.append(plot_columns(result, [c], folder / f"{k:0{width}d}_{safe}{ext}", c, c))
     return out

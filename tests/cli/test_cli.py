@@ -46,14 +46,14 @@ def test_compile_stats(runner, tmp_path):
     assert row.split() == ["dc_motor", "1", "3"]
 
 
-@pytest.mark.parametrize("suffix", [".csv", ".npz", ".mat"])
+@pytest.mark.parametrize("suffix", [".csv", ".npz", ".mat", ".parquet"])
 def test_run_to_each_format(runner, tmp_path, suffix):
     out = tmp_path / f"r{suffix}"
     r = runner.invoke(main, ["run", str(EXAMPLES / "rc_step.net"), "-o", str(out), "--backend", "numpy",
                              "--stop", "0.002"])
     assert r.exit_code == 0, r.output
     res = read_result(out)
-    assert set(res.names) == {"time", "vc", "i"}
+    assert res.names == ["time", "vc", "i"]  # the order of the .output lines, not sorted
     assert res.meta["complete"] is True
     assert res["time"][-1] == pytest.approx(0.002)
     assert res["vc"][-1] == pytest.approx(10 * (1 - np.exp(-2)), rel=1e-5)
@@ -123,10 +123,13 @@ def test_lib_lists_and_shows(runner):
     assert r.exit_code == 2 and "did you mean 'dc_motor'" in r.output
 
 
-def test_csv_metadata_line(runner, tmp_path):
+def test_csv_metadata_goes_in_the_sidecar(runner, tmp_path):
     out = tmp_path / "r.csv"
     r = runner.invoke(main, ["run", str(EXAMPLES / "rl_step.net"), "-o", str(out), "--backend", "numpy"])
     assert r.exit_code == 0
+    assert "metadata in r.csv.json" in r.output
     first = out.read_text().splitlines()[0]
-    assert first.startswith("# eleves-cir ")
-    assert json.loads(first[len("# eleves-cir "):])["complete"] is True
+    assert first.split(",")[0] == "time" and not first.startswith("#")
+    side = json.loads((tmp_path / "r.csv.json").read_text())
+    assert side["meta"]["complete"] is True
+    assert side["table"] == "r.csv" and side["columns"] == first.split(",")
