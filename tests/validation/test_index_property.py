@@ -49,6 +49,7 @@ from __future__ import annotations
 import math
 import os
 import random
+import re
 from dataclasses import dataclass, replace
 from pathlib import Path
 
@@ -186,7 +187,18 @@ def with_init(t, rng: random.Random | None, forced_v: float | None, forced_i: fl
     return ipass(vpass(t, forced_v), forced_i)
 
 
-def initialised(tree, drv: Driver, rng: random.Random | None):
+def scrambled(t, rng: random.Random):
+    """Every capacitor and inductor at a random initial value, whatever ties them."""
+    if isinstance(t, El):
+        if t.kind == "C":
+            return replace(t, init=rng.uniform(-2, 2))
+        return replace(t, init=rng.uniform(-0.5, 0.5)) if t.kind == "L" else t
+    return Comp(t.op, tuple(scrambled(c, rng) for c in t.children))
+
+
+def initialised(tree, drv: Driver, rng: random.Random | None, inconsistent: bool = False):
+    if inconsistent:
+        return scrambled(tree, rng or random.Random(0))
     if drv.kind == "V":
         v = drv.amp * math.sin(drv.phase)
         return with_init(tree, rng, v if has_cpath(tree) else None, None)
@@ -195,14 +207,13 @@ def initialised(tree, drv: Driver, rng: random.Random | None):
 
 def _combine(op: str, kind: str, group: list[El]) -> El:
     vals = [g.value for g in group]
-    inits = [g.init for g in group]
     if kind == "R":
         return El("R", sum(vals) if op == "S" else 1 / sum(1 / x for x in vals))
     if (kind, op) in (("L", "S"), ("C", "P")):
-        # tied: one current (voltage) by construction
-        assert max(inits) - min(inits) <= 1e-12 * (1 + max(abs(x) for x in inits)), inits
-        return El(kind, sum(vals), inits[0])
-    return El(kind, 1 / sum(1 / x for x in vals), sum(inits))   # L in parallel, C in series
+        # tied: one current (voltage); declared values that disagree share their flux (charge),
+        # the rule of issue 14's projection (and of an impulsive connection)
+        return El(kind, sum(vals), sum(g.value * g.init for g in group) / sum(vals))
+    return El(kind, 1 / sum(1 / x for x in vals), sum(g.init for g in group))  # L parallel, C series
 
 
 def reduce_tree(t):
@@ -348,7 +359,8 @@ def electrical_states(edges) -> int:
 
 @dataclass(frozen=True)
 class Shaft:
-    loads: tuple         # (kind, value): "J" inertia, "B" damper, "W" speed source (singular case)
+    loads: tuple         # (kind, value[, w0]): "J" inertia (w0: its own initial speed, else the
+                         # driver's through the ratios), "B" damper, "W" speed source (singular)
     gears: tuple = ()    # (N, eta, Shaft): a gear from this shaft (a) to the child (b), a.w = N·b.w
 
 
@@ -373,11 +385,18 @@ def walk(shaft: Shaft, ratio=1.0, eta=1.0):
 
 
 def reduce_shaft(root: Shaft, drv: RDriver) -> Shaft:
-    J = sum(v / (r * r * e) for s, r, e in walk(root) for k, v in s.loads if k == "J")
-    B = sum(v / (r * r * e) for s, r, e in walk(root) for k, v in s.loads if k == "B")
+    """One inertia and one damper on the root; declared speeds that disagree share their
+    momentum (through the ratios: minimise Σ J·(w - w0)² with w = w_root/r)."""
+    J = sum(ld[1] / (r * r * e) for s, r, e in walk(root) for ld in s.loads if ld[0] == "J")
+    B = sum(ld[1] / (r * r * e) for s, r, e in walk(root) for ld in s.loads if ld[0] == "B")
     loads = []
     if J > 0 and drv.kind != "W":
-        loads.append(("J", J))
+        own = [(ld[1], r, ld[2]) for s, r, _ in walk(root) for ld in s.loads if ld[0] == "J" and len(ld) > 2]
+        if own:
+            w0 = sum(j * w / r for j, r, w in own) / sum(j / (r * r) for j, r, _ in own)
+            loads.append(("J", J, w0))
+        else:
+            loads.append(("J", J))
     if B > 0:
         loads.append(("B", B))
     return Shaft(tuple(loads))
@@ -386,7 +405,7 @@ def reduce_shaft(root: Shaft, drv: RDriver) -> Shaft:
 def rotational_states(root: Shaft, drv: RDriver) -> int:
     if drv.kind == "W":
         return 0
-    return int(any(k == "J" for s, _, _ in walk(root) for k, _ in s.loads))
+    return int(any(ld[0] == "J" for s, _, _ in walk(root) for ld in s.loads))
 
 
 def emit_rotational(root: Shaft, drv: RDriver) -> str:
@@ -406,9 +425,10 @@ def emit_rotational(root: Shaft, drv: RDriver) -> str:
         lines.append(f"DRV s0 speed_source W={fmt(drv.amp)}")
 
     def place(shaft: Shaft, node: str, ratio: float):
-        for kind, v in shaft.loads:
+        for kind, v, *own in shaft.loads:
             if kind == "J":
-                lines.append(f"{name('J')} {node} inertia J={fmt(v)} w0={fmt(drv.w0 / ratio)}")
+                w0 = own[0] if own else drv.w0 / ratio
+                lines.append(f"{name('J')} {node} inertia J={fmt(v)} w0={fmt(w0)}")
             elif kind == "B":
                 lines.append(f"{name('B')} {node} damper B={fmt(v)}")
             else:
@@ -428,16 +448,23 @@ def emit_rotational(root: Shaft, drv: RDriver) -> str:
 # =============================================================================================
 # running and comparing
 
-def run(text: str, step: float, expect_states: int | None):
+def run(text: str, step: float, expect_states: int | None, warn: bool | None = False):
+    """Build (check the number of states and, unless warn is None, whether the user is warned of
+    tied initial values that disagree) and simulate."""
     net = compile_text(text)
     sysm = build_system(net, backend="numpy")
     n_states = int(sysm.is_state.sum())
     if expect_states is not None:
         assert n_states == expect_states, \
             f"{n_states} states, expected {expect_states}:\n{text}"
+    if warn is not None:
+        assert bool(sysm.warnings) == warn, \
+            f"warnings {list(sysm.warnings)}, expected {'some' if warn else 'none'}:\n{text}"
     res = simulate(net, options=run_options(net, step=step, stop=STEPS * step, interval=step,
                                             backend="numpy"), system=sysm)
     assert res.meta.get("complete", True), res.meta
+    if warn is not None:
+        assert list(res.meta.get("warnings", [])) == list(sysm.warnings), res.meta
     return res
 
 
@@ -462,6 +489,7 @@ class ElCase:
     tree: object
     drv: Driver
     seed: int | None = None      # random initial values (None: zero)
+    inconsistent: bool = False   # random initial values that disregard the ties (projected)
 
 
 def electrical_report(case: ElCase, perturb: tuple[str, float] | None = None
@@ -470,7 +498,7 @@ def electrical_report(case: ElCase, perturb: tuple[str, float] | None = None
     ``perturb`` = (kind, factor) multiplies the value of the reduced net's first element of that
     kind, or of the capacitor taken off the source (a check of the check)."""
     rng = random.Random(case.seed) if case.seed is not None else None
-    tree = initialised(case.tree, case.drv, rng)
+    tree = initialised(case.tree, case.drv, rng, case.inconsistent)
     red, c_across = strip_across_source(reduce_tree(tree), case.drv)
     if perturb is not None:
         kind, factor = perturb
@@ -481,8 +509,10 @@ def electrical_report(case: ElCase, perturb: tuple[str, float] | None = None
             red = _replace_leaf(red, first, replace(first, value=first.value * factor))
     text_o, edges_o = emit_electrical(tree, case.drv)
     text_r, edges_r = emit_electrical(red, case.drv)
-    res_o = run(text_o, EL_STEP, electrical_states(edges_o))
-    res_r = run(text_r, EL_STEP, electrical_states(edges_r))
+    n_o = electrical_states(edges_o)
+    tied = n_o < sum(1 for e in edges_o if e[0] in "LC")
+    res_o = run(text_o, EL_STEP, n_o, warn=case.inconsistent and tied)
+    res_r = run(text_r, EL_STEP, electrical_states(edges_r), warn=None)
     extra = {}
     if c_across:
         w = 2 * math.pi * case.drv.f
@@ -512,12 +542,15 @@ def rotational_report(case: RoCase, perturb: float = 1.0) -> tuple[list[str], st
     """As electrical_report; ``perturb`` multiplies the reduced net's first load (its inertia)."""
     red = reduce_shaft(case.root, case.drv)
     if perturb != 1.0:
-        (k, v), *rest = red.loads
-        red = Shaft(((k, v * perturb), *rest))
+        (k, v, *own), *rest = red.loads
+        red = Shaft(((k, v * perturb, *own), *rest))
     text_o = emit_rotational(case.root, case.drv)
     text_r = emit_rotational(red, case.drv)
-    res_o = run(text_o, RO_STEP, rotational_states(case.root, case.drv))
-    res_r = run(text_r, RO_STEP, rotational_states(red, case.drv))
+    n_o = rotational_states(case.root, case.drv)
+    n_j = sum(1 for s, _, _ in walk(case.root) for ld in s.loads if ld[0] == "J")
+    scrambled = any(len(ld) > 2 for s, _, _ in walk(case.root) for ld in s.loads)
+    res_o = run(text_o, RO_STEP, n_o, warn=scrambled and n_j > n_o)
+    res_r = run(text_r, RO_STEP, rotational_states(red, case.drv), warn=None)
     return mismatches(res_o, res_r, ("w", "tau")), text_o, text_r
 
 
@@ -534,6 +567,8 @@ def check_singular(text: str) -> None:
     except ModelError as err:
         msg = err.render()
         assert "numerically dependent" not in msg, f"not a structural error:\n{msg}\n---\n{text}"
+        # and not some other error of the netlist (a typo of this generator's)
+        assert re.search(r"determine|singular", msg), f"not a structural error:\n{msg}\n---\n{text}"
         return
     pytest.fail(f"a singular composition ran:\n{text}")
 
@@ -563,8 +598,9 @@ def el_cases(draw):
         tree = Comp("P", (tree, El("R", draw(st.sampled_from(EL_VALUES["R"])))))
     elif load == "series":
         tree = Comp("S", (El("R", draw(st.sampled_from(EL_VALUES["R"]))), tree))
-    seed = draw(st.one_of(st.none(), st.integers(0, 2**16)))
-    return ElCase(tree, draw(el_drivers()), seed)
+    init = draw(st.sampled_from(("zero", "consistent", "consistent", "inconsistent")))
+    seed = None if init == "zero" else draw(st.integers(0, 2**16))
+    return ElCase(tree, draw(el_drivers()), seed, init == "inconsistent")
 
 
 def subtrees(t, path=()):
@@ -621,7 +657,7 @@ def ro_cases(draw, singular: bool = False):
         amp = draw(st.sampled_from((1.0, -2.0, 0.5)))
         w0 = amp if kind == "W" else draw(st.sampled_from((0.0, 3.0, -1.0)))
         drv = RDriver(kind, amp, w0)
-    has_load = any(k in "JB" for s, _, _ in walk(root) for k, _ in s.loads)
+    has_load = any(ld[0] in "JB" for s, _, _ in walk(root) for ld in s.loads)
     if singular:
         shafts = list(walk(root))
         target = shafts[draw(st.integers(0, len(shafts) - 1))][0]
@@ -634,7 +670,15 @@ def ro_cases(draw, singular: bool = False):
         return RoCase(root, drv)
     if not has_load and drv.kind != "W":
         root = Shaft(root.loads + (("B", 1.0),), root.gears)   # a torque needs something to drive
+    if not lossy and draw(st.booleans()):      # declared speeds that disregard the gears
+        rng = random.Random(draw(st.integers(0, 2**16)))
+        root = _scramble(root, rng)
     return RoCase(root, drv)
+
+
+def _scramble(shaft: Shaft, rng: random.Random) -> Shaft:
+    loads = tuple((k, v, rng.uniform(-3, 3)) if k == "J" else (k, v) for k, v in shaft.loads)
+    return Shaft(loads, tuple((N, e, _scramble(c, rng)) for N, e, c in shaft.gears))
 
 
 def _add_load(shaft: Shaft, target: Shaft, load) -> Shaft:
@@ -680,6 +724,14 @@ NAMED_EL = {
     "series_c_across_v": ElCase(Comp(S, (C(1e-5), C(2.2e-6))), Driver("V", 1.0, 0.7), seed=7),
     "l_in_series_with_i": ElCase(Comp(S, (L(1e-3), Comp(P, (R(10), C(1e-5))))), Driver("I", 1.0), seed=8),
     "parallel_l_on_i": ElCase(Comp(P, (L(1e-3), L(2.2e-4))), Driver("I", 1.0), seed=9),
+    "parallel_c_charge_shared": ElCase(Comp(S, (R(1), Comp(P, (C(2.2e-5), C(1e-6),
+                                                               Comp(S, (C(4.7e-6), C(1e-5))))))),
+                                       Driver("V", 1.0), seed=10, inconsistent=True),
+    "series_l_flux_shared": ElCase(Comp(S, (R(10), L(1e-3), L(2.2e-4), Comp(P, (R(4.7), C(1e-5))))),
+                                   Driver("V", 1.0), seed=11, inconsistent=True),
+    # the tie L1.i = L2.i is the sum of the two junctions around the R-C block (no single relation)
+    "series_l_apart": ElCase(Comp(S, (R(10), L(1e-3), Comp(P, (R(4.7), C(1e-5))), L(2.2e-4))),
+                             Driver("V", 1.0)),
 }
 
 NAMED_RO = {
@@ -692,13 +744,21 @@ NAMED_RO = {
     "gear_chain": RoCase(Shaft((("J", 0.01),), ((2.0, 1.0, Shaft((("J", 0.05),), ((3.5, 1.0, Shaft(
         (("J", 0.2), ("B", 1.0)))),))),)), RDriver("T", 1.0, 1.0)),
     "inertia_on_speed_source": RoCase(Shaft((("J", 0.2), ("B", 0.2))), RDriver("W", 2.0, 2.0)),
+    "gear_momentum_shared": RoCase(Shaft((("J", 0.05, 1.0),),
+                                         ((3.5, 1.0, Shaft((("J", 1.0, -2.0), ("B", 1.0)))),)),
+                                   RDriver("T", 1.0)),
 }
 
 NAMED_SINGULAR = {
     "two_voltage_sources": ElCase(Comp(P, (R(10), El("V", 2.0))), Driver("V", 1.0)),
     "current_sources_in_series": ElCase(Comp(S, (R(10), El("I", 0.3))), Driver("I", 1.0)),
+    # the same cut of current sources around two resistors in parallel (the node voltages then
+    # enter only as differences: no single relation is short of a place)
+    "current_sources_around_parallel_r": ElCase(Comp(S, (Comp(P, (R(1), R(2.2))), El("I", 0.3))),
+                                                Driver("I", 1.0)),
     "two_speed_sources": RoCase(Shaft((("J", 0.2), ("W", 1.0))), RDriver("W", 1.0, 1.0)),
     "torque_on_nothing": RoCase(Shaft((), ((2.0, 1.0, Shaft(())),)), RDriver("T", 1.0)),
+    "torque_on_nothing_lossy_gear": RoCase(Shaft((), ((2.0, 0.9, Shaft(())),)), RDriver("T", 1.0)),
 }
 
 
