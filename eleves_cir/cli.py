@@ -6,8 +6,10 @@ Exit status: 0 ok, 1 model or run error, 2 usage error.  User errors are printed
 
 from __future__ import annotations
 
+import contextlib
 import difflib
 import functools
+import math
 import sys
 import time
 from pathlib import Path
@@ -32,6 +34,12 @@ class _Group(click.Group):
             return super().invoke(ctx)
         except ModelError as err:
             _fail(err)
+        except MemoryError:
+            _fail(RunError("out of memory", hint="a shorter run, a larger --interval or a "
+                           "smaller net"))
+        except OSError as exc:  # what the filesystem does that a command did not foresee
+            name = f"'{exc.filename}': " if exc.filename else ""
+            _fail(RunError(f"{name}{exc.strerror or exc}"))
 
 
 @click.group(cls=_Group, context_settings={"help_option_names": ["-h", "--help"]})
@@ -77,6 +85,9 @@ def compile_cmd(source: str, output: str | None, check: bool, stats: bool, no_or
     src = Path(source)
     if not src.exists():
         raise UsageError(f"no such file: '{source}'")
+    if not check and output != "-":
+        from .destination import check_file
+        check_file(Path(output) if output else src.with_suffix(".net"), "the .net")
     compiled = compile_file(src, _search(include_dir))
     text = write_net(compiled.net, origins=not no_origins)
     target = Path(output) if output and output != "-" else src.with_suffix(".net")
@@ -87,9 +98,12 @@ def compile_cmd(source: str, output: str | None, check: bool, stats: bool, no_or
     if check:
         try:
             old = target.read_text(encoding="utf-8")
-        except OSError:
+        except FileNotFoundError:
             click.echo(f"{target}: missing (compile it with: elevesc compile {source})", err=True)
             raise SystemExit(1) from None
+        except (OSError, UnicodeDecodeError) as exc:
+            why = exc.strerror if isinstance(exc, OSError) and exc.strerror else "not UTF-8 text"
+            raise UsageError(f"cannot read the committed .net '{target}': {why}") from None
         if old == text:
             click.echo(f"{target}: up to date")
             return
@@ -201,6 +215,58 @@ class _Progress:
             sys.stderr.write("\n")
 
 
+def _write_kept(write_result, result, out: Path) -> tuple[Path, str | None]:
+    """Write ``result`` to ``out``: ``(out, None)``.  When that fails at the end of a run (the
+    folder went away, the disk is full), keep the result in a new file of the temporary folder:
+    ``(that file, the message saying so)``.  A run is never thrown away for its destination."""
+    from .destination import keep_path
+    try:
+        write_result(result, out)
+        return out, None
+    except (OSError, UsageError) as exc:
+        why = exc.strerror if isinstance(exc, OSError) and exc.strerror else str(
+            exc.diagnostics[0].message if isinstance(exc, UsageError) else exc)
+    tried = []
+    for suffix in dict.fromkeys((out.suffix.lower(), ".csv")):
+        kept = None
+        try:
+            kept = keep_path(out, suffix)
+            write_result(result, kept)
+            return kept, f"cannot write the result to '{out}' ({why}): it is kept in '{kept}'"
+        except (OSError, UsageError) as exc:
+            tried.append(f"{kept or suffix}: {exc}")
+            if kept is not None:
+                with contextlib.suppress(OSError):
+                    kept.unlink()
+    raise RunError(f"cannot write the result to '{out}' ({why}), nor to the temporary folder "
+                   f"({'; '.join(tried)}): the result is lost")
+
+
+def _check_size(net, opts) -> None:
+    """Refuse, before the net is built, a run whose steps cannot be counted or whose samples
+    cannot be held in memory (the solver checks the exact numbers again before allocating)."""
+    from .limits import check_analysis, check_resolution, check_run_size
+    check_analysis(opts.step, opts.stop, opts.start, opts.interval)
+    span = opts.stop - opts.start
+    nsteps = span / opts.step
+    every = max(1, round(opts.interval / opts.step)) if opts.interval else 1
+    # at least the time, every place and the outputs (twice) at each sample
+    check_run_size(nsteps, nsteps / every + 1, 1 + len(net.places) + 2 * len(net.outputs),
+                   opts.step, span, stop=opts.stop, start=opts.start)
+    check_resolution(opts.step, opts.stop, opts.start)
+
+
+def _read_result(read_result, path: str):
+    """A result file read back; a file that is not one is a one-line error naming it."""
+    try:
+        return read_result(path)
+    except (ModelError, OSError, MemoryError):
+        raise
+    except Exception as exc:  # noqa: BLE001 - whatever an odd file makes a reader raise
+        raise UsageError(f"cannot read '{path}': not a result file ({type(exc).__name__}: "
+                         f"{str(exc)[:120]})") from None
+
+
 @main.command("run")
 @click.argument("model", type=click.Path(dir_okay=False))
 @click.option("-o", "--output", help="result file: .csv (with its metadata in .csv.json), .npz, "
@@ -223,25 +289,37 @@ class _Progress:
 def run_cmd(model, output, sets, stop, step, interval, backend, progress, plot_dir, include_dir,
             summary=False):
     """Simulate MODEL (a .net, or a .cir compiled on the fly) and write its result."""
+    from .destination import check_file, check_folder
     from .results import SUFFIXES, write_result
     from .solver import run_options, simulate
     out = Path(output) if output else Path(Path(model).stem + ".csv")
+    if out.is_dir():
+        check_file(out, "the result")
     if out.suffix.lower() not in SUFFIXES:
         raise UsageError(f"-o {out}: the output's suffix must be one of {', '.join(SUFFIXES)}")
     for v, nm in ((stop, "--stop"), (step, "--step"), (interval, "--interval")):
-        if v is not None and not v > 0:
-            raise UsageError(f"{nm} must be positive")
+        if v is not None and not (math.isfinite(v) and v > 0):
+            raise UsageError(f"{nm} must be a positive number of seconds (it is {v})")
+    # the destinations before the work: a result that cannot be written is known now
+    check_file(out, "the result")
+    if out.suffix.lower() == ".csv":
+        check_file(out.with_name(out.name + ".json"), "the result's metadata")
+    if plot_dir:
+        check_folder(plot_dir, "the figures")
     net = _load_net(model, include_dir)
     overrides = _parse_sets(sets, net)
     opts = run_options(net, step=step, stop=stop, interval=interval, backend=backend)
+    _check_size(net, opts)
     bar = _Progress(sys.stderr.isatty() if progress is None else progress)
     try:
         result = simulate(net, overrides, opts, progress=bar)
     except RunError as err:
         bar.close()
         if err.partial is not None:
-            write_result(err.partial, out)
-            click.echo(f"wrote the result up to t = {err.partial.meta['t_end']:.9g} s to {out} "
+            kept, why = _write_kept(write_result, err.partial, out)
+            if why:
+                click.echo(f"error: {why}", err=True)
+            click.echo(f"wrote the result up to t = {err.partial.meta['t_end']:.9g} s to {kept} "
                        "(marked incomplete)", err=True)
         _fail(err)
     bar.close()
@@ -249,8 +327,16 @@ def run_cmd(model, output, sets, stop, step, interval, backend, progress, plot_d
         click.echo(f"warning: {w}", err=True)
     if summary:
         from .summary import format_summary, summarize
-        result.meta["summary"] = summarize(result)
-    write_result(result, out)
+        try:
+            result.meta["summary"] = summarize(result)
+        except ModelError as err:  # the result is still written, without its summary
+            kept, why = _write_kept(write_result, result, out)
+            click.echo(f"{'error: ' + why if why else 'wrote ' + str(kept)} (without a summary)",
+                       err=True)
+            _fail(err)
+    kept, why = _write_kept(write_result, result, out)
+    if why:
+        _fail(RunError(why))
     n = len(result.columns["time"])
     side = f" (metadata in {out.name}.json)" if out.suffix.lower() == ".csv" else ""
     click.echo(f"wrote {out}{side}: {n} samples of {len(result.names) - 1} columns, t = "
@@ -288,6 +374,8 @@ def new_cmd(target: str, config: str, motor: str, supply: str, body: str, force:
         raise UsageError(f"'{target}': the netlist's name must end in .cir")
     if path.exists() and not force:
         raise UsageError(f"'{target}' exists", hint="give another name, or --force to overwrite it")
+    from .destination import check_file
+    check_file(path, "the netlist")
     atomic_write(path, build_netlist(path.name, config, motor, supply, body))
     click.echo(f"wrote {path} ({config}, {motor}, {supply}, {body}); run it with: "
                f"elevesc run {path} --summary")
@@ -352,13 +440,18 @@ def plot_cmd(result: str, output: str, columns: tuple[str, ...], fmt: str = "png
     """Draw columns of a result file (CSV, NPZ, MAT or Parquet), in the result's column order."""
     from .plot import FIGURE_SUFFIXES, check_drawable, is_figure, plot_columns, plot_result, plot_stack
     from .results import read_result
-    res = read_result(result)
+    res = _read_result(read_result, result)
     check_drawable(res, f"'{result}'")
     out = Path(output)
     if not columns and out.suffix and not is_figure(out) and not out.is_dir():
         raise UsageError(f"cannot draw '{output}': a figure's name ends in "
                          f"{', '.join(FIGURE_SUFFIXES)}", hint="or give a folder (without a "
                          "suffix) for one figure a column")
+    from .destination import check_file, check_folder
+    if columns or is_figure(out):
+        check_file(out, "the figure")
+    else:
+        check_folder(out, "the figures")
     if columns:
         f = plot_columns(res, list(columns), out)
     elif is_figure(out):

@@ -145,11 +145,42 @@ def table_source(tables: Sequence[tuple[Sequence[float], Sequence[float]]]) -> s
 
 
 def cache_dir() -> Path:
-    base = os.environ.get("ELEVES_CACHE") or os.path.join(
-        os.environ.get("XDG_CACHE_HOME") or os.path.join(Path.home(), ".cache"), "eleves-cir")
-    p = Path(base)
+    from .paths import cache_root
+    p = cache_root()
     p.mkdir(parents=True, exist_ok=True)
     return p
+
+
+_PRIVATE_DIR: list[Path] = []
+
+
+def _private_dir() -> Path:
+    """A folder of this process for generated modules when the cache cannot take them (a
+    read-only home, ELEVES_CACHE naming a file): removed when the process ends."""
+    if not _PRIVATE_DIR:
+        import atexit
+        import shutil
+        import tempfile
+        d = Path(tempfile.mkdtemp(prefix="eleves-gen-"))
+        atexit.register(shutil.rmtree, d, True)
+        _PRIVATE_DIR.append(d)
+    return _PRIVATE_DIR[0]
+
+
+def _store_source(name: str, source: str) -> Path:
+    """The file holding ``source`` under the cache (written once, atomically), or under the
+    process's private folder when the cache cannot be written: a cache is never required."""
+    try:
+        path = cache_dir() / name
+        if not path.exists():
+            tmp = path.with_suffix(f".{os.getpid()}.tmp")
+            tmp.write_text(source, encoding="utf-8")
+            os.replace(tmp, path)
+        return path
+    except (OSError, ValueError, RuntimeError):  # ValueError: a NUL; RuntimeError: no home
+        path = _private_dir() / name
+        path.write_text(source, encoding="utf-8")
+        return path
 
 
 def load_module(source: str, tag: str):
@@ -158,11 +189,7 @@ def load_module(source: str, tag: str):
     modname = f"eleves_gen_{tag}_{digest}"
     if modname in sys.modules:
         return sys.modules[modname]
-    path = cache_dir() / f"{modname}.py"
-    if not path.exists():
-        tmp = path.with_suffix(f".{os.getpid()}.tmp")
-        tmp.write_text(source, encoding="utf-8")
-        os.replace(tmp, path)
+    path = _store_source(f"{modname}.py", source)
     spec = importlib.util.spec_from_file_location(modname, path)
     assert spec and spec.loader
     mod = importlib.util.module_from_spec(spec)

@@ -1,11 +1,12 @@
 """Stage 1: read ``.cir`` text into :mod:`eleves_cir.syntax` dataclasses, following ``.include``.
 
-The grammar is ``grammar/cir.lark`` (LALR, strict).  Parse errors become a
+The grammar is ``grammar/cir.lark`` (LALR, strict: see :func:`build_parser`).  Parse errors become a
 :class:`~eleves_cir.errors.ModelError` at ``file:line:col`` saying what was expected in words.
 """
 
 from __future__ import annotations
 
+import contextlib
 import decimal
 import difflib
 import functools
@@ -22,15 +23,101 @@ from lark import Token, Transformer_NonRecursive, v_args
 from . import expr as E  # noqa: N812
 from . import syntax as S  # noqa: N812
 from .errors import Diagnostic, ModelError, SourceRegistry, Span, did_you_mean
-from .paths import grammar_dir, library_dir
+from .paths import cache_subdir, grammar_dir, library_dir
 from .units import UnitError, split_suffix
+
+# The parser's options.  The grammar is LALR and conflict-free: tests/unit/test_grammar.py builds
+# it with strict=True (a shift/reduce conflict is an error, and so are two terminals that can match
+# the same text, which interegular checks: about 0.5 s).  Without conflicts, strict changes no
+# table, so a user's process loads the parser stored in the cache and checks nothing again.
+_LARK_OPTIONS = dict(parser="lalr", propagate_positions=True, start=["start", "expr"],
+                     maybe_placeholders=True)
+_CACHE_MAGIC = b"eleves-cir lark parser 1\n"
+_CACHE_FILE = "cir-parser.lark"
+
+
+def grammar_text() -> str:
+    return (grammar_dir() / "cir.lark").read_text(encoding="utf-8")
+
+
+def build_parser(text: str | None = None, strict: bool = False) -> lark.Lark:
+    """Build the LALR parser from the grammar (strict: lark's conflict and collision checks)."""
+    return lark.Lark(grammar_text() if text is None else text, strict=strict, **_LARK_OPTIONS)
+
+
+def parser_cache_key(text: str) -> str:
+    """What a stored parser depends on: the grammar text, the options, lark's and Python's
+    versions (as lark's own ``cache=`` option keys it)."""
+    import hashlib
+    import sys
+    opts = repr(sorted(_LARK_OPTIONS.items()))
+    s = "\0".join((text, opts, lark.__version__, repr(sys.version_info[:2])))
+    return hashlib.sha256(s.encode("utf-8")).hexdigest()
+
+
+def _load_stored_parser(path: Path, key: str) -> lark.Lark | None:
+    """The parser stored at ``path`` for ``key``, or None: missing, stale (another grammar,
+    options or version), truncated or damaged (its checksum) files are all a miss."""
+    import hashlib
+    import io
+    try:
+        data = path.read_bytes()
+    except (OSError, ValueError):
+        return None
+    head, sep, rest = data.partition(b"\n")
+    if head + b"\n" != _CACHE_MAGIC or not sep:
+        return None
+    stored_key, _, rest = rest.partition(b"\n")
+    digest, _, payload = rest.partition(b"\n")
+    if stored_key != key.encode() or digest != hashlib.sha256(payload).hexdigest().encode():
+        return None
+    try:
+        return lark.Lark.load(io.BytesIO(payload))
+    except Exception:  # noqa: BLE001 - whatever a damaged pickle raises: build instead
+        return None
+
+
+def _store_parser(path: Path, key: str, parser: lark.Lark) -> None:
+    """Store ``parser`` atomically (a temporary file, then a rename); silently skipped when the
+    cache cannot be written."""
+    import hashlib
+    import io
+    import tempfile
+    buf = io.BytesIO()
+    parser.save(buf)
+    payload = buf.getvalue()
+    blob = _CACHE_MAGIC + key.encode() + b"\n" + hashlib.sha256(payload).hexdigest().encode() + b"\n"
+    tmp = None
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=".cir-parser.", dir=path.parent)
+        with os.fdopen(fd, "wb") as f:
+            f.write(blob + payload)
+        os.replace(tmp, path)
+        tmp = None
+    except OSError:
+        pass
+    finally:
+        if tmp is not None:
+            with contextlib.suppress(OSError):
+                os.unlink(tmp)
 
 
 @functools.lru_cache(maxsize=1)
 def _lark() -> lark.Lark:
-    text = (grammar_dir() / "cir.lark").read_text(encoding="utf-8")
-    return lark.Lark(text, parser="lalr", strict=True, propagate_positions=True,
-                     start=["start", "expr"], maybe_placeholders=True)
+    """The parser: loaded from the project's cache (``ELEVES_CACHE``/lark) when a parser of this
+    grammar is stored there, else built (about 0.7 s) and stored for the next process."""
+    text = grammar_text()
+    key = parser_cache_key(text)
+    d = cache_subdir("lark")
+    path = d / _CACHE_FILE if d is not None else None
+    if path is not None:
+        parser = _load_stored_parser(path, key)
+        if parser is not None:
+            return parser
+    parser = build_parser(text)
+    if path is not None:
+        _store_parser(path, key, parser)
+    return parser
 
 
 # terminal names as a person would say them
