@@ -89,10 +89,11 @@ class IndexReduction:
     states: tuple[str, ...] = ()
     marking: tuple[str, ...] = ()
     origins: tuple[tuple[str, str], ...] = ()  # (relation or place, file:line)
+    combined: tuple[tuple[str, tuple[str, ...]], ...] = ()  # relation -> the relations summed
 
     @property
     def changed(self) -> bool:
-        return bool(self.differentiated)
+        return bool(self.differentiated or self.combined)
 
     def lines(self) -> list[str]:
         """A readable account, one fact a line."""
@@ -107,6 +108,9 @@ class IndexReduction:
                     f"{len(self.states)} states"]
         out = [f"index reduction{where}: {len(self.differentiated)} relation(s) differentiated, "
                f"{len(self.demoted)} declared state(s) made algebraic; {len(self.states)} states"]
+        for name, parts in self.combined:
+            out.append(f"  combined into {name} (a constraint no relation states alone): "
+                       + " + ".join(parts))
         for name, k in self.differentiated:
             out.append(f"  differentiated {'once' if k == 1 else f'{k} times'}: {named(name)}")
         for p in self.demoted:
@@ -122,7 +126,8 @@ class IndexReduction:
     def as_meta(self) -> dict:
         return {"differentiated": [list(x) for x in self.differentiated],
                 "demoted": list(self.demoted), "derived": list(self.derived),
-                "dummies": list(self.dummies), "states": len(self.states)}
+                "dummies": list(self.dummies), "states": len(self.states),
+                "combined": {k: list(v) for k, v in self.combined}}
 
 
 def _places_of(row, places: set[str]) -> set[str]:
@@ -342,20 +347,59 @@ class Reduced:
     init_guess: dict[str, float]
 
 
-def reduce_index(rows: list, places: list[str], states: set[str], active: list[bool],
+def _active(rows: list, marked: set[str]) -> list[bool]:
+    return [not r.modes or any(m in marked for m in r.modes) for r in rows]
+
+
+def reduce_index(rows: list, places: list[str], states: set[str], marked: set[str],
                  init: dict[str, float], weights: dict[str, float], t0: float = 0.0,
                  tables: dict | None = None, marking: tuple[str, ...] = ()) -> Reduced:
-    """Reduce the active rows to index 1 (see the module's docstring).
+    """Reduce the rows active in the marking ``marked`` (the modes holding a token) to index 1
+    (see the module's docstring).
 
     ``init``: the initial values (or guesses) of the places, where the Jacobians that choose
     the dummy derivatives are evaluated; ``weights``: the derivative weight of each state.
-    Raises :class:`RunError` naming the relations of a subset no differentiation makes regular.
+
+    Structure alone misses constraints that only a combination of linear relations shows (two
+    inductors in series through a resistor and a capacitor in parallel: the two junction laws
+    add up to L1.i = L2.i).  So the initialisation's Jacobian is also checked numerically; when
+    it is singular, the left null space of the relations that are affine in the unknowns gives
+    those combinations, each replaces one of its relations, and the reduction runs again.
+    Raises :class:`RunError` naming the relations and places of what stays singular.
     """
     origins = tuple((r.name, r.origin) for r in rows if r.origin)
-    if not needs_reduction(rows, active, places, states):
-        return Reduced(rows, places, states,
-                       IndexReduction(states=tuple(p for p in places if p in states),
-                                      marking=marking, origins=origins), (), {})
+    combined: dict[str, tuple[str, ...]] = {}
+    current = rows
+    for _ in range(4):
+        active = _active(current, marked)
+        if not needs_reduction(current, active, places, states):
+            red = Reduced(current, places, states,
+                          IndexReduction(states=tuple(p for p in places if p in states),
+                                         marking=marking, origins=origins), (), {})
+        else:
+            red = _pantelides_reduction(current, places, states, active, init, weights, t0,
+                                        tables, marking, origins)
+        guess = {**init, **red.init_guess}
+        J, row_ids, cols = init_jacobian(red.rows, _active(red.rows, marked), red.places,
+                                         red.states, guess, t0, tables)
+        if not _singular_matrix(J):
+            if combined:
+                rep = red.report
+                red = Reduced(red.rows, red.places, red.states, IndexReduction(
+                    rep.differentiated, rep.demoted, rep.derived, rep.dummies, rep.states,
+                    rep.marking, rep.origins, tuple(sorted(combined.items()))),
+                    red.constraints, red.init_guess)
+            return red
+        found = hidden_constraints(current, active, places, states, init, t0, tables)
+        if found is None:
+            raise _numeric_singular_error(J, [red.rows[i] for i in row_ids], cols, red.states)
+        current, more = found
+        combined.update(more)
+    raise _numeric_singular_error(J, [red.rows[i] for i in row_ids], cols, red.states)
+
+
+def _pantelides_reduction(rows, places, states, active, init, weights, t0, tables, marking,
+                          origins) -> Reduced:
     try:
         g, times = pantelides(rows, active, places)
     except _Singular as exc:
@@ -375,6 +419,191 @@ def reduce_index(rows: list, places: list[str], states: set[str], active: list[b
     dummies = _select_dummies(g, rows, times, exprs, order_of, states, init, weights, t0, tables)
     return _rebuild(rows, places, states, active, g, times, exprs, order_of, dummies, marking,
                     origins, init)
+
+
+# ---------------------------------------------------------------------------------------------
+# the numbers: the initialisation's Jacobian, hidden constraints, what stays singular
+
+DENSE_CHECK = 1000  # above this many places the numeric checks are skipped (the run still checks)
+
+
+def init_jacobian(rows: list, active: list[bool], places: list[str], states: set[str],
+                  values: dict[str, float], t0: float, tables: dict | None):
+    """The Jacobian of the consistent initialisation at ``values``: per active row, ∂/∂p of the
+    algebraic places and ∂/∂p' of the states (dense; None beyond DENSE_CHECK places)."""
+    row_ids = [k for k, a in enumerate(active) if a]
+    if len(places) > DENSE_CHECK:
+        return None, row_ids, places
+    col = {p: j for j, p in enumerate(places)}
+    J = np.zeros((len(row_ids), len(places)))
+    env = {p: float(values.get(p, 0.0)) for p in places}
+    env[E.TIME] = t0
+    for i, k in enumerate(row_ids):
+        row = rows[k]
+        for p, w in row.lin.items():
+            if p in col and p not in states:
+                J[i, col[p]] += w
+        for p, w in row.der.items():
+            if p in col:
+                J[i, col[p]] += w
+        if row.nonlinear != E.ZERO:
+            for p in sorted(E.symbols(row.nonlinear) & col.keys()):
+                if p in states:
+                    continue
+                d = E.diff(row.nonlinear, p)
+                if d != E.ZERO:
+                    try:
+                        J[i, col[p]] += E.evaluate(d, env, tables)
+                    except E.ExprError:
+                        J[i, col[p]] = np.nan
+    return J, row_ids, places
+
+
+def _equilibrated(J: np.ndarray) -> np.ndarray:
+    """Rows, then columns, scaled to a largest entry of one (units of every size mix here)."""
+    A = np.where(np.isfinite(J), J, 0.0)
+    r = np.max(np.abs(A), axis=1) if A.size else np.zeros(0)
+    A = A / np.where(r > 0, r, 1.0)[:, None]
+    c = np.max(np.abs(A), axis=0) if A.size else np.zeros(0)
+    return A / np.where(c > 0, c, 1.0)[None, :]
+
+
+def _singular_matrix(J: np.ndarray | None) -> bool:
+    """Whether the (equilibrated) initialisation Jacobian is singular: a zero row or column, or
+    a pivot of a partially pivoted LU below 1e-13 (the kernel refuses pivots below 1e-13 of
+    their column too)."""
+    if J is None or J.size == 0:
+        return False
+    if J.shape[0] != J.shape[1]:
+        return True
+    import scipy.linalg as sla
+    A = _equilibrated(J)
+    if np.any(np.max(np.abs(A), axis=1) == 0) or np.any(np.max(np.abs(A), axis=0) == 0):
+        return True
+    import warnings
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", sla.LinAlgWarning)  # a zero pivot is the answer here
+        lu, _ = sla.lu_factor(A, check_finite=False)
+    return bool(np.any(np.abs(np.diag(lu)) <= 1e-13))
+
+
+def hidden_constraints(rows: list, active: list[bool], places: list[str], states: set[str],
+                       init: dict[str, float], t0: float, tables: dict | None):
+    """Combinations of relations that tie states although no relation does alone.
+
+    Among the rows that hold in every marking and are affine in the unknowns (their nonlinear
+    part reads states and time only), the left null space of their Jacobian in the unknowns
+    (algebraic places, state derivatives) gives combinations free of every unknown: relations
+    between states and sources.  Each replaces one of the rows it combines (a pivoted QR of the
+    null space picks rows whose replacement is invertible).  Returns the new rows and, per
+    replaced row, the rows combined; None when there is no such combination.
+    """
+    import scipy.linalg as sla
+    algebraic = set(places) - states
+    cand = [k for k, a in enumerate(active)
+            if a and not rows[k].modes and not (E.symbols(rows[k].nonlinear) & algebraic)]
+    if not cand or len(places) > DENSE_CHECK:
+        return None
+    J, _, _ = init_jacobian([rows[k] for k in cand], [True] * len(cand), places, states, init,
+                            t0, tables)
+    scale = np.max(np.abs(J), axis=1)
+    scale = np.where(scale > 0, scale, 1.0)
+    A = J / scale[:, None]
+    U, S, _ = np.linalg.svd(A, full_matrices=True)
+    rank = int(np.sum(S > 1e-10 * (S[0] if len(S) else 1.0)))
+    if rank >= len(cand):
+        return None
+    W = U[:, rank:].T / scale[None, :]  # combinations of the rows themselves
+    _, _, piv = sla.qr(W, pivoting=True, mode="economic")
+    piv = piv[:W.shape[0]]
+    W = np.linalg.solve(W[:, piv], W)  # each combination: 1 on its own row, 0 on the others'
+    W[np.abs(W) < 1e-12 * np.max(np.abs(W))] = 0.0
+    out = list(rows)
+    combined: dict[str, tuple[str, ...]] = {}
+    for j, p in enumerate(piv):
+        used = [(cand[i], float(W[j, i])) for i in np.flatnonzero(W[j])]
+        row = _combination(rows, used, algebraic)
+        if row is None:
+            return None
+        base = rows[cand[p]]
+        out[cand[p]] = Relation(base.name, (), row.lin, row.der, row.nonlinear, row.source,
+                                base.origin)
+        combined[base.name] = tuple(rows[k].name for k, _ in used)
+        if not row.lin and row.nonlinear == E.ZERO:
+            # no place left: the relations contradict each other (0 = s) or repeat one another
+            names = [rows[k] for k, _ in used]
+            try:
+                value = E.evaluate(row.source, {E.TIME: t0}, tables)
+            except E.ExprError:
+                value = float("nan")
+            raise _dependent_error(names, value)
+    return out, combined
+
+
+def _combination(rows: list, used: list[tuple[int, float]], algebraic: set[str]):
+    """Σ w·row over ``used``; the unknowns' coefficients must cancel (then set to zero)."""
+    lin: dict[str, float] = {}
+    size: dict[str, float] = {}
+    der: dict[str, float] = {}
+    dsize: dict[str, float] = {}
+    nl: E.Expr = E.ZERO
+    src: E.Expr = E.ZERO
+    for k, w in used:
+        r = rows[k]
+        for p, c in r.lin.items():
+            lin[p] = lin.get(p, 0.0) + w * c
+            size[p] = max(size.get(p, 0.0), abs(w * c))
+        for p, c in r.der.items():
+            der[p] = der.get(p, 0.0) + w * c
+            dsize[p] = max(dsize.get(p, 0.0), abs(w * c))
+        if r.nonlinear != E.ZERO:
+            nl = E.binop("+", nl, E.binop("*", E.Num(w), r.nonlinear))
+        if r.source != E.ZERO:
+            src = E.binop("+", src, E.binop("*", E.Num(w), r.source))
+    for p in list(lin):
+        if p in algebraic:
+            if abs(lin[p]) > 1e-9 * size[p]:
+                return None
+            del lin[p]
+        elif abs(lin[p]) <= 1e-12 * size[p]:
+            del lin[p]
+    for p in list(der):
+        if abs(der[p]) > 1e-9 * dsize[p]:
+            return None
+        del der[p]
+    return Relation("", (), lin, der, nl, src, None)
+
+
+def _dependent_error(rows: list, value: float) -> RunError:
+    notes = [f"relation {r.name}" + (f"  ({r.origin})" if r.origin else "") for r in rows]
+    if np.isfinite(value) and value != 0:
+        what = (f"contradict each other: combined, they say 0 = {value:.6g} (ideal sources "
+                "that impose different values on one variable: a loop of voltage sources, a cut "
+                "of current sources, a torque into a shaft that nothing holds)")
+    else:
+        what = ("repeat one another: combined, they say 0 = 0, so some place is left "
+                "undetermined (a node or a shaft that nothing fixes)")
+    return RunError("singular system: these relations " + what + ":\n  " + "\n  ".join(notes))
+
+
+def _numeric_singular_error(J, rows: list, cols: list[str], states: set[str]) -> RunError:
+    """The relations that are dependent and the places they leave undetermined, from the
+    smallest singular vectors of the equilibrated initialisation Jacobian."""
+    notes = []
+    if J is not None and J.size and J.shape[0] == J.shape[1]:
+        A = _equilibrated(J)
+        U, S, Vt = np.linalg.svd(A)
+        u, v = np.abs(U[:, -1]), np.abs(Vt[-1])
+        rel = [rows[i] for i in np.flatnonzero(u >= 0.2 * u.max())]
+        pl = [cols[j] for j in np.flatnonzero(v >= 0.2 * v.max())]
+        named = [p + ("'" if p in states else "") for p in pl]
+        notes = [f"relation {r.name}" + (f"  ({r.origin})" if r.origin else "") for r in rel]
+        notes.append("they leave undetermined: " + ", ".join(named)
+                     + " (a trailing ' is the derivative of a state)")
+    return RunError("singular system: the relations below are dependent at the start, so "
+                    "they do not determine every place (a shaft or a node that nothing holds, "
+                    "a torque or a current with nowhere to go, ideal sources in conflict)"
+                    + (":\n  " + "\n  ".join(notes) if notes else ""))
 
 
 def _select_dummies(g: _Graph, rows, times, exprs, order_of, states, init, weights, t0,

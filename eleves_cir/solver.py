@@ -399,7 +399,6 @@ def _reduce_index(net: Net, rows: list, places: list[str], states: set[str], dec
     that projection again from other values (a restart after a firing changed the structure)."""
     from .index import consistent_start, reduce_index
     marking0 = {m for m, k in marking.items() if k > 0}
-    active = [not row.modes or any(m in marking0 for m in row.modes) for row in rows]
     weights: dict[str, float] = {}
     for row in rows:
         for p, w in row.der.items():
@@ -407,7 +406,7 @@ def _reduce_index(net: Net, rows: list, places: list[str], states: set[str], dec
     tables = {t.name: (t.xs, t.ys) for t in net.tables}
     t0 = float(net.analysis_dict.get("start", 0.0))
     try:
-        red = reduce_index(rows, places, states, active, start, weights, t0, tables,
+        red = reduce_index(rows, places, states, marking0, start, weights, t0, tables,
                            tuple(sorted(marking0)) if net.modes else ())
     except E.ExprError as exc:
         raise RunError(f"index reduction: {exc}") from None
