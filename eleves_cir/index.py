@@ -586,23 +586,31 @@ def _dependent_error(rows: list, value: float) -> RunError:
     return RunError("singular system: these relations " + what + ":\n  " + "\n  ".join(notes))
 
 
+def singular_notes(J: np.ndarray | None, relations: list[tuple[str, str | None]], cols: list[str],
+                   states: set[str]) -> list[str]:
+    """Notes naming the relations that are dependent and the places they leave undetermined,
+    from the smallest singular vectors of the equilibrated initialisation Jacobian ``J`` (rows:
+    ``relations`` as (name, origin); columns: places, a state's column its derivative)."""
+    if J is None or not J.size or J.shape[0] != J.shape[1]:
+        return []
+    U, _, Vt = np.linalg.svd(_equilibrated(J))
+    u, v = np.abs(U[:, -1]), np.abs(Vt[-1])
+    notes = [f"relation {name}" + (f"  ({origin})" if origin else "")
+             for name, origin in (relations[i] for i in np.flatnonzero(u >= 0.2 * u.max()))]
+    named = [cols[j] + ("'" if cols[j] in states else "") for j in np.flatnonzero(v >= 0.2 * v.max())]
+    notes.append("they leave undetermined: " + ", ".join(named)
+                 + " (a trailing ' is the derivative of a state)")
+    return notes
+
+
+SINGULAR_WHY = ("the relations below are dependent, so they do not determine every place (a shaft "
+                "or a node that nothing holds, a torque or a current with nowhere to go, ideal "
+                "sources in conflict)")
+
+
 def _numeric_singular_error(J, rows: list, cols: list[str], states: set[str]) -> RunError:
-    """The relations that are dependent and the places they leave undetermined, from the
-    smallest singular vectors of the equilibrated initialisation Jacobian."""
-    notes = []
-    if J is not None and J.size and J.shape[0] == J.shape[1]:
-        A = _equilibrated(J)
-        U, S, Vt = np.linalg.svd(A)
-        u, v = np.abs(U[:, -1]), np.abs(Vt[-1])
-        rel = [rows[i] for i in np.flatnonzero(u >= 0.2 * u.max())]
-        pl = [cols[j] for j in np.flatnonzero(v >= 0.2 * v.max())]
-        named = [p + ("'" if p in states else "") for p in pl]
-        notes = [f"relation {r.name}" + (f"  ({r.origin})" if r.origin else "") for r in rel]
-        notes.append("they leave undetermined: " + ", ".join(named)
-                     + " (a trailing ' is the derivative of a state)")
-    return RunError("singular system: the relations below are dependent at the start, so "
-                    "they do not determine every place (a shaft or a node that nothing holds, "
-                    "a torque or a current with nowhere to go, ideal sources in conflict)"
+    notes = singular_notes(J, [(r.name, r.origin) for r in rows], cols, states)
+    return RunError("singular system at the start: " + SINGULAR_WHY
                     + (":\n  " + "\n  ".join(notes) if notes else ""))
 
 

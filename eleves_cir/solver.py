@@ -634,9 +634,28 @@ class _Run:
             marked = [nm for k, nm in enumerate(self.s.mode_names) if marking[k] > 0]
             msg += " in the marking " + ", ".join(marked)
         if not notes:
-            notes.append("the structure is regular: the relations are numerically dependent "
-                         "(for instance a loop of ideal voltage sources or capacitors, or a node "
-                         "with no path to a reference)")
+            # regular structure: name the dependent relations and the places they leave free,
+            # from the initialisation's matrix at the start of this marking
+            from .index import SINGULAR_WHY, singular_notes
+            s = self.s
+            act = np.flatnonzero(s.active(marking))
+            if len(act) <= 1000:
+                J = s.G[act].copy()
+                J[:, s.is_state] = s.D[act][:, s.is_state]
+                if len(s.jac_rows):
+                    try:
+                        vals = s.f_jac(s.init.astype(float), t, np.zeros(len(s.jac_rows)))
+                    except (ArithmeticError, ValueError):
+                        vals = np.zeros(len(s.jac_rows))
+                    pos = {int(r): k for k, r in enumerate(act)}
+                    for r, c, v in zip(s.jac_rows, s.jac_cols, vals):
+                        if int(r) in pos and not s.is_state[c]:
+                            J[pos[int(r)], c] += v
+                rel = [(s.transition_names[r], s.transition_origins[r]) for r in act]
+                notes = [SINGULAR_WHY + ":"] + singular_notes(J, rel, s.names, set(
+                    np.asarray(s.names)[s.is_state]))
+            else:
+                notes = [SINGULAR_WHY]
         err = RunError(msg + ":\n  " + "\n  ".join(notes))
         return err
 
