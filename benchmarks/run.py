@@ -23,6 +23,10 @@ Everything is measured in this one run and printed as tables (docs/benchmarks.md
    codegen + JIT time, time per step, and the log-log least-squares exponents; then the
    compile time of a 10,000-component netlist.
 4. The targets of issue 6 next to the measured values (reported, never asserted).
+5. Start-up: the whole-process wall time (the fastest of 5, after a warm-up that fills the caches)
+   of ``elevesc --help``, ``lib``, ``check`` and ``run`` on rc_step, rlc_series and the paper EV
+   (its time but the stepping beside it), against ``ngspice -b`` on equivalent decks when ngspice
+   is on PATH; and the targets of issue 13 (reported, never asserted).
 """
 
 from __future__ import annotations
@@ -659,6 +663,138 @@ def big_worker(spec: dict) -> dict:
 
 
 # ---------------------------------------------------------------------------------------------
+# 5. start-up: whole processes, as a user runs them
+
+
+NGSPICE_RC_DECK = """* rc_step.cir for ngspice: 10 V step into R = 1 kohm, C = 1 uF (tau = 1 ms), zero state
+V1 in 0 DC 10
+R1 in out 1k
+C1 out 0 1u IC=0
+.options method=trap
+.tran 10u 10m 0 1u UIC
+.print tran v(out) i(V1)
+.end
+"""
+
+NGSPICE_RLC_DECK = """* rlc_series.cir for ngspice: 10 V step into R = 10 ohm, L = 1 mH, C = 10 uF, zero state
+V1 in 0 DC 10
+R1 in a 10
+L1 a b 1m IC=0
+C1 b 0 10u IC=0
+.options method=trap
+.tran 10u 10m 0 0.5u UIC
+.print tran v(b) i(L1)
+.end
+"""
+
+# (label, elevesc arguments, the ngspice deck of the same circuit and analysis or None)
+STARTUP = [
+    ("elevesc --help", ["--help"], None),
+    ("elevesc lib", ["lib"], None),
+    ("elevesc check rc_step.cir", ["check", "netlists/examples/rc_step.cir"], None),
+    ("elevesc run rc_step.cir", ["run", "netlists/examples/rc_step.cir", "-o", "rc_step.csv"],
+     NGSPICE_RC_DECK),
+    ("elevesc run rlc_series.cir", ["run", "netlists/examples/rlc_series.cir", "-o", "rlc.csv"],
+     NGSPICE_RLC_DECK),
+    ("elevesc run ev4wd_paper.cir", ["run", "netlists/ev4wd_paper.cir", "-o", "ev4wd.csv"], None),
+]
+STARTUP_REPEATS = 5
+
+
+def _elevesc() -> list[str]:
+    """The console script installed beside this Python, else the module."""
+    exe = Path(sys.executable).with_name("elevesc")
+    return [str(exe)] if exe.exists() else [sys.executable, "-m", "eleves_cir.cli"]
+
+
+def _wall(cmd: list[str], env: dict, cwd: str) -> tuple[float, subprocess.CompletedProcess]:
+    t = time.perf_counter()
+    p = subprocess.run(cmd, env=env, cwd=cwd, capture_output=True, text=True, timeout=900)
+    return time.perf_counter() - t, p
+
+
+def bench_startup(args) -> tuple[str, dict]:
+    """Whole-process wall time of each command: the fastest of STARTUP_REPEATS processes after one
+    warm-up process that fills this run's caches (the stepping kernel, the net's code, the stored
+    parser, Python's bytecode), so that the figures are a user's second and later runs."""
+    tmp = tempfile.mkdtemp(prefix="eleves-startup-")
+    # this run's caches; bytecode kept (under the run's folder) even if the environment says not
+    # to write it: an installed package has its .pyc, and a checkout writes them on first use
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
+    env.update(ELEVES_CACHE=os.path.join(tmp, "cache"), NUMBA_CACHE_DIR=os.path.join(tmp, "numba"),
+               PYTHONPYCACHEPREFIX=os.path.join(tmp, "pycache"))
+    ngspice = shutil.which("ngspice")
+    rows, data = [], {}
+    try:
+        for label, argv, deck in STARTUP:
+            cmd = _elevesc() + [str(ROOT / a) if a.startswith("netlists/") else a for a in argv]
+            print(f"  {label} ...", end="", flush=True)
+            _wall(cmd, env, tmp)  # warm-up: the caches of this command
+            best = None
+            for _ in range(STARTUP_REPEATS):
+                wall, p = _wall(cmd, env, tmp)
+                if p.returncode != 0:
+                    lines = [ln for ln in (p.stderr or p.stdout).splitlines() if ln.strip()]
+                    raise RuntimeError(f"{label}: exit {p.returncode}: {lines[-1] if lines else ''}")
+                stepping = _stepping_of(argv, p.stdout)
+                if best is None or wall < best[0]:
+                    best = (wall, stepping)
+            d = {"wall_s": best[0], "stepping_s": best[1]}
+            ng = None
+            if deck is not None and ngspice:
+                deck_path = Path(tmp) / f"{argv[1].rsplit('/', 1)[-1]}.sp"
+                deck_path.write_text(deck)
+                ng = min(_wall([ngspice, "-b", str(deck_path)], env, tmp)[0]
+                         for _ in range(STARTUP_REPEATS))
+                d["ngspice_wall_s"] = ng
+            data[label] = d
+            print(f" {best[0]:.3f} s" + (f" (ngspice {ng:.3f} s)" if ng is not None else ""), flush=True)
+            rest = best[0] - best[1] if best[1] is not None else None
+            rows.append([label, f"{best[0]:.3f}", "-" if best[1] is None else f"{best[1]:.3f}",
+                         "-" if rest is None else f"{rest:.3f}",
+                         "-" if ng is None else f"{ng:.3f}",
+                         "-" if ng is None else f"{best[0] / ng:.3g}"])
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    head = ["command (warm)", "wall s", "stepping s", "all but the stepping s", "ngspice -b s",
+            "ours / ngspice"]
+    notes = [f"the fastest of {STARTUP_REPEATS} processes after a warm-up one (caches filled: kernel, "
+             "the net's code, the stored parser, bytecode); a whole process, as a user starts it",
+             "ngspice: the same circuit and analysis (trapezoidal, the same maximum step, UIC), its "
+             "values printed to standard output" + ("" if ngspice else "; not on PATH here")]
+    lines = [table(head, rows), ""] + ["- " + n for n in notes]
+    lines += ["", "Targets (issue 13, whole process, warm)", "", _startup_targets(data)]
+    return "\n".join(lines), data
+
+
+def _stepping_of(argv: list[str], stdout: str) -> float | None:
+    """The stepping time a run reports ("wrote ...: N steps in T s", its metadata's wall_time_s),
+    None for other commands."""
+    if argv[0] != "run":
+        return None
+    import re
+    m = re.search(r"steps in ([0-9.eE+-]+) s", stdout)
+    return float(m.group(1)) if m else None
+
+
+def _startup_targets(data: dict) -> str:
+    rows = []
+
+    def row(target, label, limit, key="wall_s"):
+        d = data.get(label)
+        if d is None:
+            return
+        v = d["wall_s"] - (d["stepping_s"] or 0.0) if key == "rest" else d[key]
+        rows.append([target, f"{v:.3f} s", "yes" if v <= limit else "NO"])
+
+    row("elevesc run rc_step.cir <= 0.5 s", "elevesc run rc_step.cir", 0.5)
+    for label in ("elevesc --help", "elevesc lib", "elevesc check rc_step.cir"):
+        row(f"{label} <= 0.3 s", label, 0.3)
+    row("paper EV: all but the stepping <= 0.8 s", "elevesc run ev4wd_paper.cir", 0.8, "rest")
+    return table(["target", "measured", "met"], rows)
+
+
+# ---------------------------------------------------------------------------------------------
 # 4. targets
 
 
@@ -744,7 +880,7 @@ def main(argv: list[str] | None = None) -> int:
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--quick", action="store_true", help="shorter horizons, N <= 64 (about 3 min)")
     ap.add_argument("--full", action="store_true", help="hysteresis paper run over 35 s (7 M steps)")
-    ap.add_argument("--only", help="comma-separated sections: cases,refs,scaling,big")
+    ap.add_argument("--only", help="comma-separated sections: cases,refs,scaling,big,startup")
     ap.add_argument("--json", help="also write the raw measurements to this JSON file")
     ap.add_argument("--worker", help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
@@ -759,7 +895,7 @@ def main(argv: list[str] | None = None) -> int:
             out = {"error": f"{type(exc).__name__}: {msg}"}
         print(json.dumps(out))
         return 0
-    sections = set((args.only or "cases,refs,scaling,big").split(","))
+    sections = set((args.only or "cases,refs,scaling,big,startup").split(","))
     t_start = time.perf_counter()
     digest0 = code_digest()
     mode = "--full" if args.full else "--quick" if args.quick else "default"
@@ -789,6 +925,10 @@ def main(argv: list[str] | None = None) -> int:
         raw["big"] = big
         report.append("## A 10,000-component netlist\n\n" + text)
     report.append("## Targets (issue 6)\n\n" + targets(res, scaling, big, args.full))
+    if "startup" in sections:
+        print("start-up (whole processes):")
+        text, raw["startup"] = bench_startup(args)
+        report.append("## Start-up (whole processes)\n\n" + text)
     elapsed = time.perf_counter() - t_start
     if code_digest() != digest0:
         report.append(f"WARNING: the code changed during the run (now at {code_state()}): the figures "

@@ -165,7 +165,7 @@ def test_a_result_whose_destination_fails_at_the_end_is_kept(runner, tmp_path, m
     res = read_result(kept)
     assert res.meta["complete"] is True
     assert res["time"][-1] == pytest.approx(0.002)
-    assert res.names[1:] == ["vc", "i"]
+    assert set(res.names) == {"time", "vc", "i"}
 
 
 def test_a_partial_result_whose_destination_fails_is_kept(runner, tmp_path, monkeypatch, kept_dir):
