@@ -593,11 +593,14 @@ def el_drivers(draw):
 @st.composite
 def el_cases(draw):
     tree = draw(el_tree)
-    load = draw(st.sampled_from(("none", "none", "shunt", "series")))
+    load = draw(st.sampled_from(("none", "none", "shunt", "series", "floating")))
+    r = st.sampled_from(EL_VALUES["R"])
     if load == "shunt":
-        tree = Comp("P", (tree, El("R", draw(st.sampled_from(EL_VALUES["R"])))))
+        tree = Comp("P", (tree, El("R", draw(r))))
     elif load == "series":
-        tree = Comp("S", (El("R", draw(st.sampled_from(EL_VALUES["R"]))), tree))
+        tree = Comp("S", (El("R", draw(r)), tree))
+    elif load == "floating":       # between two resistors: neither terminal of the tree grounded
+        tree = Comp("S", (El("R", draw(r)), tree, El("R", draw(r))))
     init = draw(st.sampled_from(("zero", "consistent", "consistent", "inconsistent")))
     seed = None if init == "zero" else draw(st.integers(0, 2**16))
     return ElCase(tree, draw(el_drivers()), seed, init == "inconsistent")
@@ -670,6 +673,13 @@ def ro_cases(draw, singular: bool = False):
         return RoCase(root, drv)
     if not has_load and drv.kind != "W":
         root = Shaft(root.loads + (("B", 1.0),), root.gears)   # a torque needs something to drive
+    if lossy:
+        # the reduced lossy gear holds while the power flows from the driver (from rest, w and
+        # dw/dt >= 0): the trapezoidal rule keeps w monotone only for J/B > h/2, else it rings
+        # and the gears' efficiency branches switch (a real difference, not the reduction's)
+        red = dict((ld[0], ld[1]) for ld in reduce_shaft(root, drv).loads)
+        if 0 < red.get("J", 0) < 2 * RO_STEP * red.get("B", 0):
+            root = Shaft(root.loads + (("J", 2 * RO_STEP * red["B"]),), root.gears)
     if not lossy and draw(st.booleans()):      # declared speeds that disregard the gears
         rng = random.Random(draw(st.integers(0, 2**16)))
         root = _scramble(root, rng)
@@ -732,6 +742,10 @@ NAMED_EL = {
     # the tie L1.i = L2.i is the sum of the two junctions around the R-C block (no single relation)
     "series_l_apart": ElCase(Comp(S, (R(10), L(1e-3), Comp(P, (R(4.7), C(1e-5))), L(2.2e-4))),
                              Driver("V", 1.0)),
+    # C1.v = C2.v is the difference of their two voltage relations (neither node is grounded)
+    "floating_parallel_c": ElCase(Comp(S, (R(2.2), Comp(P, (C(1e-5), C(2.2e-5))), R(4.7))), Driver("V", 1.0)),
+    # L.i = I through two resistors in parallel (the sum of two junctions)
+    "l_behind_parallel_r_on_i": ElCase(Comp(S, (Comp(P, (R(2.2), R(2.2))), L(1e-4), R(1))), Driver("I", 0.2)),
 }
 
 NAMED_RO = {
@@ -810,25 +824,25 @@ def test_state_count_formula():
     assert electrical_states([("V", "t", "g"), ("L", "t", "g"), ("L", "t", "g")]) == 2
 
 
-@examples(80)
+@examples(150)
 @given(el_cases())
 def test_electrical_compositions_agree_with_reduced(case):
     check_regular(electrical_report(case))
 
 
-@examples(40)
+@examples(60)
 @given(ro_cases())
 def test_rotational_compositions_agree_with_reduced(case):
     check_regular(rotational_report(case))
 
 
-@examples(25)
+@examples(40)
 @given(el_singular())
 def test_singular_electrical_compositions_fail_structurally(case):
     check_singular(singular_text(case))
 
 
-@examples(15)
+@examples(25)
 @given(ro_cases(singular=True))
 def test_singular_rotational_compositions_fail_structurally(case):
     check_singular(singular_text(case))
