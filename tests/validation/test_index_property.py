@@ -37,8 +37,9 @@ net are counted each on its own graph: series capacitors and parallel inductors 
 
 The truly singular compositions (an extra voltage source across the driving one, two current
 sources in series around a subtree, an extra speed source on a shaft of the tree, a torque on a tree
-with neither inertia nor damper) must raise a ``ModelError`` whose text does not say "numerically
-dependent".
+with neither inertia nor damper) must raise a ``ModelError`` that reads as structural (it says
+"determined", "singular" or names the relations: not some other error of a generated netlist) and
+does not say "numerically dependent".
 
 Examples are derandomized (the same on every run, like ``tests/errors/test_fuzz.py``);
 ``ELEVES_FUZZ_RANDOM=1`` draws new ones and ``ELEVES_FUZZ_SCALE`` multiplies their number.
@@ -568,7 +569,7 @@ def check_singular(text: str) -> None:
         msg = err.render()
         assert "numerically dependent" not in msg, f"not a structural error:\n{msg}\n---\n{text}"
         # and not some other error of the netlist (a typo of this generator's)
-        assert re.search(r"determine|singular", msg), f"not a structural error:\n{msg}\n---\n{text}"
+        assert re.search(r"determine|singular|relation", msg), f"not a structural error:\n{msg}\n---\n{text}"
         return
     pytest.fail(f"a singular composition ran:\n{text}")
 
