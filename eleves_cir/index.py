@@ -353,7 +353,8 @@ def _active(rows: list, marked: set[str]) -> list[bool]:
 
 def reduce_index(rows: list, places: list[str], states: set[str], marked: set[str],
                  init: dict[str, float], weights: dict[str, float], t0: float = 0.0,
-                 tables: dict | None = None, marking: tuple[str, ...] = ()) -> Reduced:
+                 tables: dict | None = None, marking: tuple[str, ...] = (),
+                 numeric: bool = True) -> Reduced:
     """Reduce the rows active in the marking ``marked`` (the modes holding a token) to index 1
     (see the module's docstring).
 
@@ -366,10 +367,13 @@ def reduce_index(rows: list, places: list[str], states: set[str], marked: set[st
     it is singular, the left null space of the relations that are affine in the unknowns gives
     those combinations, each replaces one of its relations, and the reduction runs again.
     Raises :class:`RunError` naming the relations and places of what stays singular.
+    ``numeric=False`` skips that check (build_system makes it on the compiled system, where it
+    costs a factorisation of the solved places only, and comes back here when it fails).
     """
     origins = tuple((r.name, r.origin) for r in rows if r.origin)
     combined: dict[str, tuple[str, ...]] = {}
     current = rows
+    J, row_ids, cols, red = None, [], places, None
     for _ in range(4):
         active = _active(current, marked)
         if not needs_reduction(current, active, places, states):
@@ -377,12 +381,23 @@ def reduce_index(rows: list, places: list[str], states: set[str], marked: set[st
                           IndexReduction(states=tuple(p for p in places if p in states),
                                          marking=marking, origins=origins), (), {})
         else:
-            red = _pantelides_reduction(current, places, states, active, init, weights, t0,
-                                        tables, marking, origins)
+            try:
+                red = _pantelides_reduction(current, places, states, active, init, weights,
+                                            t0, tables, marking, origins)
+            except RunError:
+                # dependent constraints: a combination of relations may say more (0 = 0.7)
+                found = hidden_constraints(current, active, places, states, init, t0, tables)
+                if found is None:
+                    raise
+                current, more = found
+                combined.update(more)
+                continue
+        if not numeric:
+            return red
         guess = {**init, **red.init_guess}
         J, row_ids, cols = init_jacobian(red.rows, _active(red.rows, marked), red.places,
                                          red.states, guess, t0, tables)
-        if not _singular_matrix(J):
+        if not singular_matrix(J):
             if combined:
                 rep = red.report
                 red = Reduced(red.rows, red.places, red.states, IndexReduction(
@@ -395,7 +410,8 @@ def reduce_index(rows: list, places: list[str], states: set[str], marked: set[st
             raise _numeric_singular_error(J, [red.rows[i] for i in row_ids], cols, red.states)
         current, more = found
         combined.update(more)
-    raise _numeric_singular_error(J, [red.rows[i] for i in row_ids], cols, red.states)
+    raise _numeric_singular_error(J, [red.rows[i] for i in row_ids] if red else [], cols,
+                                  red.states if red else states)
 
 
 def _pantelides_reduction(rows, places, states, active, init, weights, t0, tables, marking,
@@ -468,7 +484,7 @@ def _equilibrated(J: np.ndarray) -> np.ndarray:
     return A / np.where(c > 0, c, 1.0)[None, :]
 
 
-def _singular_matrix(J: np.ndarray | None) -> bool:
+def singular_matrix(J: np.ndarray | None) -> bool:
     """Whether the (equilibrated) initialisation Jacobian is singular: a zero row or column, or
     a pivot of a partially pivoted LU below 1e-13 (the kernel refuses pivots below 1e-13 of
     their column too)."""
@@ -504,6 +520,7 @@ def hidden_constraints(rows: list, active: list[bool], places: list[str], states
             if a and not rows[k].modes and not (E.symbols(rows[k].nonlinear) & algebraic)]
     if not cand or len(places) > DENSE_CHECK:
         return None
+    _no_place_left(rows, [k for k in cand if rows[k].nonlinear == E.ZERO], places, t0, tables)
     J, _, _ = init_jacobian([rows[k] for k in cand], [True] * len(cand), places, states, init,
                             t0, tables)
     scale = np.max(np.abs(J), axis=1)
@@ -520,8 +537,12 @@ def hidden_constraints(rows: list, active: list[bool], places: list[str], states
     W[np.abs(W) < 1e-12 * np.max(np.abs(W))] = 0.0
     out = list(rows)
     combined: dict[str, tuple[str, ...]] = {}
+    changed = False
     for j, p in enumerate(piv):
         used = [(cand[i], float(W[j, i])) for i in np.flatnonzero(W[j])]
+        if len(used) == 1:
+            continue  # a relation that ties states by itself: the structure sees it already
+        changed = True
         row = _combination(rows, used, algebraic)
         if row is None:
             return None
@@ -537,7 +558,47 @@ def hidden_constraints(rows: list, active: list[bool], places: list[str], states
             except E.ExprError:
                 value = float("nan")
             raise _dependent_error(names, value)
-    return out, combined
+    return (out, combined) if changed else None
+
+
+def _no_place_left(rows: list, linear: list[int], places: list[str], t0: float,
+                   tables: dict | None) -> None:
+    """Raise when a combination of the linear rows leaves no place at all: 0 = s (relations
+    that contradict each other, such as a cut of current sources) or 0 = 0 (relations that
+    repeat one another, leaving a place undetermined)."""
+    if not linear:
+        return
+    col = {p: j for j, p in enumerate(places)}
+    A = np.zeros((len(linear), 2 * len(places)))  # values, then derivatives
+    for i, k in enumerate(linear):
+        for p, w in rows[k].lin.items():
+            A[i, col[p]] += w
+        for p, w in rows[k].der.items():
+            A[i, len(places) + col[p]] += w
+    scale = np.max(np.abs(A), axis=1)
+    scale = np.where(scale > 0, scale, 1.0)
+    U, S, _ = np.linalg.svd(A / scale[:, None], full_matrices=True)
+    rank = int(np.sum(S > 1e-10 * (S[0] if len(S) and S[0] > 0 else 1.0)))
+    if rank >= len(linear):
+        return
+    w = U[:, rank] / scale
+    w[np.abs(w) < 1e-12 * np.max(np.abs(w))] = 0.0
+    used = [k for k, wk in zip(linear, w) if wk != 0]
+    src: E.Expr = E.ZERO
+    for k, wk in zip(linear, w):
+        if wk != 0 and rows[k].source != E.ZERO:
+            src = E.binop("+", src, E.binop("*", E.Num(float(wk)), rows[k].source))
+    try:
+        value = E.evaluate(src, {E.TIME: t0}, tables)
+    except E.ExprError:
+        value = float("nan")
+    size = 0.0
+    for k in used:
+        try:
+            size = max(size, abs(E.evaluate(rows[k].source, {E.TIME: t0}, tables)))
+        except E.ExprError:
+            pass
+    raise _dependent_error([rows[k] for k in used], value if abs(value) > 1e-9 * size else 0.0)
 
 
 def _combination(rows: list, used: list[tuple[int, float]], algebraic: set[str]):
@@ -635,7 +696,7 @@ def _select_dummies(g: _Graph, rows, times, exprs, order_of, states, init, weigh
         if chosen is None:
             names = [rows[k].name for k, _ in level]
             raise RunError(
-                "the relations " + ", ".join(names) + " tie the places "
+                "singular system: the relations " + ", ".join(names) + " tie the places "
                 + ", ".join(sorted({p for p, _ in cands})) + " in a way that leaves them "
                 "dependent: no choice of states satisfies them (conflicting constraints, such as "
                 "two rigid couplings of different ratios between the same shafts)",

@@ -202,6 +202,23 @@ class System:
             memo[key] = ok
         return memo[key]
 
+    def init_matrix(self, marking: np.ndarray, x: np.ndarray, t: float) -> tuple[np.ndarray, np.ndarray]:
+        """The consistent initialisation's matrix at x (dense; the active rows of ``marking``):
+        ∂/∂p of the algebraic places, ∂/∂p' of the states; and the active rows."""
+        act = np.flatnonzero(self.active(marking))
+        J = self.G[act].copy()
+        J[:, self.is_state] = self.D[act][:, self.is_state]
+        if len(self.jac_rows):
+            try:
+                vals = self.f_jac(np.asarray(x, float), t, np.zeros(len(self.jac_rows)))
+            except (ArithmeticError, ValueError):
+                vals = np.full(len(self.jac_rows), np.nan)
+            pos = {int(r): k for k, r in enumerate(act)}
+            for r, c, v in zip(self.jac_rows, self.jac_cols, vals):
+                if int(r) in pos and not self.is_state[c]:
+                    J[pos[int(r)], c] += v
+        return J, act
+
     @property
     def n(self) -> int:
         return len(self.names)
@@ -286,9 +303,13 @@ def reachable_markings(net: Net, limit: int = 64) -> tuple[list[dict[str, int]],
 
 def build_system(net: Net, overrides: Mapping[str, float] | None = None,
                  backend: str = "numpy", reduce: bool = True, explicit: bool = True,
-                 marking: Mapping[str, int] | None = None) -> System:
+                 marking: Mapping[str, int] | None = None, numeric: bool = False) -> System:
     """Substitute parameter values, reduce (alias elimination, index reduction for ``marking``,
-    the initial one by default), build matrices, generate code."""
+    the initial one by default), build matrices, generate code.
+
+    The initialisation's matrix of the result is checked at its starting point (one dense LU
+    of the solved places); only when it is singular does the build run again with the numeric
+    part of the index reduction (``numeric=True``: hidden constraints, or the named error)."""
     from .reduce import Reduction, eliminate_aliases, eliminate_explicit, eliminate_terminal
     num, all_names, rows, states, declared, start = _numeric_rows(net, overrides)
     if reduce:
@@ -299,7 +320,7 @@ def build_system(net: Net, overrides: Mapping[str, float] | None = None,
     if marking is None:
         marking = {md.name: md.tokens for md in net.modes}
     rows, names, states, index_report, warnings, start, restart = _reduce_index(
-        net, rows, names, states, declared, start, marking)
+        net, rows, names, states, declared, start, marking, numeric)
     if reduce:
         if index_report.changed:
             # the states made algebraic are often aliases now (C2.v = C1.v): a second pass
@@ -374,7 +395,7 @@ def build_system(net: Net, overrides: Mapping[str, float] | None = None,
                                cold=("f_out", "f_all"))
     else:
         raise UsageError(f"unknown backend '{backend}'", hint="use numpy or numba")
-    return System(
+    system = System(
         net, names, index, np.array([nm in states for nm in names], bool), G, D,
         row_modes, np.array(nl_rows, int), np.array(jr, int), np.array(jc, int), mode_names,
         np.array([md.tokens for md in net.modes], int),
@@ -389,10 +410,18 @@ def build_system(net: Net, overrides: Mapping[str, float] | None = None,
         funcs.get("f_res"), index_report, tuple(warnings),
         lambda values: np.array([restart(values).get(nm, 0.0) for nm in names]),
         tuple(int(marking.get(md.name, 0)) for md in net.modes))
+    if not numeric and 0 < n <= 1000:
+        from .index import singular_matrix
+        t0 = float(net.analysis_dict.get("start", 0.0))
+        if singular_matrix(system.init_matrix(np.array(system.reduced_for, int), system.init, t0)[0]):
+            # a constraint that structure does not show, or a net that is singular: the
+            # numeric part of the index reduction finds the first or names the second
+            return build_system(net, overrides, backend, reduce, explicit, marking, numeric=True)
+    return system
 
 
 def _reduce_index(net: Net, rows: list, places: list[str], states: set[str], declared: set[str],
-                  start: dict[str, float], marking: Mapping[str, int]):
+                  start: dict[str, float], marking: Mapping[str, int], numeric: bool = True):
     """Index reduction for ``marking`` (eleves_cir/index.py): the rows, places and states of the
     index-1 system, its account, the warnings on tied initial values, the initial values (the
     declared ones projected onto the constraints that tie states), and the function that does
@@ -407,7 +436,7 @@ def _reduce_index(net: Net, rows: list, places: list[str], states: set[str], dec
     t0 = float(net.analysis_dict.get("start", 0.0))
     try:
         red = reduce_index(rows, places, states, marking0, start, weights, t0, tables,
-                           tuple(sorted(marking0)) if net.modes else ())
+                           tuple(sorted(marking0)) if net.modes else (), numeric)
     except E.ExprError as exc:
         raise RunError(f"index reduction: {exc}") from None
     if not red.report.changed:
@@ -638,19 +667,8 @@ class _Run:
             # from the initialisation's matrix at the start of this marking
             from .index import SINGULAR_WHY, singular_notes
             s = self.s
-            act = np.flatnonzero(s.active(marking))
-            if len(act) <= 1000:
-                J = s.G[act].copy()
-                J[:, s.is_state] = s.D[act][:, s.is_state]
-                if len(s.jac_rows):
-                    try:
-                        vals = s.f_jac(s.init.astype(float), t, np.zeros(len(s.jac_rows)))
-                    except (ArithmeticError, ValueError):
-                        vals = np.zeros(len(s.jac_rows))
-                    pos = {int(r): k for k, r in enumerate(act)}
-                    for r, c, v in zip(s.jac_rows, s.jac_cols, vals):
-                        if int(r) in pos and not s.is_state[c]:
-                            J[pos[int(r)], c] += v
+            if s.n <= 1000:
+                J, act = s.init_matrix(marking, s.init, t)
                 rel = [(s.transition_names[r], s.transition_origins[r]) for r in act]
                 notes = [SINGULAR_WHY + ":"] + singular_notes(J, rel, s.names, set(
                     np.asarray(s.names)[s.is_state]))
