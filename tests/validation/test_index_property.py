@@ -788,6 +788,15 @@ def test_named_electrical(name):
     check_regular(electrical_report(NAMED_EL[name]))
 
 
+@pytest.mark.parametrize("c1, c2", [(1e-6, 1e-6), (4.7e-6, 1e-5), (1e-5, 2.2e-5)])
+@pytest.mark.parametrize("r1, r2", [(r1, r2) for r1 in (1.0, 2.2, 10.0) for r2 in (1.0, 4.7, 47.0)])
+def test_floating_parallel_c_whatever_the_values(r1, r2, c1, c2):
+    """The hidden tie of two capacitors in parallel between two ungrounded nodes, on a grid of
+    values (at 1dd6482 it was found for 4 of these 27 and refused as singular for the others)."""
+    check_regular(electrical_report(ElCase(Comp(S, (R(r1), Comp(P, (C(c1), C(c2))), R(r2))),
+                                           Driver("V", 1.0))))
+
+
 @pytest.mark.parametrize("name", sorted(NAMED_RO))
 def test_named_rotational(name):
     check_regular(rotational_report(NAMED_RO[name]))
