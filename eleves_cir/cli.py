@@ -28,7 +28,54 @@ def _fail(err: ModelError) -> None:
     raise SystemExit(err.exit_code)
 
 
+def _started_as_command() -> bool:
+    """This process is the ``elevesc`` command (its console script, or ``python -m
+    eleves_cir.cli``), not a Python program that called :func:`main`."""
+    main_mod = sys.modules.get("__main__")
+    spec = getattr(main_mod, "__spec__", None)
+    if spec is not None:
+        return spec.name in ("eleves_cir.cli", "eleves_cir")
+    return Path(sys.argv[0]).name.lower().startswith("elevesc") if sys.argv else False
+
+
+def _exit(code) -> None:
+    """End the command's process without the interpreter's teardown.
+
+    Once numba is loaded, Python's finalization frees every module and about 110,000 objects one
+    by one, and LLVM's with them: 0.1-0.3 s of a warm run's half second, for a process that is
+    ending anyway.  What of the teardown matters is done first: the exit handlers (atexit:
+    numba's, llvmlite's, logging's, temporary folders) and the standard streams flushed.  With
+    another thread alive, the usual exit (which waits for it)."""
+    import atexit
+    import os
+    import threading
+    if code is None:
+        code = 0
+    elif not isinstance(code, int):
+        click.echo(str(code), err=True)
+        code = 1
+    if threading.active_count() > 1:
+        raise SystemExit(code)
+    atexit._run_exitfuncs()
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):  # a closed pipe, a closed stream
+            pass
+    os._exit(code)
+
+
 class _Group(click.Group):
+    def main(self, args=None, *a, **kw):
+        if args is not None or not _started_as_command():  # CliRunner, or a caller's own process
+            return super().main(args, *a, **kw)
+        try:
+            super().main(args, *a, **kw)
+            code = 0
+        except SystemExit as exc:
+            code = exc.code
+        _exit(code)
+
     def invoke(self, ctx):
         try:
             return super().invoke(ctx)
@@ -129,8 +176,7 @@ def _print_explain(net, limit: int = 64, err: bool = False) -> None:
     from .solver import index_analysis, reachable_markings
     markings, more = reachable_markings(net, limit)
     plain = 0
-    for mk in markings:
-        report, warnings = index_analysis(net, marking=mk)
+    for (report, warnings) in index_analysis(net, markings=markings):
         if report.changed or len(markings) == 1:
             for line in report.lines():
                 echo(line)
@@ -396,15 +442,11 @@ def check_cmd(source: str, include_dir: tuple[str, ...]) -> None:
     # the index reduction of every reachable marking (at most 16): what is singular however
     # the relations are differentiated is an error here, not at t = 0 of a run
     from .solver import index_analysis, reachable_markings
-    reduced = None
-    for k, mk in enumerate(reachable_markings(net, 16)[0]):
-        report, warnings = index_analysis(net, marking=mk)
-        if k == 0:
-            reduced = report
-            for w in warnings:
-                click.echo(f"warning: {w}", err=True)
+    (reduced, warnings), *_ = index_analysis(net, markings=reachable_markings(net, 16)[0])
+    for w in warnings:
+        click.echo(f"warning: {w}", err=True)
     note = ""
-    if reduced is not None and reduced.changed:
+    if reduced.changed:
         note = (f"; index reduced: {len(reduced.differentiated)} relation(s) differentiated, "
                 f"{len(reduced.demoted)} state(s) made algebraic (elevesc compile --explain)")
     click.echo(f"{source}: ok ({len(net.places)} places, {len(net.transitions)} transitions, "

@@ -263,17 +263,24 @@ def _numeric_rows(net: Net, overrides: Mapping[str, float] | None):
 
 
 def index_analysis(net: Net, overrides: Mapping[str, float] | None = None,
-                   marking: Mapping[str, int] | None = None) -> tuple[IndexReduction, list[str]]:
-    """What the index reduction does for ``marking`` (the initial one by default), and the
-    warnings on tied initial values, without generating code (``elevesc check`` and
-    ``elevesc compile --explain``).  Raises :class:`RunError` for a structurally singular net."""
+                   markings: list[Mapping[str, int]] | None = None,
+                   numeric: bool = True) -> list[tuple[IndexReduction, list[str]]]:
+    """What the index reduction does in each of ``markings`` (the initial one by default), and
+    the warnings on tied initial values, without generating code (``elevesc check`` and
+    ``elevesc compile --explain``).  ``numeric``: also the numeric checks (hidden constraints,
+    singular starts) for the first marking; the others get the structural analysis.  Raises
+    :class:`RunError` for a singular net."""
     from .reduce import eliminate_aliases
     _, all_names, rows, states, declared, start = _numeric_rows(net, overrides)
     red = eliminate_aliases(rows, all_names, states, frozenset(declared - states))
-    if marking is None:
-        marking = {md.name: md.tokens for md in net.modes}
-    out = _reduce_index(net, red.rows, red.kept, states, declared, start, marking)
-    return out[3], out[4]
+    if markings is None:
+        markings = [{md.name: md.tokens for md in net.modes}]
+    out = []
+    for k, mk in enumerate(markings):
+        res = _reduce_index(net, red.rows, red.kept, states, declared, start, mk,
+                            numeric and k == 0)
+        out.append((res[3], res[4]))
+    return out
 
 
 def reachable_markings(net: Net, limit: int = 64) -> tuple[list[dict[str, int]], bool]:

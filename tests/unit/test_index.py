@@ -48,7 +48,7 @@ G0 gnd ground
 
 def test_index_one_nets_are_left_alone(tmp_path):
     net = compile_file(NETLISTS / "examples" / "rlc_series.cir").net
-    report, warnings = index_analysis(net)
+    ((report, warnings),) = index_analysis(net)
     assert not report.changed and not warnings
     assert report.lines()[0].startswith("index reduction: none needed")
 
@@ -213,7 +213,7 @@ def test_closing_a_switch_between_capacitors_changes_the_index(tmp_path, backend
     net = net_of(tmp_path, SWITCHED)
     marks, more = reachable_markings(net)
     assert not more and len(marks) == 2
-    reports = [index_analysis(net, marking=m)[0] for m in marks]
+    reports = [r for r, _ in index_analysis(net, markings=marks)]
     assert [r.changed for r in reports] == [False, True]
     assert reports[1].demoted == ("C1.v",)
     r = run(net, backend)
