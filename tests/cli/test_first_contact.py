@@ -449,3 +449,42 @@ def test_what_the_machine_does_is_one_line(runner, tmp_path, monkeypatch, exc, c
     monkeypatch.setattr(solver, "simulate", simulate)
     r = runner.invoke(cli.main, ["run", str(RC), "-o", str(tmp_path / "r.csv")])
     _error_line(r, code, *words)
+
+
+# ---------------------------------------------------------------------------------------------
+# the command's own process: it ends without the interpreter's teardown, but with its exit
+# status, its whole output and its exit handlers
+
+def _command(*args, cwd=None):
+    import subprocess
+    import sys
+    return subprocess.run([sys.executable, "-m", "eleves_cir.cli", *args], capture_output=True,
+                          text=True, timeout=300, cwd=cwd)
+
+
+def test_the_command_process_keeps_its_status_and_output(runner, tmp_path):
+    p = _command("lib")
+    assert p.returncode == 0, p.stderr
+    assert p.stdout == runner.invoke(cli.main, ["lib"]).output  # every line, flushed
+    assert _command("run", str(tmp_path / "none.cir")).returncode == 2
+    bad = tmp_path / "bad.cir"
+    bad.write_bytes(b"\xff\xfe")
+    p = _command("check", str(bad))
+    assert p.returncode == 1 and "not UTF-8" in p.stderr and "Traceback" not in p.stderr
+    p = _command("run", str(RC), "-o", str(tmp_path / "r.csv"), "--stop", "0.001")
+    assert p.returncode == 0, p.stderr
+    assert read_result(tmp_path / "r.csv")["time"][-1] == pytest.approx(0.001)
+
+
+def test_the_command_process_runs_its_exit_handlers(tmp_path):
+    import subprocess
+    import sys
+    mark = tmp_path / "ran"
+    code = ("import atexit, sys\n"
+            f"atexit.register(lambda: open({str(mark)!r}, 'w').write('ran'))\n"
+            "sys.argv = ['elevesc', 'lib', 'nosuch']\n"
+            "from eleves_cir.cli import main\n"
+            "main()\n")
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert p.returncode == 2 and "no component 'nosuch'" in p.stderr
+    assert mark.read_text() == "ran"
