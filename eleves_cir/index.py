@@ -523,9 +523,14 @@ def hidden_constraints(rows: list, active: list[bool], places: list[str], states
     _no_place_left(rows, [k for k in cand if rows[k].nonlinear == E.ZERO], places, t0, tables)
     J, _, _ = init_jacobian([rows[k] for k in cand], [True] * len(cand), places, states, init,
                             t0, tables)
+    # rows and columns scaled to a largest entry of one (a capacitor's 1e-6 F derivative
+    # column beside unit junction laws would otherwise blur the null space); a left null
+    # vector of the scaled matrix, scaled back by the rows' factors, is one of J
     scale = np.max(np.abs(J), axis=1)
     scale = np.where(scale > 0, scale, 1.0)
     A = J / scale[:, None]
+    cs = np.max(np.abs(A), axis=0)
+    A = A / np.where(cs > 0, cs, 1.0)[None, :]
     U, S, _ = np.linalg.svd(A, full_matrices=True)
     rank = int(np.sum(S > 1e-10 * (S[0] if len(S) else 1.0)))
     if rank >= len(cand):
@@ -534,7 +539,7 @@ def hidden_constraints(rows: list, active: list[bool], places: list[str], states
     _, _, piv = sla.qr(W, pivoting=True, mode="economic")
     piv = piv[:W.shape[0]]
     W = np.linalg.solve(W[:, piv], W)  # each combination: 1 on its own row, 0 on the others'
-    W[np.abs(W) < 1e-12 * np.max(np.abs(W))] = 0.0
+    W[np.abs(W) < 1e-9 * np.max(np.abs(W))] = 0.0
     out = list(rows)
     combined: dict[str, tuple[str, ...]] = {}
     changed = False
