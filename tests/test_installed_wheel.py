@@ -50,7 +50,8 @@ def test_wheel_installs_and_runs_outside_the_repo(tmp_path):
                        env=env, capture_output=True, text=True)
     assert r.returncode == 0, r.stderr
     rows = (work / "out.csv").read_text().splitlines()
-    assert rows[1] == "time,w"
-    assert len(rows) == 2 + 51
+    assert rows[0] == "time,w"  # a plain table: header, then numbers (metadata in out.csv.json)
+    assert len(rows) == 1 + 51
+    assert (work / "out.csv.json").exists()
     w_end = float(rows[-1].split(",")[1])
     assert 0 < w_end < 0.05 * 12 / (0.05 * 0.05)
