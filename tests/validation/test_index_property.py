@@ -797,6 +797,14 @@ def test_floating_parallel_c_whatever_the_values(r1, r2, c1, c2):
                                            Driver("V", 1.0))))
 
 
+@pytest.mark.parametrize("r1, r2", [(r1, r2) for r1 in (1.0, 2.2, 4.7, 47.0) for r2 in (1.0, 2.2, 4.7, 47.0)])
+def test_current_sources_in_series_around_parallel_r_whatever_the_values(r1, r2):
+    """A cut of two current sources around two resistors in parallel, on a grid of values (at
+    8fa7ff2-8fe9c68, R = 2.2 and 4.7 ran to completion with node voltages of -6.3e15 V)."""
+    check_singular(singular_text(ElCase(Comp(S, (Comp(P, (R(r1), R(r2))), El("I", 0.3))),
+                                        Driver("I", 1.0))))
+
+
 @pytest.mark.parametrize("name", sorted(NAMED_RO))
 def test_named_rotational(name):
     check_regular(rotational_report(NAMED_RO[name]))
