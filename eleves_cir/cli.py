@@ -99,7 +99,7 @@ def _search(include_dirs: tuple[str, ...]) -> list[Path]:
     return [Path(d) for d in include_dirs]
 
 
-def _load_net(model: str, include_dirs: tuple[str, ...]):
+def _load_net(model: str, include_dirs: tuple[str, ...], analysis_warnings: bool = False):
     from .compiler import compile_file
     from .net import load_net
     p = Path(model)
@@ -108,8 +108,27 @@ def _load_net(model: str, include_dirs: tuple[str, ...]):
     if p.suffix == ".net":
         return load_net(p)
     if p.suffix == ".cir":
-        return compile_file(p, _search(include_dirs)).net
+        compiled = compile_file(p, _search(include_dirs))
+        _print_warnings(compiled, analysis_warnings)
+        return compiled.net
     raise UsageError(f"'{model}': give a .cir netlist or a compiled .net")
+
+
+def _print_warnings(compiled, analysis: bool = True) -> None:
+    """The compiler's warnings (``file:line:col: warning: ...``), on standard error."""
+    for w in compiled.warnings + (compiled.analysis_warnings if analysis else ()):
+        click.echo(w.render(), err=True)
+
+
+def _compiled_already(src: Path) -> bool:
+    """``src`` is a compiled .net (its suffix, or the first line every .net starts with)."""
+    if src.suffix.lower() == ".net":
+        return True
+    try:
+        with open(src, "rb") as f:
+            return f.read(11) == b"eleves-net "
+    except OSError:
+        return False
 
 
 # ---------------------------------------------------------------------------------------------
@@ -132,10 +151,14 @@ def compile_cmd(source: str, output: str | None, check: bool, stats: bool, no_or
     src = Path(source)
     if not src.exists():
         raise UsageError(f"no such file: '{source}'")
+    if _compiled_already(src):
+        raise UsageError(f"'{source}' is already compiled: run it with 'elevesc run {source}'",
+                         hint="compile takes the .cir netlist it was compiled from")
     if not check and output != "-":
         from .destination import check_file
         check_file(Path(output) if output else src.with_suffix(".net"), "the .net")
     compiled = compile_file(src, _search(include_dir))
+    _print_warnings(compiled)
     text = write_net(compiled.net, origins=not no_origins)
     target = Path(output) if output and output != "-" else src.with_suffix(".net")
     if stats:
@@ -433,7 +456,7 @@ def new_cmd(target: str, config: str, motor: str, supply: str, body: str, force:
 @click.option("-I", "--include-dir", multiple=True, help="extra folder searched by .include")
 def check_cmd(source: str, include_dir: tuple[str, ...]) -> None:
     """Report every problem of SOURCE (.cir or .net) without running it."""
-    net = _load_net(source, include_dir)
+    net = _load_net(source, include_dir, analysis_warnings=True)
     from .structure import structural_problems
     problems = structural_problems(net)
     if problems:

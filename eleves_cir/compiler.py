@@ -21,14 +21,15 @@ import contextlib
 import csv
 import gc
 import math
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from . import expr as E
 from . import syntax as S
-from .errors import DiagnosticBag, ModelError, SourceRegistry, Span, did_you_mean
+from .errors import Diagnostic, DiagnosticBag, ModelError, SourceRegistry, Span, did_you_mean
 from .net import Net, NetArc, NetEvent, NetMode, NetOutput, NetParam, NetPlace, NetTable, NetTransition
-from .parser import Program, load_program
+from .parser import GROUND_NODE, Program, load_program
 from .sources import read_source
 from .units import TABLE_UNIT, UnitError, convert, parse_unit
 
@@ -40,6 +41,11 @@ DOMAINS: dict[str, tuple[str, str | None, str, str | None]] = {
     "signal": ("", None, "1", None),
 }
 ANALYSIS_KEYS = {"step": "s", "stop": "s", "interval": "s", "start": "s"}
+# SPICE's node 0, the ground, wherever it is written (inside a component too, as in SPICE): one
+# global node, named so that its places read back from the .net (_0.v)
+GROUND_ID = "_0"
+# what a node's through variable is, in words (for the warning on a node with one port)
+_THROUGH_WORDS = {"electrical": "current", "rotational": "torque", "translational": "force"}
 OPTION_KEYS = ("damp_steps", "rtol", "atol", "max_newton", "max_firings", "newton_tol")
 
 
@@ -63,6 +69,7 @@ class Node:
     fixed: E.Expr | None = None  # an open port's declared default: across = value, no KCL
     domain: str | None = None
     composite_uses: list[PortUse] = field(default_factory=list)  # ports of composites bound here
+    ground: bool = False  # SPICE's node 0: its voltage is 0, as if a ground element were on it
 
 
 @dataclass
@@ -102,6 +109,14 @@ class IR:
     diags: DiagnosticBag = field(default_factory=DiagnosticBag)
     spans: dict[str, Span] = field(default_factory=dict)  # place/param/relation -> where declared
     checked_types: set[str] = field(default_factory=set)  # components whose ports were checked
+    # tables whose declaration failed (reported there): what names them reports nothing more
+    failed_tables: set[str] = field(default_factory=set)
+    warnings: list[Diagnostic] = field(default_factory=list)
+    analysis_warnings: list[Diagnostic] = field(default_factory=list)
+
+    def warn(self, message: str, span: Span | None, hint: str | None = None,
+             notes: tuple[str, ...] = ()) -> None:
+        self.warnings.append(Diagnostic(message, span, hint, tuple(notes), severity="warning"))
 
     def origin(self, span: Span | None) -> str | None:
         if span is None:
@@ -242,8 +257,8 @@ def instantiate(ir: IR) -> None:
     while work:
         comp, path, ports, overrides, inst_span, chain, parent_tables = work.pop()
         scope = _Scope(path, comp, {}, {}, {}, dict(ports))
-        if path == "":
-            scope.tables = {name: name for name in ir.tables}
+        if path == "":  # a table whose declaration failed resolves too: reported once, there
+            scope.tables = {name: name for name in (*ir.tables, *ir.failed_tables)}
         scope.composite = any(isinstance(s, S.Instance) for s in comp.body)
         _elaborate_params(ir, scope, overrides, inst_span, parent_tables)
         _declare_locals(ir, scope)
@@ -341,17 +356,25 @@ def _elaborate_params(ir: IR, scope: _Scope, overrides: dict[str, tuple[E.Expr, 
             except UnitError as exc:
                 ir.diags.error(f"{what}: {exc}", d.span)
         if d.unit == TABLE_UNIT:
+            # a table that cannot be bound is reported here, once: the component's uses of
+            # the parameter (inside the library, often) then say nothing more
             if d.name in overrides:
                 value, ov = overrides[d.name]
                 if not (isinstance(value, E.Sym) and value.name in parent_tables):
                     ir.diags.error(f"{what} names a table: give a table's name", ov.span,
                                    did_you_mean(getattr(value, "name", ""), parent_tables))
+                    ir.failed_tables.add(gname)
+                    scope.tables[d.name] = gname
                     continue
                 scope.tables[d.name] = parent_tables[value.name]
             elif isinstance(d.default, E.Sym) and d.default.name in ir.tables:
                 scope.tables[d.name] = d.default.name
             else:
-                ir.diags.error(f"{what} names a table and has no value", inst_span or d.span)
+                ir.diags.error(f"{what} names a table and has no value", inst_span or d.span,
+                               f"give it on the instance line: {d.name}=TABLE, a table declared "
+                               "with '.table' at the top level")
+                ir.failed_tables.add(gname)
+                scope.tables[d.name] = gname
             continue
         if d.name in overrides:
             value, ov = overrides[d.name]
@@ -437,8 +460,7 @@ def _bind_instance(ir: IR, scope: _Scope, stmt: S.Instance, chain: tuple[str, ..
     gname = _join(scope.path, stmt.name)
     if comp is None:
         ir.diags.error(f"unknown component '{stmt.type_name}' (instance '{gname}')", stmt.type_span,
-                       did_you_mean(stmt.type_name, prog.components) or
-                       "is its '.include' missing?")
+                       _unknown_component_hint(stmt.type_name, prog.components))
         return None
     if stmt.type_name in chain:
         key = f"cycle {stmt.span}"
@@ -466,9 +488,15 @@ def _bind_instance(ir: IR, scope: _Scope, stmt: S.Instance, chain: tuple[str, ..
     for i, port in enumerate(comp.ports):
         if i < len(stmt.nodes):
             ref = stmt.nodes[i]
-            node_id = scope.ports.get(ref.name) or _join(scope.path, ref.name)
+            node_id = GROUND_ID if ref.name == GROUND_NODE else (
+                scope.ports.get(ref.name) or _join(scope.path, ref.name))
             flow_lines += 1
             node = ir.nodes.setdefault(node_id, Node(node_id, span=ref.span))
+            if ref.name == GROUND_NODE:
+                node.ground = True
+            elif node_id == GROUND_ID:
+                ir.diags.error(f"node '{GROUND_ID}' is the name the ground node {GROUND_NODE} takes "
+                               "in the .net", ref.span, "give the node another name")
         else:
             node_id = _join(gname, port.name)
             node = ir.nodes.setdefault(node_id, Node(node_id, span=stmt.span))
@@ -507,6 +535,27 @@ def _bind_instance(ir: IR, scope: _Scope, stmt: S.Instance, chain: tuple[str, ..
         overrides[ov.name] = (value, ov)
     parent_tables = dict(scope.tables)
     return (comp, gname, bindings, overrides, stmt.span, chain + (stmt.type_name,), parent_tables)
+
+
+def _unknown_component_hint(name: str, known) -> str:
+    """The library file that defines ``name`` (or a close name) and the '.include' to add; else a
+    "did you mean" among the components loaded."""
+    try:
+        from .library import library_index
+        lib = library_index()
+    except (ModelError, OSError, ValueError):  # a broken installed library: no help from it
+        lib = {}
+    if name in lib:
+        return f"'{name}' is in {lib[name]}: add .include \"{lib[name]}\""
+    near = did_you_mean(name, set(known) | set(lib))
+    if near is None:
+        return ("no component of that name is loaded or in the library (elevesc lib lists the "
+                "library); is its '.include' missing?")
+    missing = [c for c in re.findall(r"'([^']*)'", near) if c in lib and c not in known]
+    if missing:
+        c = missing[0]
+        near += f" ('{c}' is in {lib[c]}: add .include \"{lib[c]}\")"
+    return near
 
 
 def _check_ports(ir: IR, comp: S.ComponentDef) -> None:
@@ -569,10 +618,12 @@ def _declare_tables(ir: IR, top: S.ComponentDef) -> None:
                 where.append(f"point {k}")
                 spans.append(getattr(px, "span", None) or stmt.span)
             if not ok:
+                ir.failed_tables.add(stmt.name)
                 continue
         else:
             xs, ys, where = _read_csv_table(ir, stmt, base)
             if xs is None:
+                ir.failed_tables.add(stmt.name)
                 continue
             spans = [stmt.span] * len(xs)
         bad = next((i for i in range(1, len(xs)) if not xs[i] > xs[i - 1]), None)
@@ -581,9 +632,11 @@ def _declare_tables(ir: IR, top: S.ComponentDef) -> None:
                            f"{where[bad]} has x = {E.format_number(xs[bad])} after x = "
                            f"{E.format_number(xs[bad - 1])}", spans[bad] or stmt.span,
                            "the x values of a table must increase strictly from point to point")
+            ir.failed_tables.add(stmt.name)
             continue
         if len(xs) < 1:
             ir.diags.error(f"table '{stmt.name}' has no points", stmt.span)
+            ir.failed_tables.add(stmt.name)
             continue
         ir.tables[stmt.name] = NetTable(stmt.name, tuple(xs), tuple(ys), ir.origin(stmt.span))
         ir.spans[stmt.name] = stmt.span
@@ -692,11 +745,17 @@ def display_dir(p: Path) -> str:
 
 def _analysis(ir: IR, scope: _Scope, stmt: S.Analysis) -> None:
     keys = ANALYSIS_KEYS if stmt.kind == "tran" else OPTION_KEYS
+    given: dict[str, Span] = {}
     for s in stmt.settings:
         if s.name not in keys:
             ir.diags.error(f"'.{stmt.kind}' has no setting '{s.name}'", s.span,
                            did_you_mean(s.name, keys) or f"settings: {', '.join(keys)}")
             continue
+        if s.name in given:  # in one statement (SPICE's values in order count as their names)
+            ir.diags.error(f"'.{stmt.kind} {s.name}' is given twice", s.span,
+                           notes=(f"first given at {given[s.name]}",))
+            continue
+        given[s.name] = s.span
         if isinstance(s.value, str):
             ir.diags.error(f"'.{stmt.kind} {s.name}' takes a number", s.span)
             continue
@@ -721,6 +780,8 @@ def connect(ir: IR) -> None:
         uses = node.uses + node.composite_uses
         if any(u.port.domain not in DOMAINS for u in uses):
             continue  # reported once, at the port's declaration
+        if node.ground and _ground_domains(ir, node, uses):
+            continue
         domains = {u.port.domain for u in uses}
         if len(domains) > 1:
             dom0 = uses[0].port.domain
@@ -748,6 +809,8 @@ def connect(ir: IR) -> None:
         ir.places[place] = NetPlace(place, "signal" if dom == "signal" else "across", E.ZERO, aunit)
         if node.span is not None:
             ir.spans.setdefault(place, node.span)
+        if node.ground and node.fixed is None and not _has_reference(ir, place):
+            node.fixed = E.ZERO  # 0 V, and no junction law: the ground takes what flows in
         if not node.uses and node.fixed is None:
             if dom != "signal":
                 names = ", ".join(f"'{u.port.name}' of instance '{u.instance}'"
@@ -781,7 +844,10 @@ def connect(ir: IR) -> None:
             ir.places[tname] = NetPlace(tname, "through", E.ZERO, tunit, ir.origin(u.port.span))
             ir.spans.setdefault(tname, u.span)
         if node.fixed is not None:
-            ir.relations.append(Relation(f"{node_id}.default", E.Sym(place), node.fixed, (), node.span))
+            rel = f"{node_id}.ground" if node.ground else f"{node_id}.default"
+            ir.relations.append(Relation(rel, E.Sym(place), node.fixed, (), node.span))
+            if node.span is not None:
+                ir.spans.setdefault(rel, node.span)
             continue
         total: E.Expr = E.ZERO
         for u in sorted(node.uses, key=lambda u: u.instance):
@@ -789,6 +855,33 @@ def connect(ir: IR) -> None:
         ir.relations.append(Relation(f"{node_id}.kcl", total, E.ZERO, (), node.span))
         if node.span is not None:
             ir.spans.setdefault(f"{node_id}.kcl", node.span)
+
+
+def _ground_domains(ir: IR, node: Node, uses: list[PortUse]) -> bool:
+    """Node 0 is the electrical ground: a port of another domain on it is an error (True)."""
+    refs = {"rotational": "a 'fixed' element on a named node (F0 hub fixed)",
+            "translational": "a 'velocity_source' with V=0 on a named node (F0 frame "
+                             "velocity_source V=0)",
+            "signal": "a named signal driven by 'signal_const' (S0 zero signal_const value=0), "
+                      "or the input left open when its port has a default"}
+    odd = [u for u in uses if u.port.domain != "electrical"]
+    for u in odd:
+        ir.diags.error(f"node {GROUND_NODE} is the electrical ground (SPICE's node 0); port "
+                       f"{u.instance}.{u.port.name} is {u.port.domain}", u.span,
+                       f"for a {u.port.domain} reference write {refs[u.port.domain]}")
+    return bool(odd)
+
+
+def _has_reference(ir: IR, place: str) -> bool:
+    """A relation (in every mode) that fixes ``place`` alone: a ground element on node 0."""
+    skip = set(ir.params) | set(ir.tables) | {E.TIME}
+    for rel in ir.relations:
+        if rel.modes:
+            continue
+        syms = (E.symbols(rel.lhs) | E.symbols(rel.rhs)) - skip
+        if syms == {place}:
+            return True
+    return False
 
 
 # ---------------------------------------------------------------------------------------------
@@ -829,6 +922,8 @@ def check(ir: IR) -> None:
                                            "constant, its derivative is 0", n.span or rel.span)
                 if isinstance(n, E.Call) and n.fn in E.TABLE_FUNCTIONS:
                     head = n.args[0]
+                    if isinstance(head, E.Sym) and head.name in ir.failed_tables:
+                        continue  # reported where the table failed
                     if not (isinstance(head, E.Sym) and head.name in ir.tables):
                         ir.diags.error(f"{n.fn}(): the first argument must name a table "
                                        f"(in {where(rel)})", n.span or rel.span,
@@ -841,6 +936,71 @@ def check(ir: IR) -> None:
                        "a state is a place whose derivative enters a relation; declare it with "
                        "'.var' if it is algebraic")
     floating_nodes(ir)
+    one_port_nodes(ir)
+    _missing_analysis(ir)
+
+
+def one_port_nodes(ir: IR) -> None:
+    """Warn on a node that one port alone touches (SPICE warns too): its junction law holds that
+    port's through variable at 0, so a typo (``GND`` beside ``gnd``) silently cuts the circuit
+    there.  Named with the port, and a similar node name.
+
+    Electrical nodes are all checked.  A free mechanical end is ordinary physics (the shaft of an
+    undriven wheel, a motor's shaft on a no-load test): a rotational or translational node is
+    warned only when another node of its scope differs from it by case alone.  A node that an
+    ``.output`` reads is taken as meant (an open-circuit voltage, a free wheel's speed).
+    """
+    by_scope: dict[tuple[str, str], list[str]] = {}
+    for nid, node in ir.nodes.items():
+        if node.domain in _THROUGH_WORDS and (node.uses or node.composite_uses):
+            by_scope.setdefault((nid.rpartition(".")[0], node.domain), []).append(nid)
+    read: set[str] = set()
+    for out in ir.outputs:
+        read |= E.symbols(out.expr)
+    for nid, node in sorted(ir.nodes.items(), key=lambda kv: _span_key(kv[1].span) + (kv[0],)):
+        if node.domain not in _THROUGH_WORDS or node.fixed is not None or len(node.uses) != 1:
+            continue
+        if f"{nid}.{DOMAINS[node.domain][0]}" in read:
+            continue
+        peers = [GROUND_NODE if n == GROUND_ID else n
+                 for n in by_scope.get((nid.rpartition(".")[0], node.domain), []) if n != nid]
+        if node.domain != "electrical" and not any(p.lower() == nid.lower() for p in peers):
+            continue
+        # the port as the user wrote it: the outermost composite's, else the leaf's
+        use = min(node.composite_uses + node.uses, key=lambda u: (u.instance.count("."), u.instance))
+        port = f"{use.instance}.{use.port.name}"
+        shown = GROUND_NODE if nid == GROUND_ID else nid
+        what = _THROUGH_WORDS[node.domain]
+        hint = did_you_mean(shown, peers)
+        ir.warn(f"node '{shown}' has only one connection, port {port}: no {what} can flow "
+                "through it", use.span if use.span.file == (node.span or use.span).file
+                else node.span or use.span,
+                hint or f"connect another port to '{shown}', or check the node's name")
+
+
+def _missing_analysis(ir: IR) -> None:
+    """A system without a complete '.tran' compiles and checks, and ``run`` needs --step and
+    --stop: say so (a warning: the command line may give them)."""
+    missing = [k for k in ("step", "stop") if k not in ir.analysis]
+    if not missing:
+        return
+    trans = [s for s in ir.program.top.body if isinstance(s, S.Analysis) and s.kind == "tran"]
+    root = ir.program.root
+    if trans:
+        span = trans[-1].span
+        msg = f"'.tran' has no {' and no '.join(missing)}"
+    else:
+        lines = SourceRegistry.lines(root) or []
+        last = max((k + 1 for k, ln in enumerate(lines) if ln.strip()), default=1)
+        text = lines[last - 1] if 1 <= last <= len(lines) else ""
+        col = len(text) - len(text.lstrip()) + 1
+        span = Span(root, last, col, last, max(col + 1, len(text) + 1))
+        msg = f"no '.tran' analysis in '{root}'"
+    flags = " and ".join(f"--{k}" for k in missing)
+    ir.analysis_warnings.append(Diagnostic(
+        f"{msg}: 'elevesc run' will need {flags}", span,
+        "add a line such as '.tran step=10u stop=5m' (or SPICE's '.tran 10u 5m')",
+        severity="warning"))
 
 
 def _check_names(ir: IR) -> None:
@@ -1102,6 +1262,10 @@ class Compiled:
 
     net: Net
     instances: tuple[InstanceInfo, ...]
+    # what compiles but is likely wrong (a node with one connection): printed, never fatal
+    warnings: tuple[Diagnostic, ...] = ()
+    # a '.tran' missing or incomplete: for check and compile (run says it when it matters)
+    analysis_warnings: tuple[Diagnostic, ...] = ()
 
 
 @contextlib.contextmanager
@@ -1131,7 +1295,8 @@ def compile_program(prog: Program) -> Compiled:
         ir.diags.raise_if_any()
         square_check(ir, net)
         ir.diags.raise_if_any()
-        return Compiled(net, tuple(sorted(ir.instances, key=lambda i: i.path)))
+        return Compiled(net, tuple(sorted(ir.instances, key=lambda i: i.path)),
+                        tuple(ir.warnings), tuple(ir.analysis_warnings))
 
 
 def compile_file(path: str | Path, search_path: list[Path] | None = None) -> Compiled:

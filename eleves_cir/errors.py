@@ -71,9 +71,11 @@ class Diagnostic:
     span: Span | None = None
     hint: str | None = None
     notes: tuple[str, ...] = field(default=())
+    severity: str = "error"  # or "warning": reported, and the command goes on
 
     def render(self) -> str:
-        head = f"{self.span}: error: {self.message}" if self.span else f"error: {self.message}"
+        kind = self.severity
+        head = f"{self.span}: {kind}: {self.message}" if self.span else f"{kind}: {self.message}"
         out = [head]
         if self.span is not None:
             src = SourceRegistry.line(self.span.file, self.span.line)

@@ -129,7 +129,25 @@ _WORDS = {
 _OPERAND = {"NAME", "NUMBER", "LPAR"}
 _OPERATORS = {"PLUS", "MINUS", "STAR", "SLASH", "CIRCUMFLEX", "COMPARE"}
 DIRECTIVES = (".include", ".param", ".state", ".var", ".mode", ".fire", ".in", ".component", ".ends",
-              ".output", ".table", ".tran", ".options")
+              ".output", ".table", ".tran", ".options", ".end")
+# SPICE's ground: an instance's node written 0 is tied to the ground (its voltage is 0)
+GROUND_NODE = "0"
+_SPICE_TYPES = {"r": ("resistor", "R"), "c": ("capacitor", "C"), "l": ("inductor", "L"),
+                "v": ("vsource", "V"), "i": ("isource", "I")}
+
+
+def _spice_value_error(name: str, words: list[str], span: Span) -> tuple[str, Span, str]:
+    """SPICE's ``R1 a b 1k``: the value where this language puts the component's type."""
+    value = words[-1]
+    kind = _SPICE_TYPES.get(name[:1].lower())
+    nodes = " ".join(words[:-1])
+    if kind is not None:
+        hint = (f"write {name} {nodes} {kind[0]} {kind[1]}={value}: the type comes after the "
+                "nodes, and values are named (elevesc lib " + kind[0] + " lists them)")
+    else:
+        hint = (f"write {name} {nodes} TYPE NAME={value}: the type comes after the nodes, and "
+                "values are named (elevesc lib lists the types)")
+    return (f"instance '{name}': '{value}' stands where the component's type goes", span, hint)
 
 
 def _terminal_word(name: str) -> str:
@@ -359,6 +377,13 @@ class _ToAst(Transformer_NonRecursive):
         toks = [c for c in rest if isinstance(c, Token)]
         overrides = tuple(c for c in rest if isinstance(c, S.Override))
         type_tok = toks[-1]
+        if type_tok.type == "NUMBER":  # SPICE's 'R1 a b 1k': a value where the type goes
+            self._error(*_spice_value_error(str(name), [str(t) for t in toks], self._tok(type_tok)))
+        for t in toks[:-1]:
+            if t.type == "NUMBER" and str(t) != GROUND_NODE:
+                self._error(f"node '{t}': a node's name starts with a letter or '_'; the only "
+                            f"number that is a node is {GROUND_NODE}, the ground", self._tok(t),
+                            f"write n{t} (for instance) for SPICE's node {t}")
         nodes = tuple(S.NodeRef(str(t), self._tok(t)) for t in toks[:-1])
         return S.Instance(str(name), nodes, str(type_tok), self._tok(type_tok), overrides,
                           self._span(meta))
@@ -386,16 +411,81 @@ class _ToAst(Transformer_NonRecursive):
     def table_file(self, meta, children):
         return S.TableDecl(str(children[0]), (), tuple(children[1:]), self._span(meta))
 
+    def tran_value(self, children):
+        (tok,) = children
+        return self.number([tok]) if tok.type == "NUMBER" else self.name([tok])
+
     @v_args(meta=True)
     def tran(self, meta, children):
-        return S.Analysis("tran", tuple(children), self._span(meta))
+        values = [c for c in children if not isinstance(c, S.Setting)]
+        settings = [c for c in children if isinstance(c, S.Setting)]
+        if values:
+            settings = self._positional_tran(values, settings, self._span(meta)) + settings
+        return S.Analysis("tran", tuple(settings), self._span(meta))
+
+    def _positional_tran(self, values: list, named: list, span: Span) -> list:
+        """SPICE's ``.tran TSTEP TSTOP [TSTART] [UIC]`` as named settings.  ``uic`` (use the
+        initial conditions) is what every run does: it is accepted and changes nothing.  A fourth
+        number is SPICE's TMAX, which a fixed-step solver reads otherwise: refused, with the named
+        form that says what is meant."""
+        if isinstance(values[-1], E.Sym) and values[-1].name.lower() == "uic":
+            values = values[:-1]
+        for v in values:
+            if isinstance(v, E.Sym):  # values in order are numbers: a name is a setting's
+                if v.name.lower() in ("step", "stop", "start", "interval"):
+                    self._error(f"syntax error in '.tran': '{v.name}' without '='", v.span or span,
+                                f"settings are written name=value, for instance {v.name}=10u")
+                else:
+                    self._error(f"'.tran': '{v.name}' where a number goes; values in order are "
+                                "numbers (.tran 10u 5m)", v.span or span,
+                                f"a parameter goes in a named setting: step={v.name}"
+                                + (" ('uic' may only come last)" if v.name.lower() == "uic" else ""))
+                return []
+        if len(values) > 3:
+            step, stop, start, tmax = (self._text(v) for v in values[:4])
+            finer = (f".tran step={tmax} stop={stop} start={start} interval={step} (steps of "
+                     "TMAX, a sample every TSTEP)")
+            plain = f".tran {step} {stop} {start} (TMAX is not smaller than the step)"
+            v4 = values[:4]
+            if len(values) > 4:
+                hint = "write .tran step=... stop=... start=... interval=..."
+            elif all(isinstance(v, E.Num) for v in v4) and v4[3].value >= v4[0].value:
+                hint = f"write {plain}"
+            elif all(isinstance(v, E.Num) for v in v4):
+                hint = f"write {finer}"
+            else:
+                hint = f"write {finer}, or {plain}"
+            self._error("'.tran' takes at most three values in order (step stop start); a fourth "
+                        "is SPICE's TMAX, the largest internal step, which this fixed-step solver "
+                        "does not have", values[3].span or span, hint)
+            values = values[:3]
+        if len(values) < 2 and not any(st.name == "stop" for st in named):
+            self._error("'.tran' with values in order needs the step and the stop time: "
+                        ".tran step stop [start]", values[0].span if values else span,
+                        f"for instance: .tran {self._text(values[0]) if values else '10u'} 5m, "
+                        "or .tran step=10u stop=5m")
+        keys = ("step", "stop", "start")
+        return [S.Setting(k, v, v.span or span) for k, v in zip(keys, values)]
+
+    @staticmethod
+    def _text(e: E.Expr) -> str:
+        """A positional value as it was written (its source text when it has one)."""
+        sp = getattr(e, "span", None)
+        if sp is not None and sp.line == sp.end_line:
+            line = SourceRegistry.line(sp.file, sp.line)
+            if line is not None and sp.end_col <= len(line) + 1:
+                return line[sp.col - 1:sp.end_col - 1]
+        return E.to_text(e)
 
     @v_args(meta=True)
     def options(self, meta, children):
         return S.Analysis("options", tuple(children), self._span(meta))
 
+    def end(self, children):
+        return None  # SPICE's '.end': nothing follows it (the grammar allows comments only)
+
     def start(self, children):
-        return list(children)
+        return [c for c in children if c is not None]
 
 
 def _token_words(tok: Token) -> str:
@@ -438,6 +528,23 @@ def _open_components(lines: list[str], before: int) -> list[tuple[str, int]]:
     return stack
 
 
+_END_RE = re.compile(r"\s*\.end(?![A-Za-z0-9_])", re.I)
+
+
+def _end_before(lines: list[str], line: int) -> int | None:
+    """The line of a top-level ``.end`` before line ``line`` (1-based), or None."""
+    stack = 0
+    for k in range(min(line - 1, len(lines))):
+        ln = lines[k]
+        if _COMPONENT_RE.match(ln):
+            stack += 1
+        elif _ENDS_RE.match(ln):
+            stack = max(0, stack - 1)
+        elif _END_RE.match(ln) and not stack:
+            return k + 1
+    return None
+
+
 def _statement_start(lines: list[str], line: int) -> int:
     """The first physical line of the statement that holds ``line`` (``+`` continues a line)."""
     while line > 1 and line - 1 < len(lines) and lines[line - 1].lstrip().startswith("+"):
@@ -463,6 +570,14 @@ def _syntax_error(exc: lark.exceptions.UnexpectedInput, file: str, lines: list[s
     line = clamp((exc.line or 0) - shift if isinstance(exc.line, int) else 1)
     col = clamp(exc.column)
     span = Span(file, line, col, line, col + 1)
+    end_at = _end_before(lines, line)
+    if end_at is not None:  # the parser took a top-level '.end': nothing but comments may follow
+        text = lines[line - 1] if 1 <= line <= len(lines) else ""
+        start = len(text) - len(text.lstrip()) + 1
+        return Diagnostic(f"'.end' (line {end_at}) ends the file: this line after it would not be "
+                          "read", Span(file, line, start, line, max(start + 1, len(text) + 1)),
+                          "delete the '.end' (it is optional), or move this line before it; after "
+                          "'.end' only comments may follow"), True
     where = _statement_word(lines, line)
     ctx = f" in '{where}'" if where else ""
     if isinstance(exc, lark.exceptions.UnexpectedCharacters):
@@ -533,6 +648,13 @@ def _syntax_error(exc: lark.exceptions.UnexpectedInput, file: str, lines: list[s
                 return Diagnostic(f"'.component' inside the definition of '{name}' (line {at}): "
                                   "definitions do not nest", span,
                                   f"is '.ends' missing? close '{name}' with '.ends {name}' first"), True
+        if tok.type == "_KW_END":
+            open_ = _open_components(lines, line)
+            if open_:
+                name, at = open_[-1]
+                return Diagnostic(f"'.end' inside the definition of '{name}' (line {at}): '.end' "
+                                  "ends the file", span, f"a definition ends with '.ends {name}'"
+                                  ), False
         if tok.type == "_KW_ENDS" and "_KW_ENDS" not in expected:
             if not _open_components(lines, line):
                 return Diagnostic("'.ends' without a '.component' to close", span,
