@@ -25,6 +25,13 @@ How (Pantelides 1988; Mattsson and Söderlind 1993, as ModelingToolkit and OpenM
    then by name; so the choice does not depend on the order of the lines.
 3. The relations are differentiated symbolically (total time derivative: the expression trees
    give the partial derivatives) and written back as rows of the same form.
+4. What structure cannot see: a constraint that only a sum of linear relations states (two
+   inductors in series through a parallel R-C: the two junction laws add up to L1.i = L2.i).
+   When the initialisation's matrix is singular, the left null space of the relations affine in
+   the unknowns gives those sums (:func:`hidden_constraints`); each replaces one of the
+   relations it sums, and the reduction runs again.  What stays singular is named: relations
+   that contradict (0 = 0.7, a cut of current sources) or repeat one another, or the relations
+   and places of the smallest singular vectors.
 
 The result is an index-1 system of the same form, which the rest of the pipeline (alias and
 explicit elimination, code generation, the kernel) handles unchanged.  A net that needs no
@@ -51,26 +58,12 @@ from scipy.sparse.csgraph import maximum_bipartite_matching
 
 from . import expr as E
 from .errors import RunError
+from .reduce import Row
 
 
 def der_name(place: str, order: int = 1) -> str:
     """The name of the order-th derivative of ``place`` as a place of its own."""
     return "der(" * order + place + ")" * order
-
-
-@dataclass(frozen=True)
-class Relation:
-    """One relation with numbers in: Σ lin·p + Σ der·p' + nonlinear = source (paper G·I = H·S).
-
-    The same fields as :class:`eleves_cir.reduce.Row` (duck-typed there)."""
-
-    name: str
-    modes: tuple[str, ...]
-    lin: dict
-    der: dict
-    nonlinear: E.Expr
-    source: E.Expr
-    origin: str | None = None
 
 
 @dataclass(frozen=True)
@@ -433,8 +426,7 @@ def _pantelides_reduction(rows, places, states, active, init, weights, t0, table
             e = time_derivative(e, order_of)
             exprs[(k, o)] = e
     dummies = _select_dummies(g, rows, times, exprs, order_of, states, init, weights, t0, tables)
-    return _rebuild(rows, places, states, active, g, times, exprs, order_of, dummies, marking,
-                    origins, init)
+    return _rebuild(rows, places, states, times, exprs, order_of, dummies, marking, origins, init)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -552,7 +544,7 @@ def hidden_constraints(rows: list, active: list[bool], places: list[str], states
         if row is None:
             return None
         base = rows[cand[p]]
-        out[cand[p]] = Relation(base.name, (), row.lin, row.der, row.nonlinear, row.source,
+        out[cand[p]] = Row(base.name, (), row.lin, row.der, row.nonlinear, row.source,
                                 base.origin)
         combined[base.name] = tuple(rows[k].name for k, _ in used)
         if not row.lin and row.nonlinear == E.ZERO:
@@ -637,7 +629,7 @@ def _combination(rows: list, used: list[tuple[int, float]], algebraic: set[str])
         if abs(der[p]) > 1e-9 * dsize[p]:
             return None
         del der[p]
-    return Relation("", (), lin, der, nl, src, None)
+    return Row("", (), lin, der, nl, src, None)
 
 
 def _dependent_error(rows: list, value: float) -> RunError:
@@ -752,14 +744,14 @@ def _independent_columns(level, cands, exprs, order_of, env, states, weights, ta
     return None
 
 
-def _rebuild(rows, places, states, active, g, times, exprs, order_of, dummies, marking, origins,
+def _rebuild(rows, places, states, times, exprs, order_of, dummies, marking, origins,
              init) -> Reduced:
     """Write the reduced system back as rows: dummy derivatives become algebraic places,
     non-dummy derivatives stay derivatives (D entries) of the place one order below."""
     demoted = sorted(p for (p, o) in dummies if o == 1 and p in states)
     new_places = list(places)
     place_set = set(places)
-    link_rows: list[Relation] = []
+    link_rows: list[Row] = []
     derived: set[str] = set()
 
     def place_for(p: str, o: int) -> str:
@@ -776,12 +768,12 @@ def _rebuild(rows, places, states, active, g, times, exprs, order_of, dummies, m
             below = place_for(p, o - 1)
             place_set.add(name)
             new_places.append(name)
-            link_rows.append(Relation(f"link({name})", (), {name: 1.0}, {below: -1.0}, E.ZERO,
+            link_rows.append(Row(f"link({name})", (), {name: 1.0}, {below: -1.0}, E.ZERO,
                                       E.ZERO, None))
             derived.add(below)
         return name
 
-    def as_row(base, name: str, e: E.Expr) -> Relation:
+    def as_row(base, name: str, e: E.Expr) -> Row:
         known = set(order_of)
         sp = E.split_relation(e, known.__contains__)
         lin: dict[str, float] = {}
@@ -806,7 +798,7 @@ def _rebuild(rows, places, states, active, g, times, exprs, order_of, dummies, m
             if tgt != s:
                 ren[s] = tgt
         nonlinear = E.rename(sp.nonlinear, ren) if ren else sp.nonlinear
-        return Relation(name, base.modes, lin, der, nonlinear, sp.source, base.origin)
+        return Row(name, base.modes, lin, der, nonlinear, sp.source, base.origin)
 
     out = []
     constraints = []

@@ -40,6 +40,7 @@ number of steps; ``meta['markings']`` counts the distinct markings met.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time as _time
 import warnings
@@ -448,6 +449,9 @@ def _reduce_index(net: Net, rows: list, places: list[str], states: set[str], dec
         raise RunError(f"index reduction: {exc}") from None
     if not red.report.changed:
         return rows, places, states, red.report, [], start, lambda values: values
+    # the states named in the account carry their declaration's line too
+    report = dataclasses.replace(red.report, origins=red.report.origins + tuple(
+        (p.name, p.origin) for p in net.places if p.origin and p.kind == "state"))
     # a state's initial value is named where it was given: the line of the parameter its
     # initial value reads (an instance's v0=5), else the state's own declaration
     params = {q.name: q for q in net.params}
@@ -466,7 +470,7 @@ def _reduce_index(net: Net, rows: list, places: list[str], states: set[str], dec
         return out, warnings
 
     new_start, warnings = project(start)
-    return (red.rows, red.places, red.states, red.report, warnings, new_start,
+    return (red.rows, red.places, red.states, report, warnings, new_start,
             lambda values: project(values)[0])
 
 
