@@ -753,6 +753,98 @@ def _transform(tree, file: str, shift: int):
     return out
 
 
+# The statements of the library's files are also kept on disk (ELEVES_CACHE/parsed), so that a
+# process does not parse them again (0.15 s for the whole library, 0.13 s of the paper EV's
+# compile): keyed on the file's name and text, the grammar (its parser's key) and the source of
+# the modules that make the statements; checksummed, written atomically; a missing, stale or
+# damaged file is parsed again.  A user's own netlists are always parsed.
+_STORE_MAGIC = b"eleves-cir statements 1\n"
+_STORE_MAX_FILES = 256
+_STATEMENT_MODULES = ("parser.py", "syntax.py", "expr.py", "units.py", "errors.py", "sources.py")
+
+
+@functools.lru_cache(maxsize=1)
+def _statements_key() -> str | None:
+    """What parsed statements depend on besides the text: the grammar and the code."""
+    import hashlib
+    import sys
+    h = hashlib.sha256(parser_cache_key(grammar_text()).encode())
+    h.update(repr(sys.version_info[:2]).encode())
+    here = Path(__file__).resolve().parent
+    try:
+        for name in _STATEMENT_MODULES:
+            h.update(name.encode() + b"\0" + (here / name).read_bytes())
+    except OSError:
+        return None
+    return h.hexdigest()
+
+
+def _library_store(file: str, text: str) -> Path | None:
+    """Where the statements of ``file`` are kept, if it is one of the library's files."""
+    if len(text) > _PARSED_MAX_TEXT:
+        return None
+    try:
+        lib = library_dir().resolve()
+        if not (file.startswith("lib/") or Path(file).resolve().is_relative_to(lib)):
+            return None
+    except (OSError, ValueError, RuntimeError):
+        return None
+    code = _statements_key()
+    d = cache_subdir("parsed") if code is not None else None
+    if d is None:
+        return None
+    import hashlib
+    digest = hashlib.sha256(f"{code}\0{file}\0".encode() + text.encode("utf-8", "surrogatepass"))
+    return d / f"{digest.hexdigest()[:40]}.pickle"
+
+
+def _load_statements(path: Path) -> list | None:
+    import hashlib
+    import pickle
+    try:
+        data = path.read_bytes()
+    except (OSError, ValueError):
+        return None
+    if not data.startswith(_STORE_MAGIC):
+        return None
+    digest, _, payload = data[len(_STORE_MAGIC):].partition(b"\n")
+    if digest != hashlib.sha256(payload).hexdigest().encode():
+        return None
+    try:
+        out = pickle.loads(payload)
+    except Exception:  # noqa: BLE001 - whatever a damaged pickle raises: parse instead
+        return None
+    return out if isinstance(out, list) else None
+
+
+def _store_statements(path: Path, out: list) -> None:
+    import hashlib
+    import pickle
+    import tempfile
+    try:
+        payload = pickle.dumps(out, protocol=pickle.HIGHEST_PROTOCOL)
+    except (pickle.PicklingError, TypeError, RecursionError):
+        return
+    blob = _STORE_MAGIC + hashlib.sha256(payload).hexdigest().encode() + b"\n" + payload
+    tmp = None
+    try:
+        old = sorted(path.parent.glob("*.pickle"), key=lambda p: p.stat().st_mtime)
+        for p in old[: max(0, len(old) - _STORE_MAX_FILES + 1)]:  # the oldest go
+            with contextlib.suppress(OSError):
+                p.unlink()
+        fd, tmp = tempfile.mkstemp(prefix=".statements.", dir=path.parent)
+        with os.fdopen(fd, "wb") as f:
+            f.write(blob)
+        os.replace(tmp, path)
+        tmp = None
+    except OSError:
+        pass
+    finally:
+        if tmp is not None:
+            with contextlib.suppress(OSError):
+                os.unlink(tmp)
+
+
 _PARSED: dict[tuple[str, str], tuple] = {}  # (file, text) -> statements: the library is read often
 _PARSED_MAX_TEXT = 256_000
 _PARSED_MAX_ENTRIES = 64
@@ -769,14 +861,20 @@ def parse_text(text: str, file: str) -> list:
     cached = _PARSED.get(key)
     if cached is not None:
         return list(cached)
-    tree = _parse_tree(text, file)
-    stmts = _transform(tree, file, 1)
-    lines = text.splitlines()
-    out = []
-    for s in stmts:
-        if isinstance(s, S.ComponentDef):
-            s = S.ComponentDef(s.name, s.ports, s.body, s.span, _doc_after(lines, s.span.line), s.file)
-        out.append(s)
+    stored = _library_store(file, text)
+    out = _load_statements(stored) if stored is not None else None
+    if out is None:
+        tree = _parse_tree(text, file)
+        stmts = _transform(tree, file, 1)
+        lines = text.splitlines()
+        out = []
+        for s in stmts:
+            if isinstance(s, S.ComponentDef):
+                s = S.ComponentDef(s.name, s.ports, s.body, s.span, _doc_after(lines, s.span.line),
+                                   s.file)
+            out.append(s)
+        if stored is not None:
+            _store_statements(stored, out)
     if len(text) <= _PARSED_MAX_TEXT:
         if len(_PARSED) >= _PARSED_MAX_ENTRIES:
             _PARSED.pop(next(iter(_PARSED)))

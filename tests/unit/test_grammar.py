@@ -10,6 +10,7 @@ back to building.
 from __future__ import annotations
 
 import os
+from pathlib import Path
 
 import lark
 import pytest
@@ -189,3 +190,100 @@ def test_the_store_is_written_whole(fresh, monkeypatch):
     assert sorted(p.name for p in fresh.parent.iterdir()) == [P._CACHE_FILE]
     data = fresh.read_bytes()
     assert data.startswith(P._CACHE_MAGIC + P.parser_cache_key(P.grammar_text()).encode() + b"\n")
+
+
+# ---------------------------------------------------------------------------------------------
+# the library's statements kept on disk
+
+def _deep(x):
+    """Every field of a statement tree, those left out of == included (spans, unit words)."""
+    import dataclasses
+    if dataclasses.is_dataclass(x) and not isinstance(x, type):
+        return (type(x).__name__,) + tuple((f.name, _deep(getattr(x, f.name)))
+                                           for f in dataclasses.fields(x))
+    if isinstance(x, (list, tuple)):
+        return tuple(_deep(v) for v in x)
+    if isinstance(x, dict):
+        return tuple(sorted((k, _deep(v)) for k, v in x.items()))
+    return (type(x).__name__, x)
+
+
+def _library_files():
+    from eleves_cir.paths import library_dir
+    lib = library_dir()
+    return [(f"lib/{p.relative_to(lib).as_posix()}", p.read_text(encoding="utf-8"))
+            for p in sorted(lib.rglob("*.cir"))]
+
+
+@pytest.fixture
+def no_memory(monkeypatch):
+    """No statements kept in the process: each parse_text reads the disk store or parses."""
+    class Forget(dict):
+        def __setitem__(self, key, value):
+            pass
+    monkeypatch.setattr(P, "_PARSED", Forget())
+
+
+def test_stored_statements_are_the_parsed_ones(fresh, monkeypatch, no_memory):
+    files = _library_files()
+    parsed = [P.parse_text(text, name) for name, text in files]
+    store = fresh.parent.parent / "parsed"
+    assert len(list(store.glob("*.pickle"))) == len(files)
+    parses: list[str] = []
+    real = P._parse_tree
+    monkeypatch.setattr(P, "_parse_tree", lambda text, file: parses.append(file) or real(text, file))
+    loaded = [P.parse_text(text, name) for name, text in files]
+    assert parses == []
+    for (name, _), a, b in zip(files, parsed, loaded):
+        assert _deep(a) == _deep(b), name
+
+
+def test_a_users_netlist_is_not_stored(fresh, tmp_path, no_memory):
+    P.parse_text("R1 a b resistor R=1\n", str(tmp_path / "mine.cir"))
+    assert not (fresh.parent.parent / "parsed").exists() or not any(
+        (fresh.parent.parent / "parsed").iterdir())
+
+
+@pytest.mark.parametrize("damage", ["garbage", "flipped", "empty", "not a list"])
+def test_damaged_stored_statements_are_parsed_again(fresh, monkeypatch, no_memory, damage):
+    import pickle
+    name, text = _library_files()[0]
+    want = _deep(P.parse_text(text, name))
+    (path,) = (fresh.parent.parent / "parsed").glob("*.pickle")
+    data = path.read_bytes()
+    if damage == "garbage":
+        path.write_bytes(os.urandom(len(data)))
+    elif damage == "flipped":
+        k = len(data) // 2
+        path.write_bytes(data[:k] + bytes([data[k] ^ 0x01]) + data[k + 1:])
+    elif damage == "empty":
+        path.write_bytes(b"")
+    else:  # a well-formed store of something else
+        import hashlib
+        payload = pickle.dumps({"not": "statements"})
+        path.write_bytes(P._STORE_MAGIC + hashlib.sha256(payload).hexdigest().encode() + b"\n"
+                         + payload)
+    parses: list[str] = []
+    real = P._parse_tree
+    monkeypatch.setattr(P, "_parse_tree", lambda t, f: parses.append(f) or real(t, f))
+    assert _deep(P.parse_text(text, name)) == want
+    assert parses == [name]
+
+
+def test_a_code_or_text_change_is_a_new_store(fresh, monkeypatch, no_memory):
+    name, text = _library_files()[0]
+    first = P._library_store(name, text)
+    assert P._library_store(name, text + "\n* a comment\n") != first
+    assert P._library_store("lib/other.cir", text) != first
+    P._statements_key.cache_clear()
+    real = Path.read_bytes
+
+    def edited(self):  # as if syntax.py had changed
+        data = real(self)
+        return data + b"\n# changed\n" if self.name == "syntax.py" else data
+    monkeypatch.setattr(Path, "read_bytes", edited)
+    try:
+        assert P._library_store(name, text) != first
+    finally:
+        monkeypatch.undo()
+        P._statements_key.cache_clear()
