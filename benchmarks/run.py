@@ -708,9 +708,14 @@ def _elevesc() -> list[str]:
 
 
 def _wall(cmd: list[str], env: dict, cwd: str) -> tuple[float, subprocess.CompletedProcess]:
+    """The wall time of a process (its CPU time, user + system, in ``p.cpu_s``)."""
+    r0 = os.times()
     t = time.perf_counter()
     p = subprocess.run(cmd, env=env, cwd=cwd, capture_output=True, text=True, timeout=900)
-    return time.perf_counter() - t, p
+    wall = time.perf_counter() - t
+    r1 = os.times()
+    p.cpu_s = (r1.children_user - r0.children_user) + (r1.children_system - r0.children_system)
+    return wall, p
 
 
 def bench_startup(args) -> tuple[str, dict]:
@@ -730,7 +735,7 @@ def bench_startup(args) -> tuple[str, dict]:
             cmd = _elevesc() + [str(ROOT / a) if a.startswith("netlists/") else a for a in argv]
             print(f"  {label} ...", end="", flush=True)
             _wall(cmd, env, tmp)  # warm-up: the caches of this command
-            best = None
+            best, cpu = None, math.inf
             for _ in range(STARTUP_REPEATS):
                 wall, p = _wall(cmd, env, tmp)
                 if p.returncode != 0:
@@ -739,7 +744,8 @@ def bench_startup(args) -> tuple[str, dict]:
                 stepping = _stepping_of(argv, p.stdout)
                 if best is None or wall < best[0]:
                     best = (wall, stepping)
-            d = {"wall_s": best[0], "stepping_s": best[1]}
+                cpu = min(cpu, p.cpu_s)
+            d = {"wall_s": best[0], "stepping_s": best[1], "cpu_s": cpu}
             ng = None
             if deck is not None and ngspice:
                 deck_path = Path(tmp) / f"{argv[1].rsplit('/', 1)[-1]}.sp"
@@ -750,16 +756,19 @@ def bench_startup(args) -> tuple[str, dict]:
             data[label] = d
             print(f" {best[0]:.3f} s" + (f" (ngspice {ng:.3f} s)" if ng is not None else ""), flush=True)
             rest = best[0] - best[1] if best[1] is not None else None
-            rows.append([label, f"{best[0]:.3f}", "-" if best[1] is None else f"{best[1]:.3f}",
+            rows.append([label, f"{best[0]:.3f}", f"{cpu:.3f}",
+                         "-" if best[1] is None else f"{best[1]:.3f}",
                          "-" if rest is None else f"{rest:.3f}",
                          "-" if ng is None else f"{ng:.3f}",
                          "-" if ng is None else f"{best[0] / ng:.3g}"])
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
-    head = ["command (warm)", "wall s", "stepping s", "all but the stepping s", "ngspice -b s",
-            "ours / ngspice"]
+    head = ["command (warm)", "wall s", "cpu s", "stepping s", "all but the stepping s",
+            "ngspice -b s", "ours / ngspice"]
     notes = [f"the fastest of {STARTUP_REPEATS} processes after a warm-up one (caches filled: kernel, "
-             "the net's code, the stored parser, bytecode); a whole process, as a user starts it",
+             "the net's code, the stored parser, bytecode); a whole process, as a user starts it; "
+             "cpu: the least CPU time (user + system) of the same processes, less disturbed than the "
+             "wall time by other work on a shared machine",
              "ngspice: the same circuit and analysis (trapezoidal, the same maximum step, UIC), its "
              "values printed to standard output" + ("" if ngspice else "; not on PATH here")]
     lines = [table(head, rows), ""] + ["- " + n for n in notes]
