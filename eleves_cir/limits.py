@@ -16,9 +16,9 @@ from .errors import UsageError
 # the kernel counts steps and samples in 64-bit integers (and multiplies them by the step)
 MAX_STEPS = 2 ** 62
 BYTES_PER_VALUE = 8
-# of the memory available, what a run's record may take: the result is copied once more
-# into its columns and formatted when it is written
-MEMORY_SHARE = 0.5
+# of the memory available, what a run's arrays may take at their peak (the estimate counts the
+# record, every place and the outputs twice at each sample); the rest is for the process itself
+MEMORY_SHARE = 0.9
 # a step below this many units in the last place of the run's largest time is refused
 TIME_ULPS = 16
 
