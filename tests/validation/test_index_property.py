@@ -6,7 +6,8 @@ The compositions:
 
 - electrical: series/parallel trees of resistors, inductors and capacitors between a node ``top``
   and ground, driven by a sine voltage source (``vsine``) or a DC current source (``isource``)
-  across the whole, sometimes loaded by a resistor across it or fed through a source resistor;
+  across the whole, sometimes loaded by a resistor across it, fed through a source resistor, or
+  held between two resistors (then neither terminal of the tree is grounded);
 - rotational: trees of shafts, each carrying inertias and dampers to the frame, joined by gears
   (a shaft's children hang behind a gear of ratio N, eta = 1, or eta = 0.9 where the power
   always flows from the driver to the loads), driven on the root shaft by a constant torque, a
@@ -18,8 +19,12 @@ straight across the voltage source is replaced by its current C·dV/dt, and an i
 with the DC current source by a short (its voltage L·dI/dt = 0); all the inertias and dampers of a
 rotational tree become one inertia and one damper on the root shaft, J/(N²·eta) and B/(N²·eta) along
 each path, and on a speed source the inertia goes (its torque J·dW/dt = 0). Initial values are
-random but consistent (tied capacitors hold one voltage, tied inductors one current, a rigid shaft
-tree one speed), and the merged element takes the merged initial value.
+zero, random but consistent (tied capacitors hold one voltage, tied inductors one current, a rigid
+shaft tree one speed), or random whatever ties them: then the run must warn, and the merged
+element takes the value of issue 14's stated rule (the projection in the metric of the derivative
+weights: parallel capacitors share their charge, series inductors their flux, inertias their
+momentum through the ratios; series capacitors add their voltages, parallel inductors their
+currents). With consistent values the run must not warn.
 
 Both nets are simulated with the numpy backend for 400 steps. They compute the same trapezoidal
 recursion in other coordinates, so the source's current (torque) and the driven node's voltage
@@ -40,6 +45,10 @@ sources in series around a subtree, an extra speed source on a shaft of the tree
 with neither inertia nor damper) must raise a ``ModelError`` that reads as structural (it says
 "determined", "singular" or names the relations: not some other error of a generated netlist) and
 does not say "numerically dependent".
+
+Besides the drawn examples: the issue's own cases by name (the hidden ties that a bug of the
+reduction missed among them), two grids of values where the reduction was found to depend on the
+numbers, and checks that the comparison fails when the reduced net is 1e-3 off.
 
 Examples are derandomized (the same on every run, like ``tests/errors/test_fuzz.py``);
 ``ELEVES_FUZZ_RANDOM=1`` draws new ones and ``ELEVES_FUZZ_SCALE`` multiplies their number.
