@@ -143,8 +143,9 @@ def test_pandas_and_numpy_read_the_csv_with_default_arguments(declared_result, t
 
 @pytest.mark.parametrize("arrow", [False, True], ids=["python", "arrow"])
 def test_csv_numbers_read_back_exactly_and_as_floats(tmp_path, monkeypatch, arrow):
-    if arrow:  # the large-table path, taken here on a small table
+    if arrow:  # the large-table paths, taken here on a small table
         monkeypatch.setattr(R, "_CSV_ARROW_FROM", 0)
+        monkeypatch.setattr(R, "_CSV_ARROW_READ_FROM", 0)
     res = _special()
     out = write_result(res, tmp_path / "s.csv")
     header, first = out.read_text().splitlines()[:2]
@@ -342,8 +343,11 @@ def test_every_format_round_trips_special_values(tmp_path, suffix):
         assert np.array_equal(back[c], res[c], equal_nan=True), c
 
 
-@pytest.mark.parametrize("suffix", FORMATS)
-def test_an_empty_result_round_trips(tmp_path, suffix):
+@pytest.mark.parametrize("suffix", [*FORMATS, ".csv-arrow"])
+def test_an_empty_result_round_trips(tmp_path, monkeypatch, suffix):
+    if suffix == ".csv-arrow":
+        monkeypatch.setattr(R, "_CSV_ARROW_READ_FROM", 0)
+        suffix = ".csv"
     res = Result({"time": np.zeros(0), "x": np.zeros(0)}, {"complete": False})
     back = read_result(write_result(res, tmp_path / f"e{suffix}"))
     assert back.names == ["time", "x"] and len(back["time"]) == 0
@@ -364,13 +368,18 @@ def test_mat_names_never_take_the_metadata_variables(tmp_path):
 @pytest.mark.parametrize("name,data,why", [
     ("e.csv", b"", "it is empty"),
     ("t.csv", b"a,b\n1,x\n", "numbers separated by commas"),
+    ("s.csv", b"a,b\n1,2\n3\n", "numbers separated by commas"),
     ("d.csv", b"time,a,a\n1,2,3\n", "appears twice"),
     ("j.npz", b"junk", "not a zip archive"),
     ("j.mat", b"junk", "not a MAT file"),
     ("j.parquet", b"junk", "not a Parquet file"),
     ("x.xlsx", b"", "suffix must be one of"),
 ])
-def test_a_file_that_is_not_a_result_is_a_clear_error(tmp_path, name, data, why):
+@pytest.mark.parametrize("arrow", [False, True], ids=["numpy", "arrow"])
+def test_a_file_that_is_not_a_result_is_a_clear_error(tmp_path, monkeypatch, name, data, why,
+                                                      arrow):
+    if arrow:
+        monkeypatch.setattr(R, "_CSV_ARROW_READ_FROM", 0)
     p = tmp_path / name
     p.write_bytes(data)
     with pytest.raises(UsageError) as info:
@@ -378,8 +387,11 @@ def test_a_file_that_is_not_a_result_is_a_clear_error(tmp_path, name, data, why)
     assert why in str(info.value) and name in str(info.value)
 
 
-def test_a_csv_with_a_bom_and_crlf_reads(tmp_path):
+@pytest.mark.parametrize("arrow", [False, True], ids=["numpy", "arrow"])
+def test_a_csv_with_a_bom_and_crlf_reads(tmp_path, monkeypatch, arrow):
+    if arrow:
+        monkeypatch.setattr(R, "_CSV_ARROW_READ_FROM", 0)
     p = tmp_path / "w.csv"
-    p.write_bytes(b"\xef\xbb\xbftime,x\r\n0.0,1.0\r\n1.0,2.0\r\n")
+    p.write_bytes(b"\xef\xbb\xbftime,x\r\n0.0,1.0\r1.0,2.0\n")  # mixed line ends
     back = read_result(p)
     assert back.names == ["time", "x"] and back["x"].tolist() == [1.0, 2.0]
