@@ -962,10 +962,12 @@ def one_port_nodes(ir: IR) -> None:
             continue
         if f"{nid}.{DOMAINS[node.domain][0]}" in read:
             continue
-        peers = [GROUND_NODE if n == GROUND_ID else n
-                 for n in by_scope.get((nid.rpartition(".")[0], node.domain), []) if n != nid]
+        peers = [n for n in by_scope.get((nid.rpartition(".")[0], node.domain), []) if n != nid]
         if node.domain != "electrical" and not any(p.lower() == nid.lower() for p in peers):
             continue
+        # the names it may have meant: nodes that more than one port touches, if there are any
+        joined = [n for n in peers if len(ir.nodes[n].uses) > 1 or ir.nodes[n].fixed is not None]
+        peers = [GROUND_NODE if n == GROUND_ID else n for n in joined or peers]
         # the port as the user wrote it: the outermost composite's, else the leaf's
         use = min(node.composite_uses + node.uses, key=lambda u: (u.instance.count("."), u.instance))
         port = f"{use.instance}.{use.port.name}"
