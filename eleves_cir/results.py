@@ -37,13 +37,10 @@ or interrupted *run* is written whole up to its last good step and marked ``"com
 
 from __future__ import annotations
 
-import hashlib
 import io
 import json
 import re
 import warnings
-import zipfile
-import zlib
 from pathlib import Path
 
 import numpy as np
@@ -142,6 +139,7 @@ def _zip_comment(meta: str) -> bytes:
     data = meta.encode("utf-8")
     if len(data) <= _ZIP_COMMENT_MAX:
         return data
+    import zlib
     packed = zlib.compress(data, 9)
     if len(packed) > _ZIP_COMMENT_MAX:
         raise UsageError(f"the result's metadata ({len(data)} bytes) does not fit in an .npz",
@@ -170,6 +168,7 @@ def write_result(result: Result, path: str | Path) -> Path:
                                 encoding="utf-8")
     elif suffix == ".npz":
         comment = _zip_comment(meta)
+        import zipfile
         with atomic_files(path) as (tmp,):
             with zipfile.ZipFile(tmp, "w", zipfile.ZIP_STORED, allowZip64=True) as z:
                 for n, c in cols:
@@ -240,8 +239,11 @@ def read_result(path: str | Path) -> Result:
         raise
     except OSError as exc:
         raise _bad(path, exc.strerror or str(exc)) from None
-    except (ValueError, KeyError, TypeError, zipfile.BadZipFile, zlib.error, EOFError) as exc:
+    except (ValueError, KeyError, TypeError, EOFError) as exc:
         raise _bad(path, f"not an eleves-cir {suffix} result ({exc})") from None
+    except Exception as exc:  # whatever else a damaged file makes a third-party reader raise
+        raise _bad(path, f"a damaged {suffix} file ({type(exc).__name__}: {str(exc)[:120]})") \
+            from None
 
 
 def _read_csv(path: Path) -> Result:
@@ -295,6 +297,7 @@ def _read_csv_arrow(path: Path, names: list[str], skip: int) -> list[np.ndarray]
 
 
 def _file_digest(path: Path) -> str:
+    import hashlib
     h = hashlib.sha256()
     with open(path, "rb") as f:
         for block in iter(lambda: f.read(1 << 20), b""):
@@ -317,6 +320,17 @@ def _sidecar_meta(side: Path, path: Path, names: list[str], rows: int) -> dict:
 
 
 def _read_npz(path: Path) -> Result:
+    import zipfile
+    import zlib
+    try:
+        return _read_npz_zip(path)
+    except (zipfile.BadZipFile, zlib.error) as exc:
+        raise _bad(path, f"a damaged .npz ({exc})") from None
+
+
+def _read_npz_zip(path: Path) -> Result:
+    import zipfile
+    import zlib
     if not zipfile.is_zipfile(path):
         raise _bad(path, "not a zip archive (an .npz is one)")
     with np.load(path, allow_pickle=False) as z:
@@ -340,11 +354,15 @@ def _read_npz(path: Path) -> Result:
 
 
 def _read_mat(path: Path) -> Result:
+    import zlib
+
     import scipy.io
     try:
         m = scipy.io.loadmat(path)
     except scipy.io.matlab.MatReadError as exc:
         raise _bad(path, f"not a MAT file ({exc})") from None
+    except zlib.error as exc:  # a variable's compressed bytes are damaged
+        raise _bad(path, f"a damaged MAT file ({exc})") from None
     if "eleves_names" not in m:
         raise _bad(path, "it has no 'eleves_names' (not written by elevesc)")
     names = [str(np.squeeze(n)) for n in np.ravel(m["eleves_names"])]

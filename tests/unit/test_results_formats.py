@@ -395,3 +395,24 @@ def test_a_csv_with_a_bom_and_crlf_reads(tmp_path, monkeypatch, arrow):
     p.write_bytes(b"\xef\xbb\xbftime,x\r\n0.0,1.0\r1.0,2.0\n")  # mixed line ends
     back = read_result(p)
     assert back.names == ["time", "x"] and back["x"].tolist() == [1.0, 2.0]
+
+
+@pytest.mark.parametrize("suffix", FORMATS)
+@pytest.mark.parametrize("damage", ["truncated", "flipped"])
+def test_a_damaged_result_is_a_clear_error(declared_result, tmp_path, suffix, damage):
+    out = write_result(declared_result, tmp_path / f"r{suffix}")
+    data = bytearray(out.read_bytes())
+    if damage == "truncated":
+        data = data[:len(data) // 2]
+    else:
+        mid = len(data) // 2
+        data[mid:mid + 64] = bytes(b ^ 0x5A for b in data[mid:mid + 64])
+    out.write_bytes(bytes(data))
+    try:
+        back = read_result(out)
+    except UsageError as exc:
+        assert f"r{suffix}" in str(exc)
+        return
+    # a damage no reader can see (raw float64 bytes of an .npz) still gives whole columns
+    assert suffix == ".npz" and damage == "flipped"
+    assert back.names == ["time", *DECLARED]
