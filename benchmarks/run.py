@@ -734,17 +734,22 @@ def bench_startup(args) -> tuple[str, dict]:
         for label, argv, deck in STARTUP:
             cmd = _elevesc() + [str(ROOT / a) if a.startswith("netlists/") else a for a in argv]
             print(f"  {label} ...", end="", flush=True)
-            _wall(cmd, env, tmp)  # warm-up: the caches of this command
             best, cpu = None, math.inf
-            for _ in range(STARTUP_REPEATS):
-                wall, p = _wall(cmd, env, tmp)
-                if p.returncode != 0:
-                    lines = [ln for ln in (p.stderr or p.stdout).splitlines() if ln.strip()]
-                    raise RuntimeError(f"{label}: exit {p.returncode}: {lines[-1] if lines else ''}")
-                stepping = _stepping_of(argv, p.stdout)
-                if best is None or wall < best[0]:
-                    best = (wall, stepping)
-                cpu = min(cpu, p.cpu_s)
+            try:
+                _wall(cmd, env, tmp)  # warm-up: the caches of this command
+                for _ in range(STARTUP_REPEATS):
+                    wall, p = _wall(cmd, env, tmp)
+                    if p.returncode != 0:
+                        lines = [ln for ln in (p.stderr or p.stdout).splitlines() if ln.strip()]
+                        raise RuntimeError(f"exit {p.returncode}: {lines[-1] if lines else ''}")
+                    stepping = _stepping_of(argv, p.stdout)
+                    if best is None or wall < best[0]:
+                        best = (wall, stepping)
+                    cpu = min(cpu, p.cpu_s)
+            except (RuntimeError, subprocess.TimeoutExpired) as exc:  # the other rows go on
+                print(f" failed: {exc}", flush=True)
+                rows.append([label + " (failed)", str(exc)[:120]] + ["-"] * 5)
+                continue
             d = {"wall_s": best[0], "stepping_s": best[1], "cpu_s": cpu}
             ng = None
             if deck is not None and ngspice:
