@@ -47,6 +47,7 @@ GROUND_ID = "_0"
 # what a node's through variable is, in words (for the warning on a node with one port)
 _THROUGH_WORDS = {"electrical": "current", "rotational": "torque", "translational": "force"}
 OPTION_KEYS = ("damp_steps", "rtol", "atol", "max_newton", "max_firings", "newton_tol")
+TABLE_SETTINGS = ("file", "x", "y", "xscale", "yscale")  # of a '.table' read from a CSV file
 
 
 # ---------------------------------------------------------------------------------------------
@@ -494,7 +495,7 @@ def _bind_instance(ir: IR, scope: _Scope, stmt: S.Instance, chain: tuple[str, ..
             node = ir.nodes.setdefault(node_id, Node(node_id, span=ref.span))
             if ref.name == GROUND_NODE:
                 node.ground = True
-            elif node_id == GROUND_ID:
+            elif ref.name == GROUND_ID and not scope.path:
                 ir.diags.error(f"node '{GROUND_ID}' is the name the ground node {GROUND_NODE} takes "
                                "in the .net", ref.span, "give the node another name")
         else:
@@ -657,7 +658,7 @@ def _read_csv_table(ir: IR, stmt: S.TableDecl, base: Path):
     """Columns ``x=`` and ``y=`` of a CSV file: (xs, ys, "row N" of each point) or Nones."""
     fail = (None, None, [])
     settings = {s.name: s for s in stmt.settings}
-    allowed = ("file", "x", "y", "xscale", "yscale")
+    allowed = TABLE_SETTINGS
     for s in stmt.settings:
         if s.name not in allowed:
             ir.diags.error(f"table '{stmt.name}': unknown setting '{s.name}'", s.span,

@@ -165,3 +165,22 @@ def test_numbers_in_expressions_are_still_numbers(tmp_path):
     text = WITH_GROUND + ".var z [V]\nz = 0\n.output zero = 0\n.output z = z\n"
     net = _compile(tmp_path, text).net
     assert {o.name for o in net.outputs} == {"vc", "i", "zero", "z"}
+
+
+def test_a_composite_port_on_node_0(tmp_path):
+    """The ground bound to a port of a composite: inside, the port is the same global node."""
+    cell = HEADER + """\
+.component rc (a b g : electrical)
+  R1 a b resistor R=1k
+  C1 b g capacitor C=1u
+.ends
+V1 in 0 vstep V1=10
+X1 in out 0 rc
+L1 out 0 inductor L=10m
+.output vc = out.v
+.output i = X1.R1.p.i
+.tran step=1u stop=2m
+"""
+    got = _run(_compile(tmp_path, cell).net)
+    ref = _run(_compile(tmp_path, WITH_GROUND, "a.cir").net)
+    np.testing.assert_allclose(got["vc"], ref["vc"], rtol=1e-10, atol=1e-12)
