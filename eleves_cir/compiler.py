@@ -112,6 +112,8 @@ class IR:
     checked_types: set[str] = field(default_factory=set)  # components whose ports were checked
     # tables whose declaration failed (reported there): what names them reports nothing more
     failed_tables: set[str] = field(default_factory=set)
+    # nodes of an instance whose component is unknown (reported there)
+    unbound_nodes: set[str] = field(default_factory=set)
     warnings: list[Diagnostic] = field(default_factory=list)
     analysis_warnings: list[Diagnostic] = field(default_factory=list)
 
@@ -462,6 +464,10 @@ def _bind_instance(ir: IR, scope: _Scope, stmt: S.Instance, chain: tuple[str, ..
     if comp is None:
         ir.diags.error(f"unknown component '{stmt.type_name}' (instance '{gname}')", stmt.type_span,
                        _unknown_component_hint(stmt.type_name, prog.components))
+        # its nodes miss what it would have brought (a driver, a path to ground): not reported
+        ir.unbound_nodes.update(GROUND_ID if r.name == GROUND_NODE else
+                                scope.ports.get(r.name) or _join(scope.path, r.name)
+                                for r in stmt.nodes)
         return None
     if stmt.type_name in chain:
         key = f"cycle {stmt.span}"
@@ -828,6 +834,8 @@ def connect(ir: IR) -> None:
                     ir.diags.error(f"signal '{node_id}' is driven by {drivers[0].instance}."
                                    f"{drivers[0].port.name} and has a default value", drivers[0].span)
                 continue
+            if not drivers and node_id in ir.unbound_nodes:
+                continue  # its driver may be the instance of an unknown component
             if not drivers:
                 readers = ", ".join(f"{u.instance}.{u.port.name}" for u in node.uses)
                 ir.diags.error(f"signal '{node_id}' has no driver (read by {readers})",
@@ -1152,8 +1160,8 @@ def floating_nodes(ir: IR) -> None:
         groups.setdefault(find(nid), []).append(nid)
     grounded = {find(n) for n in referenced}
     for root, members in sorted(groups.items(), key=lambda kv: min(kv[1])):
-        if root in grounded:
-            continue
+        if root in grounded or ir.unbound_nodes.intersection(members):
+            continue  # grounded, or maybe through the instance of an unknown component
         members.sort(key=lambda n: _span_key(ir.nodes[n].span) + (n,))
         shown = ", ".join(f"'{n}'" for n in members[:10]) + (
             f" and {len(members) - 10} more" if len(members) > 10 else "")

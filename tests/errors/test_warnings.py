@@ -121,3 +121,20 @@ def test_a_one_port_node_is_warned_when_its_output_is_elsewhere(tmp_path):
                                     ".output i = R1.p.i\n"))
     assert [w.message for w in ws] == [
         "node 'tip' has only one connection, port R1.n: no current can flow through it"]
+
+
+@pytest.mark.parametrize("name", ["140_csv_missing_fed_to_a_library_component.cir",
+                                  "141_table_parameter_names_no_table.cir",
+                                  "143_unknown_component_no_cascade.cir"])
+def test_a_users_mistake_is_reported_once_at_the_users_line(name):
+    """No cascade: not the library's uses of a table that failed, not the missing driver or
+    ground of an instance whose component is unknown (one error per mistake, in the user's
+    file)."""
+    from eleves_cir.errors import ModelError
+    case = HERE.parent / "cases" / name
+    with pytest.raises(ModelError) as info:
+        compile_file(case)
+    diags = info.value.diagnostics
+    mistakes = {"140": 1, "141": 1, "143": 2}[name[:3]]  # 143: signal_sine, and 'grund'
+    assert len(diags) == mistakes, info.value.render()
+    assert all(d.span.file == display_path(case) for d in diags)
