@@ -108,6 +108,9 @@ def _load_net(model: str, include_dirs: tuple[str, ...], analysis_warnings: bool
     if p.suffix == ".net":
         return load_net(p)
     if p.suffix == ".cir":
+        if _compiled_already(p):
+            raise UsageError(f"'{model}' holds a compiled .net, not a netlist",
+                             hint="give it the suffix .net (a .net's first line is 'eleves-net')")
         compiled = compile_file(p, _search(include_dirs))
         _print_warnings(compiled, analysis_warnings)
         return compiled.net
@@ -126,7 +129,7 @@ def _compiled_already(src: Path) -> bool:
         return True
     try:
         with open(src, "rb") as f:
-            return f.read(11) == b"eleves-net "
+            return f.read(14).lstrip(b"\xef\xbb\xbf").startswith(b"eleves-net ")
     except OSError:
         return False
 

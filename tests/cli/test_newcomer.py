@@ -231,3 +231,12 @@ def test_what_lib_shows_is_what_an_output_reads(runner, tmp_path):
     assert r.exit_code == 0, r.output
     head = (tmp_path / "r.csv").read_text().splitlines()[0]
     assert head == "time,Tm,vd,ia,w,theta"
+
+
+@pytest.mark.parametrize("command", ["run", "check"])
+def test_a_net_named_cir_is_told_apart(runner, tmp_path, command):
+    p = _write(tmp_path, (EXAMPLES / "rc_step.net").read_text(encoding="utf-8"), "model.cir")
+    r = runner.invoke(main, [command, str(p), "-o", str(tmp_path / "r.csv")] if command == "run"
+                      else [command, str(p)])
+    assert r.exit_code == 2, r.output
+    assert "holds a compiled .net, not a netlist" in r.output and "syntax error" not in r.output
