@@ -254,16 +254,15 @@ def _supply_params(T: _Text, supply: str) -> None:
         T.section("fuel cell stack on the bus (Larminie-Dicks polarisation curve, about 50 kW)")
         T.param("N_fc", "400", "1", "cells in series")
         T.param("A_fc", "300", "1", "active area of one cell [cm^2]")
-        T.comment("the stack feeds the bus through an L-C filter (L_f, C_bus); the filter also keeps")
-        T.comment("the stack's current a state, away from the flat start of its polarisation curve")
+        T.comment("the stack feeds the bus through an L-C filter (L_f, C_bus), its current a state")
         T.param("L_f", "1m", "H", "filter inductance")
         T.param("C_bus", "2m", "F", "DC-link capacitor")
         T.param("R_bleed", "10k", "ohm", "bleed resistor of the DC link: keeps the stack in its "
                 "forward region at rest")
         T.param("I_fc0", "10*0.00004*A_fc", "A", "initial stack current: ten times its exchange "
                 "current (fuel_cell i0 = 4e-5 A/cm^2)")
-        T.param("V_fc0", "N_fc*(1.031 - 0.03*log(10))", "V", "initial bus voltage: the stack's at "
-                "I_fc0 (fuel_cell E0 = 1.031 V, A = 0.03 V)")
+        T.param("V_fc0", "N_fc*(1.031 - 0.03*log(5 + sqrt(26)))", "V", "initial bus voltage: the "
+                "stack's at I_fc0 (fuel_cell E0 = 1.031 V, activation A*asinh(10/2), A = 0.03 V)")
     if supply == "fuel_cell+ultracapacitor":
         T.section("fuel cell stack behind a boost converter that holds the bus voltage")
         T.param("N_fc", "200", "1", "cells in series")

@@ -1,9 +1,14 @@
 """elevesc new: every combination of --config, --motor, --supply and --body writes a netlist that
-compiles and runs 1 s as written (3 x 3 x 4 x 2 = 72), and the command's usage errors.
+compiles and runs its whole default profile (25 s) as written (3 x 3 x 4 x 2 = 72), and the
+command's usage errors.
 
-The runs take the default compiled backend at the netlist's own step, as a user's first
-`elevesc run` would (a net's native code compiles in a fraction of a second).  The driver's speed
-profile starts moving at t = 0, so the second exercises traction through every motor and supply.
+The runs take the default compiled backend at the netlist's own step (1 ms, 25,000 steps), as a
+user's first `elevesc run` would.  What a combination costs is its net's native code (0.3-1.8 s);
+the 25 s of stepping take 0.02-0.2 s of it (measured on the loaded 2-core machine: the 72 runs in
+about 80 s, of which 6 s of stepping), so every combination runs its whole profile in CI.  The
+profile (0 to 12 m/s in 8 s, held, back to rest at 23 s) has the load dump at 8 s where the 12
+fuel-cell combinations with a PMSM or a DC motor used to stop (Newton cycling on the fuel cell's
+clamped polarisation curve, netlists/lib/supplies.cir).
 """
 
 from __future__ import annotations
@@ -20,6 +25,9 @@ from eleves_cir.builder import BODIES, CONFIGS, MOTORS, SUPPLIES, all_combinatio
 from eleves_cir.cli import main
 from eleves_cir.compiler import compile_file
 from eleves_cir.solver import run_options, simulate
+from eleves_cir.summary import summarize
+
+from ..conftest import ROOT
 
 
 @pytest.fixture(scope="module", autouse=True)
@@ -47,8 +55,15 @@ def _id(combo):
     return "-".join(combo)
 
 
+# what the README promises of every combination (test_readme_says_what_is_checked reads it there)
+PROFILE_S = 25.0          # the whole default profile
+TRACK_AFTER_S = 1.0       # the speed follows the profile within TRACK_MPS after this
+TRACK_MPS = 0.1
+BALANCE = 1e-3            # the energy balance closes within 0.1 % of the energy out
+
+
 @pytest.mark.parametrize("combo", all_combinations(), ids=_id)
-def test_new_compiles_and_runs_one_second(tmp_path, combo):
+def test_new_runs_its_whole_profile(tmp_path, combo):
     config, motor, supply, body = combo
     path = tmp_path / "my_ev.cir"
     r = CliRunner().invoke(main, ["new", str(path), "--config", config, "--motor", motor,
@@ -56,17 +71,39 @@ def test_new_compiles_and_runs_one_second(tmp_path, combo):
     assert r.exit_code == 0, r.output
     text = path.read_text(encoding="utf-8")
     assert f"--config {config} --motor {motor} --supply {supply} --body {body}" in text
+    assert ".tran step=1m stop=25 interval=0.1" in text
     net = compile_file(path).net
-    res = simulate(net, options=run_options(net, stop=1.0, interval=0.1, backend="numba"))
+    res = simulate(net, options=run_options(net, backend="numba"))  # the netlist's own analysis
     assert res.meta["stepping"] == "compiled kernel"
-    assert res.meta["complete"]
-    v, vref = res["v"], res["v_ref"]
-    assert vref[-1] == pytest.approx(1.5)               # the profile: 12 m/s at 8 s
-    assert abs(v[-1] - vref[-1]) < 0.1, "the vehicle follows the profile"
-    for name in ("E_batt_out", "E_wheel_out", "E_road", "E_kin", "P_batt", "x"):
-        assert np.all(np.isfinite(res[name]))
+    assert res.meta["complete"] and res.meta["t_end"] == pytest.approx(PROFILE_S)
+    assert res.meta["steps"] == 25000
+    t, v, vref = res["time"], res["v"], res["v_ref"]
+    assert t[-1] == pytest.approx(PROFILE_S) and len(t) == 251
+    for name in res.names:
+        assert np.all(np.isfinite(res[name])), name
+    assert np.max(vref) == pytest.approx(12.0) and vref[-1] == 0.0
+    late = t >= TRACK_AFTER_S
+    assert np.max(np.abs(v[late] - vref[late])) < TRACK_MPS, "the vehicle follows the profile"
+    assert np.max(np.abs(v - vref)) < 0.5  # the start (an induction motor builds its flux first)
+    assert abs(v[-1]) < 0.05, "at rest at the end"
+    assert res["x"][-1] == pytest.approx(180.0, abs=0.5)  # the area under the profile
+    s = summarize(res)
+    assert abs(s["balance_residual_rel"]) < BALANCE, "the energy balance closes"
     assert res["E_batt_out"][-1] > res["E_wheel_out"][-1] > 0
     assert any(n.startswith("E_loss_") for n in res.names)
+    if supply == "fuel_cell":
+        assert res["E_batt_in"][-1] < 1.0, "the stack takes (almost) no charge back: it blocks"
+
+
+def test_readme_says_what_is_checked():
+    """The README's sentence on the builder states what test_new_runs_its_whole_profile checks."""
+    text = " ".join((ROOT / "README.md").read_text(encoding="utf-8").split())
+    sentence = next(s for s in text.split(". ") if "the 72 combinations" in s)
+    assert f"whole {PROFILE_S:g} s profile" in sentence
+    assert "compiled kernel" in sentence and "its own 1 ms step" in sentence
+    assert f"within {TRACK_MPS:g} m/s after the first second" in sentence
+    assert f"within {100 * BALANCE:g} %" in sentence
+    assert "tests/cli/test_new.py" in sentence
 
 
 def test_new_netlist_is_readable_and_parameters_come_first():
