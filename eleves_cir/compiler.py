@@ -40,13 +40,11 @@ DOMAINS: dict[str, tuple[str, str | None, str, str | None]] = {
     "translational": ("v", "f", "m/s", "N"),
     "signal": ("", None, "1", None),
 }
-ANALYSIS_KEYS = {"step": "s", "stop": "s", "interval": "s", "start": "s"}
 # SPICE's node 0, the ground, wherever it is written (inside a component too, as in SPICE): one
 # global node, named so that its places read back from the .net (_0.v)
 GROUND_ID = "_0"
 # what a node's through variable is, in words (for the warning on a node with one port)
 _THROUGH_WORDS = {"electrical": "current", "rotational": "torque", "translational": "force"}
-OPTION_KEYS = ("damp_steps", "rtol", "atol", "max_newton", "max_firings", "newton_tol")
 TABLE_SETTINGS = ("file", "x", "y", "xscale", "yscale")  # of a '.table' read from a CSV file
 
 
@@ -751,7 +749,10 @@ def display_dir(p: Path) -> str:
 
 
 def _analysis(ir: IR, scope: _Scope, stmt: S.Analysis) -> None:
-    keys = ANALYSIS_KEYS if stmt.kind == "tran" else OPTION_KEYS
+    """A ``.tran`` or ``.options`` statement: each setting checked against its row of
+    eleves_cir/settings.py (name, unit, type, least value)."""
+    from .settings import of_kind
+    keys = of_kind(stmt.kind)
     given: dict[str, Span] = {}
     for s in stmt.settings:
         if s.name not in keys:
@@ -766,14 +767,21 @@ def _analysis(ir: IR, scope: _Scope, stmt: S.Analysis) -> None:
         if isinstance(s.value, str):
             ir.diags.error(f"'.{stmt.kind} {s.name}' takes a number", s.span)
             continue
-        value = _literal_value(ir, s.value, ANALYSIS_KEYS.get(s.name), f"'{s.name}'")
+        setting = keys[s.name]
+        value = _literal_value(ir, s.value, setting.unit, f"'{s.name}'")
         try:
             v = _const(ir, _resolve(ir, scope, value, f"'{s.name}'"))
         except E.ExprError as exc:
             ir.diags.error(f"'.{stmt.kind} {s.name}': {exc}", s.span)
             continue
-        if not math.isfinite(v) or (v <= 0 and s.name not in ("start", "damp_steps")):
-            ir.diags.error(f"'.{stmt.kind} {s.name}' must be positive, got {v:g}", s.span)
+        low = setting.minimum
+        if not math.isfinite(v) or v < low or (setting.positive and v <= low):
+            ir.diags.error(f"'.{stmt.kind} {s.name}' must be "
+                           + ("positive" if setting.positive and low == 0 else f">= {low:g}")
+                           + f", got {v:g}", s.span)
+            continue
+        if setting.type is int and v != int(v):
+            ir.diags.error(f"'.{stmt.kind} {s.name}' is a whole number, got {v:g}", s.span)
             continue
         ir.analysis[s.name] = v
 
@@ -1204,10 +1212,11 @@ def lower(ir: IR) -> Net:
             arcs.append(NetArc(rel.name, p, "der", w))
         for p in sorted(s for s in E.symbols(sp.nonlinear) if s in ir.places):
             arcs.append(NetArc(rel.name, p, "nl", None))
-    analysis = dict(ir.analysis)
+    from .settings import BY_NAME
+    analysis = tuple((BY_NAME[k].kind, k, v) for k, v in ir.analysis.items())
     return Net(tuple(ir.params.values()), tuple(ir.tables.values()), tuple(ir.places.values()),
                tuple(ir.modes.values()), tuple(transitions), tuple(arcs), tuple(ir.events),
-               tuple(ir.outputs), tuple(analysis.items()),
+               tuple(ir.outputs), analysis,
                ir.program.origin_names.get(ir.program.root, ir.program.root)).canonical()
 
 

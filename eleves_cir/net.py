@@ -2,7 +2,7 @@
 
 A ``.net`` is plain text, one fact a line, in sections::
 
-    eleves-net 1
+    eleves-net 2
     [params]       NAME | EXPR | UNIT                     ; origin
     [tables]       NAME | X | Y                            (one point a line)
     [places]       NAME | KIND | INIT | UNIT                ; origin
@@ -11,7 +11,7 @@ A ``.net`` is plain text, one fact a line, in sections::
     [arcs]         TRANSITION | PLACE | lin|der|nl | WEIGHT
     [events]       NAME | INPUTS | OUTPUTS | GUARD         ; origin
     [outputs]      NAME | EXPR                             ; origin
-    [analysis]     KEY | VALUE
+    [analysis]     KIND | KEY | VALUE                       (KIND: tran or options)
 
 Transition i reads: Σ lin·I + Σ der·I' + NONLINEAR(I, t) = SOURCE(t)  (the paper's G·I = H·S;
 the arc weights are G and D, SOURCE is the row of H·S).  MODES is ``*`` (always) or the mode
@@ -44,7 +44,7 @@ from . import expr as E
 from .errors import ModelError, Span
 
 FORMAT = "eleves-net"
-VERSION = 1
+VERSION = 2  # 2: [analysis] lines carry their kind (tran, options); version 1 is still read
 PLACE_KINDS = ("across", "through", "state", "var", "signal")
 ARC_KINDS = ("lin", "der", "nl")
 
@@ -130,7 +130,7 @@ class Net:
     arcs: tuple[NetArc, ...] = ()
     events: tuple[NetEvent, ...] = ()
     outputs: tuple[NetOutput, ...] = ()
-    analysis: tuple[tuple[str, float], ...] = ()
+    analysis: tuple[tuple[str, str, float], ...] = ()  # (kind, setting, value): eleves_cir/settings.py
     source_name: str = field(default="", compare=False)
 
     def canonical(self) -> Net:
@@ -150,7 +150,8 @@ class Net:
 
     @property
     def analysis_dict(self) -> dict[str, float]:
-        return dict(self.analysis)
+        """Setting name -> value (the names are unique across kinds)."""
+        return {k: v for _, k, v in self.analysis}
 
 
 # ---------------------------------------------------------------------------------------------
@@ -194,7 +195,7 @@ def _write(n: Net, origins: bool) -> str:
     section("events", [_line([e.name, ",".join(e.inputs), ",".join(e.outputs), _fmt(e.guard)], org(e))
                        for e in n.events])
     section("outputs", [_line([o.name, _fmt(o.expr)], org(o)) for o in n.outputs])
-    section("analysis", [f"{k} | {E.format_number(v)}" for k, v in n.analysis])
+    section("analysis", [f"{kind} | {k} | {E.format_number(v)}" for kind, k, v in n.analysis])
     return "\n".join(out) + "\n"
 
 
@@ -260,7 +261,7 @@ def atomic_files(*paths: str | Path):
 _SECTIONS = ("params", "tables", "places", "modes", "transitions", "arcs", "events", "outputs",
              "analysis")
 _FIELDS = {"params": 3, "tables": 3, "places": 4, "modes": 2, "transitions": 4, "arcs": 4,
-           "events": 4, "outputs": 2, "analysis": 2}
+           "events": 4, "outputs": 2, "analysis": 3}
 
 
 def read_net(text: str, file: str = "<net>") -> Net:
@@ -279,7 +280,7 @@ def read_net(text: str, file: str = "<net>") -> Net:
         version = int(lines[0].split()[1])
     except (IndexError, ValueError):
         raise ModelError("cannot read the format version", Span(file, 1, 1)) from None
-    if version != VERSION:
+    if version not in (1, VERSION):
         raise ModelError(f"net format version {version} is not supported (this elevesc reads "
                          f"version {VERSION})", Span(file, 1, 1))
     data: dict[str, list] = {s: [] for s in _SECTIONS}
@@ -304,8 +305,9 @@ def read_net(text: str, file: str = "<net>") -> Net:
         if section is None:
             raise ModelError("a line before the first section", Span(file, lineno, 1))
         fields = [f.strip() for f in body.split("|")]
-        if len(fields) != _FIELDS[section]:
-            raise ModelError(f"[{section}] lines have {_FIELDS[section]} fields separated by '|', "
+        want = _FIELDS[section] - (1 if section == "analysis" and version == 1 else 0)
+        if len(fields) != want:
+            raise ModelError(f"[{section}] lines have {want} fields separated by '|', "
                              f"this one has {len(fields)}", Span(file, lineno, 1))
         cols = []
         c = 1
@@ -365,7 +367,19 @@ def read_net(text: str, file: str = "<net>") -> Net:
             out_names.add(fields[0])
             data[section].append(NetOutput(fields[0], ex(1), origin))
         elif section == "analysis":
-            data[section].append((fields[0], num(1)))
+            from .settings import BY_NAME, KINDS
+            kind, key = (None, fields[0]) if version == 1 else (fields[0], fields[1])
+            setting = BY_NAME.get(key)
+            if setting is None or (kind is not None and kind != setting.kind):
+                from .errors import did_you_mean
+                k = 0 if version == 1 else 1
+                if kind is not None and kind not in KINDS:
+                    raise ModelError(f"[analysis]: no kind '{kind}' (tran or options)",
+                                     Span(file, lineno, cols[0]))
+                names = [s.name for s in BY_NAME.values() if kind in (None, s.kind)]
+                raise ModelError(f"[analysis]: '{kind or 'the analysis'}' has no setting '{key}'",
+                                 Span(file, lineno, cols[k]), hint=did_you_mean(key, names))
+            data[section].append((setting.kind, key, num(len(fields) - 1)))
     tables: dict[str, tuple[list, list]] = {}
     for name, x, y, _ in data["tables"]:
         xs, ys = tables.setdefault(name, ([], []))

@@ -532,6 +532,21 @@ def _nan_error(name: str, origin: str | None, t: float, step: int) -> RunError:
                     hint="guard the expression with if() or max()")
 
 
+def _accuracy_error(name: str, origin: str | None, place: str, t: float, step: int, size: float,
+                    refinements: int) -> RunError:
+    """The error for a linear solve that iterative refinement does not settle: the relation
+    whose residual is the largest against the size of its terms, and the place whose correction
+    stays beyond the tolerance (both backends)."""
+    return RunError(
+        f"accuracy lost at t = {t:.9g} s (step {step}): the equations of this step cannot be solved "
+        f"to the tolerance in double precision; after {refinements} refinements place '{place}' "
+        f"still moves by {size:.3g} tolerances, and relation '{name}'"
+        + (f" ({origin})" if origin else "") + " has the largest residual for the size of its terms",
+        hint="values of very different magnitudes meet in these relations (an off resistance of "
+        "1e18 ohm beside milliohms, a huge voltage across an open switch): bring the extremes "
+        "closer (Roff = 1e12 ohm is as open as a switch needs to be), or loosen atol and rtol")
+
+
 def codegen_eval(e: E.Expr, x: np.ndarray, t: float, system: System) -> float:
     """Evaluate one expression of the system at the point x (slow path, for diagnostics)."""
     env = {nm: float(x[j]) for j, nm in enumerate(system.names)}
@@ -1046,11 +1061,12 @@ def run_options(net: Net, step: float | None = None, stop: float | None = None,
         interval = a.get("interval")
         if interval is not None and interval < step:
             interval = None
-    extra = {k: (int(v) if k in ("damp_steps", "max_newton", "max_firings") else v)
-             for k, v in a.items() if k in ("damp_steps", "rtol", "atol", "max_newton", "max_firings")}
+    # every other setting of the net sets the RunOptions field its row names (settings.py)
+    from .settings import BY_NAME
+    extra = {BY_NAME[k].field: BY_NAME[k].type(v) for k, v in a.items()
+             if k not in ("step", "stop", "interval")}
     extra.update(kw)
-    return RunOptions(step=float(step), stop=float(stop), interval=interval,
-                      start=float(a.get("start", 0.0)), **extra)
+    return RunOptions(step=float(step), stop=float(stop), interval=interval, **extra)
 
 
 def simulate(net: Net, overrides: Mapping[str, float] | None = None,
@@ -1347,6 +1363,10 @@ class _CompiledRun(_Run):
             return RunError(f"the value of place '{s.names[int(info[4])]}' became non-finite at "
                             f"t = {t:.9g} s (step {step})",
                             hint="a division by zero or an unstable model; try a smaller step")
+        if status == 6:
+            row = int(info[1])
+            return _accuracy_error(s.transition_names[row], s.transition_origins[row],
+                                   s.names[int(info[4])], t, step, float(info[2]), int(info[3]))
         k = int(stats[2])
         ne = len(s.event_names)
         recent = [int(fired_log[i % len(fired_log)]) for i in range(max(0, k - 2 * ne - 2), k)]

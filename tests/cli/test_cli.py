@@ -21,7 +21,7 @@ def test_compile_writes_the_net(runner, tmp_path):
     out = tmp_path / "m.net"
     r = runner.invoke(main, ["compile", str(EXAMPLES / "rc_step.cir"), "-o", str(out)])
     assert r.exit_code == 0, r.output
-    assert out.read_text().startswith("eleves-net 1\n")
+    assert out.read_text().startswith("eleves-net 2\n")
     assert out.read_text() == (EXAMPLES / "rc_step.net").read_text()
 
 

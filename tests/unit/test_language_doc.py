@@ -14,8 +14,9 @@ import re
 import pytest
 
 from eleves_cir import expr as E
-from eleves_cir.compiler import ANALYSIS_KEYS, DOMAINS, OPTION_KEYS, TABLE_SETTINGS, compile_file
+from eleves_cir.compiler import DOMAINS, TABLE_SETTINGS, compile_file
 from eleves_cir.paths import grammar_dir
+from eleves_cir.settings import SETTINGS
 from eleves_cir.units import PREFIXES, UNITS
 
 from ..conftest import ROOT
@@ -72,7 +73,7 @@ def undocumented(doc: str) -> list[str]:
             missing.append(f"function {fn}: no table row '| `{fn}(...)` | value | `example` |'")
     # inline code spans (the fenced blocks taken out first: their backticks do not pair)
     words = set(re.findall(r"`([^`\n]+)`", re.sub(r"^```.*?^```", "", doc, flags=re.M | re.S)))
-    for name in (*E.CONSTANTS, E.TIME, *DOMAINS, "in", "out", *ANALYSIS_KEYS, *OPTION_KEYS,
+    for name in (*E.CONSTANTS, E.TIME, *DOMAINS, "in", "out", *(st.name for st in SETTINGS),
                  *TABLE_SETTINGS, *PREFIXES, *UNITS, "uic", "0"):
         if name not in words:
             missing.append(f"name {name}: not shown as `{name}`")
@@ -99,7 +100,7 @@ def test_everything_is_documented():
     ("| `lookup_slope(table, x)`", "function lookup_slope"),
     ("### `.fire`", "directive .fire"),
     ("`meg`", "name meg"),
-    ("`newton_tol`", "name newton_tol"),
+    ("`max_firings`", "name max_firings"),
 ])
 def test_the_check_finds_what_is_missing(cut):
     text, what = cut
