@@ -71,9 +71,21 @@ def _plt():
     return plt
 
 
+def _unit(result: Result, column: str) -> str | None:
+    units = result.meta.get("units") if isinstance(result.meta, dict) else None
+    return units.get(column) if isinstance(units, dict) else None
+
+
+def _label(result: Result, column: str) -> str:
+    """``vx [m/s]`` where the result's metadata knows the column's unit."""
+    u = _unit(result, column)
+    return f"{column} [{u}]" if u else column
+
+
 def plot_columns(result: Result, columns: list[str], path: Path, title: str | None = None,
                  ylabel: str | None = None) -> Path:
-    """One figure: the given columns against time."""
+    """One figure: the given columns against time; the y axis says the unit when the columns
+    share one (the result's metadata has the units the net knows)."""
     _check_figure_name(path)
     check_drawable(result)
     for c in columns:
@@ -86,6 +98,9 @@ def plot_columns(result: Result, columns: list[str], path: Path, title: str | No
     for c in columns:
         ax.plot(t, result.columns[c], label=c, lw=1)
     ax.set_xlabel("time [s]")
+    units = {_unit(result, c) for c in columns}
+    if not ylabel and len(units) == 1 and None not in units:
+        ylabel = _label(result, columns[0]) if len(columns) == 1 else f"[{units.pop()}]"
     if ylabel:
         ax.set_ylabel(ylabel)
     if title:
@@ -116,7 +131,7 @@ def plot_stack(result: Result, path: Path, columns: list[str] | None = None) -> 
     t = result.columns["time"]
     for ax, c in zip(axes[:, 0], cols):
         ax.plot(t, result.columns[c], lw=1)
-        ax.set_ylabel(c)
+        ax.set_ylabel(_label(result, c))
         ax.grid(alpha=0.3)
     axes[-1, 0].set_xlabel("time [s]")
     fig.tight_layout()

@@ -59,6 +59,7 @@ from .errors import RunError, UsageError, did_you_mean
 from .index import IndexReduction
 from .net import Net
 
+LAST_STEP_MERGE = 1e-3  # a remainder below this fraction of a step lengthens the step before it
 DENSE_LIMIT = 300  # below this many places dense LU is faster than sparse
 KERNEL_LIMIT = 1000  # the kernel finds a row order by a dense LU (once a marking) and keeps n² per slot
 
@@ -872,27 +873,59 @@ class _Run:
 
     # main loop ------------------------------------------------------------------------------
     def _grid(self) -> tuple[int, int, int]:
-        """Number of steps, steps per output sample, and number of samples."""
+        """Number of steps, steps per output sample, and number of samples.
+
+        Sets ``self.h_last``, the length of the last step, and ``self.grid_notes``, what was
+        done when the analysis is not a whole number of steps (warnings, also in the metadata):
+        a stop time that is not ends on a shorter last step, so that the run ends at the stop
+        time exactly (the trapezoidal rule takes any step; a remainder below
+        ``LAST_STEP_MERGE`` of a step lengthens the step before it instead, by at most that
+        fraction); an output interval that is not is rounded to the nearest whole number of
+        steps."""
         o = self.o
         h = o.step
         from .limits import check_analysis, check_resolution, check_run_size
         check_analysis(h, o.stop, o.start, o.interval)
-        nsteps = int(round((o.stop - o.start) / h))
-        if nsteps < 1 or abs(nsteps * h - (o.stop - o.start)) > 1e-9 * max(o.stop, h):
-            raise UsageError(f"the stop time {o.stop:g} s is not a whole number of steps of "
-                             f"{h:g} s", hint="choose a stop time that is a multiple of the step")
+        span = o.stop - o.start
+        self.h_last = h
+        self.grid_notes: list[str] = []
+        nsteps = int(round(span / h))
+        if nsteps < 1 or abs(nsteps * h - span) > 1e-9 * max(o.stop, h):
+            whole = int(math.floor(span / h))
+            rest = span - whole * h
+            if whole >= 1 and rest < LAST_STEP_MERGE * h:
+                nsteps = whole
+            else:
+                nsteps = whole + 1
+            self.h_last = o.stop - self._t(nsteps - 1)
+            self.grid_notes.append(
+                f"the stop time {o.stop:g} s is not a whole number of steps of {h:g} s: "
+                f"{nsteps - 1} steps of {h:g} s, then a last step of {self.h_last:.6g} s that "
+                f"ends at {o.stop:g} s")
+        self.nsteps = nsteps
         every = 1
         if o.interval:
-            every = int(round(o.interval / h))
-            if every < 1 or abs(every * h - o.interval) > 1e-9 * o.interval:
-                raise UsageError(f"the output interval {o.interval:g} s is not a whole number of "
-                                 f"steps of {h:g} s")
+            every = max(1, int(round(o.interval / h)))
+            if abs(every * h - o.interval) > 1e-9 * o.interval:
+                self.grid_notes.append(
+                    f"the output interval {o.interval:g} s is not a whole number of steps of "
+                    f"{h:g} s: a sample every {every} step{'s' if every > 1 else ''} "
+                    f"({every * h:.6g} s), and at the end")
+        self.every = every
         nrec = nsteps // every + 1 + (1 if nsteps % every else 0)
         # before anything is allocated: the record, every place and the outputs at each sample
         check_run_size(nsteps, nrec, 1 + self.n + len(self.s.all_names) + 2 * len(self.s.output_names),
                        h, o.stop - o.start, stop=o.stop, start=o.start)
         check_resolution(h, o.stop, o.start)
         return nsteps, every, nrec
+
+    def _t(self, n: int) -> float:
+        """The time of step n: start + n·step, and the stop time itself at the end of a shorter
+        last step (see :meth:`_grid`)."""
+        o = self.o
+        if n >= getattr(self, "nsteps", n + 1) and self.h_last != o.step:
+            return o.stop
+        return o.start + n * o.step
 
     def run(self, segment: _Segment | None = None) -> Result:
         """The run from t = start, or from a segment's start (a restart where a firing changed
@@ -904,7 +937,7 @@ class _Run:
         rec_t = np.empty(nrec)
         rec_x = np.empty((nrec, self.n))
         k_rec = 0
-        t_first = o.start + step0 * h
+        t_first = self._t(step0)
         self.t = t_first
         self.step_no = step0
         t0_wall = _time.perf_counter()
@@ -927,10 +960,10 @@ class _Run:
             damp = int(o.damp_steps) if fired0 or segment else 0
             report_every = max(nsteps // 200, 1)
             for n in range(step0 + 1, nsteps + 1):
-                t1 = o.start + n * h
+                t1 = self._t(n)
                 self.step_no = n
                 self.t = t1
-                x1, xd1 = self.step(x, self.xd, t1, h, damp > 0)
+                x1, xd1 = self.step(x, self.xd, t1, h if n < nsteps else self.h_last, damp > 0)
                 if damp > 0:
                     damp -= 1
                 if not np.all(np.isfinite(x1)):
@@ -1043,9 +1076,24 @@ class _Run:
                 "states": int(np.sum(s.is_state)), "warnings": list(s.warnings)}
         if s.index_reduction.changed:
             meta["index_reduction"] = s.index_reduction.as_meta()
+        meta["units"] = _column_units(s.net, list(cols))
         if reason:
             meta["error"] = reason
         return Result(cols, meta)
+
+
+def _column_units(net: Net, columns: list[str]) -> dict[str, str]:
+    """The unit of each result column the net knows: a place's, or an output that reads one
+    place (``.output ia = M1.ia``); other expressions have none here."""
+    unit = {p.name: p.unit for p in net.places if p.unit}
+    out = {"time": "s"}
+    exprs = {o.name: o.expr for o in net.outputs}
+    for c in columns:
+        e = exprs.get(c)
+        name = e.name if isinstance(e, E.Sym) else (c if not exprs else None)
+        if name in unit:
+            out[c] = unit[name]
+    return out
 
 
 def run_options(net: Net, step: float | None = None, stop: float | None = None,
@@ -1286,19 +1334,42 @@ class _CompiledRun(_Run):
             info[6] = o.damp_steps  # damped steps after the firing that changed the structure
         chunk = max(1, min(nsteps, self.FIRST_CHUNK))
         reason = None
-        self.t = o.start + done * h
+        self.t = self._t(done)
+        # the steps of the full length; a shorter last step (see _grid) is a call of its own
+        nfull = nsteps if self.h_last == h else nsteps - 1
+
+        def call(h_, tstart, step0, todo, total, init, predict):
+            return s.kernel(
+                s.f_src, s.f_nl, s.f_jac, s.f_guard, s.f_res, *gen, x, xd, marking, s.is_state, Gp, Gc,
+                Gv, Dp, Dc, Dv, rmp, rmi, has_nl, jr, jp, jc,
+                eip, eii, eop, eoi, h_, tstart, step0, todo, total, init, every,
+                int(o.damp_steps), o.rtol, o.atol, int(o.max_newton), int(o.max_firings), *ws,
+                rec_t, rec_x, krec, stats, info, fired_log, predict, xprev)
+
         try:
             first = True
             while first or done < nsteps:
-                todo = 0 if first else min(chunk, nsteps - done)
-                status, last, krec = s.kernel(
-                    s.f_src, s.f_nl, s.f_jac, s.f_guard, s.f_res, *gen, x, xd, marking, s.is_state, Gp, Gc,
-                    Gv, Dp, Dc, Dv, rmp, rmi, has_nl, jr, jp, jc,
-                    eip, eii, eop, eoi, h, o.start, done, todo, nsteps, first, every,
-                    int(o.damp_steps), o.rtol, o.atol, int(o.max_newton), int(o.max_firings), *ws,
-                    rec_t, rec_x, krec, stats, info, fired_log, bool(o.predictor), xprev)
+                if done < nfull or (first and (done < nsteps or nfull == nsteps)):
+                    todo = 0 if first else min(chunk, nfull - done)
+                    status, last, krec = call(h, o.start, done, todo, nsteps, first, bool(o.predictor))
+                elif first:
+                    # a restart at the end of the shorter last step: its initialisation at the stop
+                    # time (the kernel's times are tstart + step·h)
+                    todo = 0
+                    status, last, krec = call(h, o.stop, 0, 0, 1, True, False)
+                    last = done
+                else:
+                    # the shorter last step: step 1 of a call from the point before it, with its
+                    # own factors (those kept are for the full step's matrix) and the plain first
+                    # guess (the extrapolation assumes equal steps)
+                    from .kernel import KS_FRESH
+                    ws[9][KS_FRESH] = 1  # kstate, in workspace()'s layout
+                    t_prev = self._t(done)
+                    todo = 1
+                    status, last, krec = call(o.stop - t_prev, t_prev, 0, 1, 1, False, False)
+                    last = nsteps if last >= 1 else done
                 self.step_no = last
-                self.t = o.start + last * h
+                self.t = self._t(last)
                 if status != 0:
                     if status in (2, 5) and not s.index1(marking):
                         # a firing changed which states are tied: the run goes on in the system
@@ -1307,15 +1378,15 @@ class _CompiledRun(_Run):
                         r = _Restructure(marking.copy())
                         r.partial = self._finish(rec_t[:krec], rec_x[:krec], None,
                                                  _time.perf_counter() - t0_wall)
-                        r.step, r.values = last, self._values(x, o.start + last * h)
+                        r.step, r.values = last, self._values(x, self._t(last))
                         raise r
                     reason = self._kernel_error(status, info, fired_log, stats, marking, last)
                     break
                 if not first:
                     done += todo
-                    if gen is none and done < nsteps:
+                    if gen is none and done < nfull:
                         gen = _generated_lu(s, ws, (Gp, Gc, Gv, Dp, Dc, Dv, jp, jc), none, stats, done,
-                                            nsteps - done, flops_seen)
+                                            nfull - done, flops_seen)
                         if gen is not none:
                             self.generated_lu_from = done
                     if self.progress is not None:

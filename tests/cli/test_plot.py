@@ -87,7 +87,8 @@ def test_plot_one_file_without_y_stacks_every_column_in_order(results, tmp_path,
     out = tmp_path / "all.svg"
     r = CliRunner().invoke(main, ["plot", str(results[".npz"]), "-o", str(out)])
     assert r.exit_code == 0, r.output
-    assert seen == [ORDER]
+    # the declared order, each axis with its unit where the net knows one
+    assert seen == [["vc [V]", "i [A]", "a_sum"]] and [s.split(" [")[0] for s in seen[0]] == ORDER
     assert out.read_bytes()[:5] == MAGIC[".svg"]
 
 
