@@ -488,3 +488,31 @@ def test_the_command_process_runs_its_exit_handlers(tmp_path):
     p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
     assert p.returncode == 2 and "no component 'nosuch'" in p.stderr
     assert mark.read_text() == "ran"
+
+
+def test_commands_that_need_no_kernel_do_not_import_it(tmp_path):
+    """--help and lib load none of numpy, scipy, numba, llvmlite, matplotlib; check and compile
+    none of numba, llvmlite, matplotlib (start-up time: what a command does not use)."""
+    import json
+    import subprocess
+    import sys
+    code = f"""
+import json, sys
+from eleves_cir.cli import main
+HEAVY = ("numpy", "scipy", "numba", "llvmlite", "matplotlib", "pyarrow")
+out = {{}}
+for args in (["--help"], ["lib"], ["lib", "inertia"], ["check", {str(RC)!r}],
+             ["compile", {str(RC)!r}, "-o", {str(tmp_path / "m.net")!r}]):
+    try:
+        main(args=args, standalone_mode=False)
+    except SystemExit:
+        pass
+    out[" ".join(args[:1])] = sorted(m for m in HEAVY if m in sys.modules)
+print(json.dumps(out))
+"""
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert p.returncode == 0, p.stderr
+    loaded = json.loads(p.stdout.strip().splitlines()[-1])
+    assert loaded["--help"] == [] and loaded["lib"] == [], loaded
+    for cmd in ("check", "compile"):
+        assert not {"numba", "llvmlite", "matplotlib", "pyarrow"} & set(loaded[cmd]), loaded
