@@ -260,6 +260,53 @@ def _parse_sets(sets: tuple[str, ...], net) -> dict[str, float]:
     return out
 
 
+def parse_seconds(text: str, option: str = "--stop") -> float:
+    """A time on the command line, in the netlist's number syntax: ``10m``, ``5ms``, ``2.5e-6``,
+    ``10u``, a constant expression (``1/50``); a unit word must be one of time and is converted
+    to seconds (``5ms`` -> 0.005; ``10V`` is refused).  UsageError when it is not."""
+    from . import expr as E
+    from .parser import parse_expr
+    from .units import UnitError, convert
+    what = f"{option} '{text}'"
+    try:
+        tree = parse_expr(text.strip(), option)
+    except ModelError as exc:
+        raise UsageError(f"{what}: {exc.diagnostics[0].message}") from None
+    if isinstance(tree, E.Num) and tree.unit is not None:
+        try:
+            return convert(tree.value, tree.unit, "s")
+        except UnitError as exc:
+            why = str(exc)
+            if "does not match" in why:
+                why = f"'{tree.unit}' is not a unit of time"
+            raise UsageError(f"{what}: {why}", hint="a time: 5ms, 10us, 2.5m or 2.5e-3 (seconds)"
+                             ) from None
+    if any(isinstance(n, E.Num) and n.unit is not None for n in E.walk(tree)):
+        raise UsageError(f"{what}: a unit word is allowed only on a bare value",
+                         hint="write 5ms, or the number of seconds") from None
+    try:
+        return float(E.evaluate(E.fold(tree), {}))
+    except E.ExprError as exc:
+        raise UsageError(f"{what}: the value must be a constant ({exc})") from None
+
+
+class _Seconds(click.ParamType):
+    """A click type for --stop, --step and --interval: :func:`parse_seconds`."""
+
+    name = "SECONDS"
+
+    def convert(self, value, param, ctx):
+        if isinstance(value, float):
+            return value
+        option = f"--{param.name}" if param is not None and param.name else "--stop"
+        try:
+            return parse_seconds(str(value), option)
+        except UsageError as exc:
+            msg = exc.diagnostics[0].message.removeprefix(f"{option} ")
+            hint = exc.diagnostics[0].hint
+            self.fail(msg + (f" ({hint})" if hint else ""), param, ctx)
+
+
 class _Progress:
     """A progress bar on standard error, shown once a run has taken more than a second."""
 
@@ -285,6 +332,49 @@ class _Progress:
     def close(self) -> None:
         if self.shown:
             sys.stderr.write("\n")
+
+
+def _provenance(model: str, sets: tuple[str, ...], overrides: dict[str, float], net) -> dict:
+    """What a result records of its run beyond the solver's metadata: the model file as given
+    and the SHA-256 of its content, and each --set override as given (with its unit word, if
+    any), its value in the parameter's declared unit and that unit."""
+    import hashlib
+    h = hashlib.sha256()
+    with open(model, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    units = {p.name: p.unit for p in net.params}
+    given = {}
+    for item in sets:
+        name, _, value = item.partition("=")
+        given[name.strip()] = value.strip()  # a later --set of the same name wins, as in the run
+    return {"model": {"path": model, "sha256": h.hexdigest()},
+            "overrides": {name: {"given": given.get(name), "value": value,
+                                 "unit": units.get(name)} for name, value in overrides.items()}}
+
+
+def _write_stdout(result, out: str = "standard output") -> str:
+    """``run -o -``: the CSV table to standard output (no sidecar), and its metadata to standard
+    error as one line ``# eleves-cir {...}`` (the line a CSV result may start with, which
+    :func:`eleves_cir.results.read_result` reads).  Returns what was written to, for the
+    messages."""
+    import json
+
+    from .results import write_csv_table
+    click.echo("# eleves-cir " + json.dumps(result.meta, sort_keys=True, default=str), err=True)
+    sys.stdout.flush()
+    try:
+        stream = getattr(sys.stdout, "buffer", None)
+        if stream is None:  # a text-only stream (a caller's own): the table as text
+            from .results import to_csv
+            sys.stdout.write(to_csv(result))
+        else:
+            write_csv_table(result, stream)
+            stream.flush()
+    except BrokenPipeError:
+        raise RunError("standard output was closed before the whole result was written",
+                       hint="the reader (head, a pager) stopped reading") from None
+    return out
 
 
 def _write_kept(write_result, result, out: Path) -> tuple[Path, str | None]:
@@ -342,12 +432,18 @@ def _read_result(read_result, path: str):
 @main.command("run")
 @click.argument("model", type=click.Path(dir_okay=False))
 @click.option("-o", "--output", help="result file: .csv (with its metadata in .csv.json), .npz, "
-              ".mat or .parquet (default: MODEL's name with .csv, in the current folder)")
+              ".mat or .parquet (default: MODEL's name with .csv, in the current folder); '-' "
+              "writes the CSV table to standard output, with no sidecar: its metadata goes to "
+              "standard error as one line '# eleves-cir {...}' (JSON), the line a CSV result "
+              "may start with")
 @click.option("--set", "sets", multiple=True, metavar="NAME=VALUE",
               help="override a parameter (repeatable), e.g. --set M1.R=0.2 or --set V=24")
-@click.option("--stop", type=float, help="stop time [s] (overrides .tran)")
-@click.option("--step", type=float, help="time step [s] (overrides .tran)")
-@click.option("--interval", type=float, help="output interval [s] (overrides .tran)")
+@click.option("--stop", type=_Seconds(), help="stop time [s] (overrides .tran); numbers as in "
+              "the netlist: 10m, 5ms, 2.5e-3")
+@click.option("--step", type=_Seconds(), help="time step [s] (overrides .tran); a stop time that "
+              "is not a whole number of steps ends on a shorter last step (a warning says so)")
+@click.option("--interval", type=_Seconds(), help="output interval [s] (overrides .tran); rounded "
+              "to a whole number of steps (a warning says so)")
 @click.option("--backend", type=click.Choice(["numpy", "numba"]), default="numba",
               show_default=True, help="numba: compiled kernels (cached); numpy: the reference")
 @click.option("--progress/--no-progress", default=None,
@@ -364,8 +460,11 @@ def run_cmd(model, output, sets, stop, step, interval, backend, progress, plot_d
     from .destination import check_file, check_folder
     from .results import SUFFIXES, write_result
     from .solver import run_options, simulate
-    out = Path(output) if output else Path(Path(model).stem + ".csv")
-    if out.is_dir():
+    to_stdout = output == "-"
+    out = Path(output) if output and not to_stdout else Path(Path(model).stem + ".csv")
+    if to_stdout:
+        write_result = functools.partial(_write_stdout, out="standard output")
+    if out.is_dir() and not to_stdout:
         check_file(out, "the result")
     if out.suffix.lower() not in SUFFIXES:
         raise UsageError(f"-o {out}: the output's suffix must be one of {', '.join(SUFFIXES)}")
@@ -373,28 +472,36 @@ def run_cmd(model, output, sets, stop, step, interval, backend, progress, plot_d
         if v is not None and not (math.isfinite(v) and v > 0):
             raise UsageError(f"{nm} must be a positive number of seconds (it is {v})")
     # the destinations before the work: a result that cannot be written is known now
-    check_file(out, "the result")
-    if out.suffix.lower() == ".csv":
-        check_file(out.with_name(out.name + ".json"), "the result's metadata")
+    if not to_stdout:
+        check_file(out, "the result")
+        if out.suffix.lower() == ".csv":
+            check_file(out.with_name(out.name + ".json"), "the result's metadata")
     if plot_dir:
         check_folder(plot_dir, "the figures")
     net = _load_net(model, include_dir)
     overrides = _parse_sets(sets, net)
     opts = run_options(net, step=step, stop=stop, interval=interval, backend=backend)
     _check_size(net, opts)
+    provenance = _provenance(model, sets, overrides, net)
+    if backend == "numba":
+        from .jitcache import load_kernel
+        load_kernel(functools.partial(click.echo, err=True))  # a word if it compiles first
     bar = _Progress(sys.stderr.isatty() if progress is None else progress)
     try:
         result = simulate(net, overrides, opts, progress=bar)
     except RunError as err:
         bar.close()
         if err.partial is not None:
-            kept, why = _write_kept(write_result, err.partial, out)
+            err.partial.meta.update(provenance)
+            kept, why = ((write_result(err.partial), None) if to_stdout
+                         else _write_kept(write_result, err.partial, out))
             if why:
                 click.echo(f"error: {why}", err=True)
             click.echo(f"wrote the result up to t = {err.partial.meta['t_end']:.9g} s to {kept} "
                        "(marked incomplete)", err=True)
         _fail(err)
     bar.close()
+    result.meta.update(provenance)
     for w in result.meta.get("warnings", ()):
         click.echo(f"warning: {w}", err=True)
     if summary:
@@ -402,24 +509,29 @@ def run_cmd(model, output, sets, stop, step, interval, backend, progress, plot_d
         try:
             result.meta["summary"] = summarize(result)
         except ModelError as err:  # the result is still written, without its summary
-            kept, why = _write_kept(write_result, result, out)
+            kept, why = ((write_result(result), None) if to_stdout
+                         else _write_kept(write_result, result, out))
             click.echo(f"{'error: ' + why if why else 'wrote ' + str(kept)} (without a summary)",
                        err=True)
             _fail(err)
-    kept, why = _write_kept(write_result, result, out)
+    if to_stdout:
+        kept, why = write_result(result), None
+    else:
+        kept, why = _write_kept(write_result, result, out)
     if why:
         _fail(RunError(why))
     n = len(result.columns["time"])
-    side = f" (metadata in {out.name}.json)" if out.suffix.lower() == ".csv" else ""
-    click.echo(f"wrote {out}{side}: {n} samples of {len(result.names) - 1} columns, t = "
+    side = f" (metadata in {out.name}.json)" if out.suffix.lower() == ".csv" and not to_stdout else ""
+    # with -o -, standard output is the table alone: the messages go to standard error
+    click.echo(f"wrote {kept}{side}: {n} samples of {len(result.names) - 1} columns, t = "
                f"{opts.start:g} to {result.meta['t_end']:g} s, {result.meta['steps']} steps in "
-               f"{result.meta['wall_time_s']:.3g} s")
+               f"{result.meta['wall_time_s']:.3g} s", err=to_stdout)
     if summary:
-        click.echo(format_summary(result.meta["summary"], f"summary of {model}"))
+        click.echo(format_summary(result.meta["summary"], f"summary of {model}"), err=to_stdout)
     if plot_dir:
         from .plot import plot_result
         for f in plot_result(result, Path(plot_dir)):
-            click.echo(f"wrote {f}")
+            click.echo(f"wrote {f}", err=to_stdout)
 
 
 # ---------------------------------------------------------------------------------------------

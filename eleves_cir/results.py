@@ -113,6 +113,12 @@ def to_csv(result: Result) -> str:
     return buf.getvalue().decode("utf-8")
 
 
+def write_csv_table(result: Result, f) -> None:
+    """The CSV table (no metadata) into the binary stream ``f``, block by block (``elevesc run
+    -o -``: standard output)."""
+    _write_csv(_columns(result), f)
+
+
 def mat_name(name: str) -> str:
     """A MATLAB-valid variable name for a column (``M1.ia`` -> ``M1_ia``)."""
     s = re.sub(r"[^A-Za-z0-9_]", "_", name)

@@ -898,10 +898,15 @@ class _Run:
             else:
                 nsteps = whole + 1
             self.h_last = o.stop - self._t(nsteps - 1)
-            self.grid_notes.append(
-                f"the stop time {o.stop:g} s is not a whole number of steps of {h:g} s: "
-                f"{nsteps - 1} steps of {h:g} s, then a last step of {self.h_last:.6g} s that "
-                f"ends at {o.stop:g} s")
+            if nsteps == 1:
+                done = f"one step of {self.h_last:.6g} s"
+            elif self.h_last > h:
+                done = (f"{nsteps} steps, the last lengthened to {self.h_last:.6g} s (the remainder "
+                        f"is below {LAST_STEP_MERGE:g} of a step)")
+            else:
+                done = f"{nsteps - 1} steps of {h:g} s, then a last step of {self.h_last:.6g} s"
+            self.grid_notes.append(f"the stop time {o.stop:g} s is not a whole number of steps of "
+                                   f"{h:g} s: {done}, ending at {o.stop:g} s")
         self.nsteps = nsteps
         every = 1
         if o.interval:
@@ -1073,7 +1078,12 @@ class _Run:
                 "jacobian_refreshes": int(getattr(self, "refreshes", 0)),
                 # the step from which the kernel factorised and solved with generated code
                 "generated_lu_from_step": self.generated_lu_from,
-                "states": int(np.sum(s.is_state)), "warnings": list(s.warnings)}
+                "states": int(np.sum(s.is_state)),
+                # the grid (_grid): the last step's length (shorter when the stop time is not a
+                # whole number of steps) and the steps between samples; what was done, in warnings
+                "last_step": getattr(self, "h_last", self.o.step),
+                "sample_every_steps": getattr(self, "every", 1),
+                "warnings": list(s.warnings) + list(getattr(self, "grid_notes", ()))}
         if s.index_reduction.changed:
             meta["index_reduction"] = s.index_reduction.as_meta()
         meta["units"] = _column_units(s.net, list(cols))
