@@ -133,6 +133,54 @@ def test_a_remainder_below_a_thousandth_of_a_step_lengthens_the_last_step(runner
     assert res["vc"][-1] == pytest.approx(rc_trapezoidal([1e-4] * 49 + [1.0001e-4]), rel=1e-12)
 
 
+SWITCHED = """
+.include "electrical.cir"
+.include "signals.cir"
+.component sw_ideal (p n : electrical, ctrl : signal in)
+  .mode on off = off
+  .fire off -> on when ctrl > 0.5
+  .in on: p.v = n.v
+  .in off: p.i = 0
+  n.i = -p.i
+.ends
+.component ctl (y : signal out)
+  y = if(time >= 1m, 1, 0)
+.ends
+K1 k ctl
+C1 a gnd capacitor C=1u v0=10
+C2 b gnd capacitor C=3u
+R1 a gnd resistor R=1k
+S1 a b k sw_ideal
+G0 gnd ground
+.output va = a.v
+.output vb = b.v
+.tran step=1u stop=3m interval=10u
+"""
+
+
+@pytest.mark.parametrize("backend", ["numpy", "numba"])
+def test_a_switch_closing_at_the_end_of_the_shorter_last_step(runner, tmp_path, backend):
+    """333 steps of 3 us reach 0.999 ms, the last step of 1.5 us ends at 1.0005 ms, past the
+    closing at 1 ms: the switch ties the two capacitors there (a new system, the run restarted
+    at the end of the last step), and the last sample holds the shared charge at 1.0005 ms."""
+    net = tmp_path / "sw.cir"
+    net.write_text(SWITCHED, encoding="utf-8")
+    out = tmp_path / "r.csv"
+    r = runner.invoke(main, ["run", str(net), "-o", str(out), "--step", "3u", "--stop", "1.0005m",
+                             "--interval", "3u", "--backend", backend])
+    assert r.exit_code == 0, r.output
+    res = read_result(out)
+    assert res.meta["restructures"] == 1 and res.meta["steps"] == 334
+    assert res["time"][-1] == 1.0005e-3 and res["time"][-2] == pytest.approx(0.999e-3)
+    open_ = 10.0
+    for h in [3e-6] * 333 + [1.5e-6]:  # C1 into R1 (tau 1 ms), the trapezoidal rule
+        a = h / 2e-3
+        open_ *= (1 - a) / (1 + a)
+    assert res["va"][-2] == pytest.approx(10 * ((1 - 1.5e-3) / (1 + 1.5e-3)) ** 333, rel=1e-12)
+    assert res["va"][-1] == pytest.approx(open_ / 4, rel=1e-9)  # 1 uF of charge over 4 uF
+    assert res["vb"][-1] == pytest.approx(open_ / 4, rel=1e-9)
+
+
 def test_a_step_longer_than_the_run(runner, tmp_path):
     out = tmp_path / "r.csv"
     r = _run(runner, "-o", str(out), "--step", "10m", "--stop", "5m")
