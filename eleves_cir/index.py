@@ -579,7 +579,8 @@ def _no_place_left(rows: list, linear: list[int], places: list[str], t0: float,
     if rank >= len(linear):
         return
     w = U[:, rank] / scale
-    w[np.abs(w) < 1e-12 * np.max(np.abs(w))] = 0.0
+    w = w / w[np.argmax(np.abs(w))]  # the largest weight one: 0 = 1 A - 0.3 A reads 0 = 0.7
+    w[np.abs(w) < 1e-12] = 0.0
     used = [k for k, wk in zip(linear, w) if wk != 0]
     src: E.Expr = E.ZERO
     for k, wk in zip(linear, w):

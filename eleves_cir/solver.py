@@ -419,10 +419,13 @@ def build_system(net: Net, overrides: Mapping[str, float] | None = None,
         funcs.get("f_res"), index_report, tuple(warnings),
         lambda values: np.array([restart(values).get(nm, 0.0) for nm in names]),
         tuple(int(marking.get(md.name, 0)) for md in net.modes))
-    if not numeric and 0 < n <= 1000:
+    if not numeric and n <= 1000:
         from .index import singular_matrix
         t0 = float(net.analysis_dict.get("start", 0.0))
-        if singular_matrix(system.init_matrix(np.array(system.reduced_for, int), system.init, t0)[0]):
+        # with no place left to solve, every place was computed explicitly: a singular net
+        # would have been divided by a rounding residue, so the numeric checks run on the rows
+        if n == 0 or singular_matrix(system.init_matrix(np.array(system.reduced_for, int),
+                                                        system.init, t0)[0]):
             # a constraint that structure does not show, or a net that is singular: the
             # numeric part of the index reduction finds the first or names the second
             return build_system(net, overrides, backend, reduce, explicit, marking, numeric=True)
@@ -565,24 +568,80 @@ def _kernel():
 # ---------------------------------------------------------------------------------------------
 # linear algebra
 
+def _pow2_inverse(a: np.ndarray) -> np.ndarray:
+    """Powers of two p with p·a in [1/2, 1) (1 where a is 0 or not finite): exact scales."""
+    a = np.asarray(a, float)
+    good = (a > 0) & np.isfinite(a)
+    _, e = np.frexp(np.where(good, a, 1.0))
+    return np.where(good, np.ldexp(1.0, -e), 1.0)
+
+
 class _Factor:
+    """LU factors of a step's or an initialisation's matrix, the kernel's way (kernel.py,
+    _equilibrated_order): the row order of partial pivoting on the matrix as it is, unless that
+    fails (a pivot lost against its column) or its factors grow beyond GROWTH_MAX on the
+    equilibrated scale (rows, then columns, scaled by powers of two to a largest entry in
+    [1/2, 1)); then the row-equilibrated matrix is factorised (scaled partial pivoting: powers
+    of two, so the factors of an order are the same numbers scaled). ``verify``: the solves of
+    a linear net are refined (:meth:`_Run._refine`), for a grown or re-ordered factorisation."""
+
     def __init__(self, A: np.ndarray):
+        from .kernel import GROWTH_MAX, GROWTH_VERIFY
         self.dense = A.shape[0] <= DENSE_LIMIT
+        self.rs = None   # the row scales of a row-equilibrated factorisation
+        self.verify = False
         with warnings.catch_warnings():
             warnings.simplefilter("error", sla.LinAlgWarning)
             if self.dense:
-                self.lu = sla.lu_factor(A, check_finite=False)
-                if np.any(np.diag(self.lu[0]) == 0) or not np.all(np.isfinite(self.lu[0])):
+                lu = sla.lu_factor(A, check_finite=False)
+                if not A.size:
+                    self.lu = lu
+                    return
+                ok = self._pivots_ok(lu, A)
+                rs = _pow2_inverse(np.max(np.abs(A), axis=1))
+                cs = _pow2_inverse(np.max(np.abs(A) * rs[:, None], axis=0))
+                growth = self._growth(lu, rs, cs) if ok else np.inf
+                if ok and growth <= GROWTH_MAX:
+                    self.lu = lu
+                    self.verify = bool(growth > GROWTH_VERIFY)
+                    return
+                As = A * rs[:, None]
+                lu2 = sla.lu_factor(As, check_finite=False)
+                if self._pivots_ok(lu2, As):
+                    growth2 = self._growth(lu2, np.ones(len(rs)), cs)
+                    if not ok or growth2 < growth:
+                        self.lu, self.rs, self.verify = lu2, rs, True
+                        return
+                if not ok:
                     raise np.linalg.LinAlgError("singular")
-                piv = np.abs(np.diag(self.lu[0]))
-                colmax = np.max(np.abs(A), axis=0) if A.size else piv
-                if np.any((piv <= 1e-13 * colmax) | (piv == 0)):
-                    raise np.linalg.LinAlgError("singular")
+                self.lu = lu
+                self.verify = True
             else:
                 self.lu = spla.splu(sp.csc_matrix(A))
 
+    @staticmethod
+    def _pivots_ok(lu, A: np.ndarray) -> bool:
+        """Every pivot non-zero, finite and above 1e-13 of its column's largest entry in A."""
+        if np.any(np.diag(lu[0]) == 0) or not np.all(np.isfinite(lu[0])):
+            return False
+        piv = np.abs(np.diag(lu[0]))
+        colmax = np.max(np.abs(A), axis=0)
+        return not np.any((piv <= 1e-13 * colmax) | (piv == 0))
+
+    @staticmethod
+    def _growth(lu, rs: np.ndarray, cs: np.ndarray) -> float:
+        """The largest entry of U on the equilibrated scale (rs of the row it came from)."""
+        n = len(rs)
+        perm = np.arange(n)
+        for i, p in enumerate(lu[1]):
+            perm[i], perm[p] = perm[p], perm[i]
+        U = np.triu(lu[0])
+        return float(np.max(np.abs(U) * rs[perm][:, None] * cs[None, :]))
+
     def solve(self, b: np.ndarray) -> np.ndarray:
         if self.dense:
+            if self.rs is not None:
+                return sla.lu_solve(self.lu, self.rs * b, check_finite=False)
             return sla.lu_solve(self.lu, b, check_finite=False)
         return self.lu.solve(b)
 
@@ -720,6 +779,13 @@ class _Run:
                 dz = fac.solve(-F)
                 z = z + dz
                 self.newton_iters += 1
+                # one solve is exact, up to the rounding of the residual at the first guess:
+                # checked by refinement when that may matter (kernel.VERIFY_SIZE), or always
+                # with grown or re-ordered factors
+                from .kernel import VERIFY_SIZE
+                if len(z) and (fac.verify or float(np.max(
+                        np.abs(dz) / (o.atol + o.rtol * np.abs(z)))) > VERIFY_SIZE):
+                    z = self._refine(residual, jacobian, fac, z, t)
                 return z
             fac = self.factor(None, lambda: jacobian(z), marking, t)
             dz = fac.solve(-F)
@@ -737,6 +803,43 @@ class _Run:
             prev = size
         F = residual(z)
         self._newton_failed(F, t, it)
+
+    def _refine(self, residual, jacobian, fac: _Factor, z: np.ndarray, t: float) -> np.ndarray:
+        """Iterative refinement of a linear solve (as the kernel does): the correction from the
+        residual of z, with the same factors. A correction within the tolerance, or below the
+        rounding of the largest relation its place takes part in (kernel.NOISE), leaves z as it
+        is, to the bit; a larger one is applied and checked again, at most kernel.MAX_REFINE
+        times, after which the run stops (accuracy lost), naming the place that does not settle
+        and the relation of the largest residual for the size of its terms."""
+        from .kernel import MAX_REFINE, NOISE
+        o = self.o
+        A = jacobian(z)
+        absA = abs(A) if sp.issparse(A) else np.abs(A)
+        rows, cols = (absA.nonzero())
+        vals = np.asarray(absA[rows, cols]).ravel()
+        refinements = 0
+        while True:
+            F = residual(z)
+            c = fac.solve(-F)
+            # the size of each relation's terms: |A|·|z| and the right-hand side, A·z - F
+            terms = absA @ np.abs(z) + np.abs(A @ z - F)
+            nu = np.zeros(len(z))
+            np.maximum.at(nu, cols, terms[rows] / vals)
+            size = np.abs(c) / np.maximum(o.atol + o.rtol * np.abs(z), NOISE * nu)
+            worst = int(np.nanargmax(np.where(np.isfinite(size), size, np.inf))) if len(z) else 0
+            if np.all(size <= 1.0):
+                return z
+            refinements += 1
+            if refinements > MAX_REFINE or not np.all(np.isfinite(c)):
+                with np.errstate(divide="ignore", invalid="ignore"):
+                    back = np.where(terms > 0, np.abs(F) / terms, np.abs(F))
+                k = int(np.nanargmax(np.where(np.isfinite(back), back, np.inf)))
+                row = np.flatnonzero(self.act)[k]
+                raise _accuracy_error(self.s.transition_names[row], self.s.transition_origins[row],
+                                      self.s.names[worst], t, self.step_no, float(size[worst]),
+                                      refinements - 1)
+            z = z + c
+            self.newton_iters += 1
 
     def _newton_failed(self, F, t, iters):
         act = np.flatnonzero(self.act)
