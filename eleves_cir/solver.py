@@ -1058,7 +1058,7 @@ class _Run:
                 fired0 = self.fire(x, t_first)
             except _Restructure as r:
                 r.partial = self._finish(rec_t[:0], rec_x[:0], None, 0.0)
-                r.step, r.values = step0, self._values(x, t_first)
+                r.step, r.time, r.values = step0, t_first, self._values(x, t_first)
                 raise
             self.firings += fired0
             if step0 == 0 or step0 % every == 0 or step0 == nsteps:
@@ -1085,7 +1085,7 @@ class _Run:
                 except _Restructure as r:
                     r.partial = self._finish(rec_t[:k_rec], rec_x[:k_rec], None,
                                              _time.perf_counter() - t0_wall)
-                    r.step, r.values = n, self._values(x, t1)
+                    r.step, r.time, r.values = n, t1, self._values(x, t1)
                     raise
                 if fired:
                     self.firings += fired
@@ -1256,7 +1256,7 @@ def simulate(net: Net, overrides: Mapping[str, float] | None = None,
             result = run.run(segment)
         except _Restructure as r:
             parts.append(r.partial)
-            times.append(opts.start + r.step * opts.step)
+            times.append(r.time)
             key = tuple(int(v) for v in r.marking)
             if key not in systems:
                 mk = {md.name: int(v) for md, v in zip(net.modes, key)}
@@ -1288,6 +1288,7 @@ class _Restructure(Exception):
         self.marking = marking
         self.partial: Result | None = None
         self.step = 0
+        self.time = 0.0  # [s], the instant of the firing
         self.values: dict[str, float] = {}
 
 
@@ -1491,7 +1492,8 @@ class _CompiledRun(_Run):
                         r = _Restructure(marking.copy())
                         r.partial = self._finish(rec_t[:krec], rec_x[:krec], None,
                                                  _time.perf_counter() - t0_wall)
-                        r.step, r.values = last, self._values(x, self._t(last))
+                        r.step, r.time = last, self._t(last)
+                        r.values = self._values(x, r.time)
                         raise r
                     reason = self._kernel_error(status, info, fired_log, stats, marking, last)
                     break
