@@ -51,6 +51,33 @@ REFRESH_RATE = 0.1
 # stale factors are refreshed when their rate predicts more than this many further updates
 SLOW_UPDATES = 4
 
+# Accuracy on ill-conditioned nets (see _equilibrated_order and the kernel's refinement):
+# - the growth of a row order's factors is measured on the equilibrated matrix (rows, then
+#   columns, scaled by powers of two to a largest entry in [1/2, 1)): the rounding of the
+#   factors is then about 1.1e-16 times the growth, relative to the entries. A row order that
+#   fails, or grows beyond GROWTH_MAX, is found again on the row-equilibrated matrix (scaled
+#   partial pivoting); a slot that keeps that order has its pivots judged on the equilibrated
+#   matrix, never uses the generated LU, and has every solve of a linear net refined. Below
+#   GROWTH_MAX, Newton's iteration (and the refinement below) corrects factors that are only
+#   approximate, so the order stays as ever (measured: ev_udds's trapezoidal matrix grows to
+#   6e8 there, its battery's charge row being the pivot of the current; a wheel of inertia
+#   1e12 kg·m² to 1.8e12; a switch's Roff·i row that pivots a voltage to about Roff);
+# - the one solve of a linear net is checked by iterative refinement (the residual of the
+#   solved point in the unscaled equations, solved with the same factors) when it moved the
+#   point by more than VERIFY_SIZE tolerances (the rounding of the residual at a far first
+#   guess is then amplified), or when its factors grew beyond GROWTH_VERIFY; a correction
+#   within the tolerance leaves the point as it is (to the bit), a larger one is applied and
+#   checked again, at most MAX_REFINE times, after which the run stops with the relation and
+#   the place that do not settle. A correction below the rounding of the relations its place
+#   takes part in (NOISE) leaves the point as it is too: double precision gives no better one.
+GROWTH_MAX = 1e13
+GROWTH_VERIFY = 1e6
+VERIFY_SIZE = 1e4
+MAX_REFINE = 8
+# a correction below this fraction of the largest amount of its place that a relation's terms
+# hold (_noise_scale) is the rounding of that relation (about 90 roundings of 1.1e-16)
+NOISE = 1e-14
+
 # the layout of the kernel's kstate (see workspace()): marking version, next slot to fill, the
 # retry flags, then per step kind (3) the cached slot, the version it was found at, the last slot
 KS_MVER, KS_NEXT_SLOT, KS_FRESH, KS_PLAIN = 0, 1, 2, 3
@@ -124,6 +151,128 @@ def _pivot_rows(J, perm):
                 J[i, k] = l
                 for j in range(k + 1, n):
                     J[i, j] -= l * J[k, j]
+    return True
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _pow2_inverse(a):
+    """The power of two p with p·a in [1/2, 1) (1.0 for 0, inf or NaN): an exact scale."""
+    if not (a > 0.0) or not np.isfinite(a):
+        return 1.0
+    _, e = math.frexp(a)
+    return math.ldexp(1.0, -e)
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _equilibrate(J, rs, cs):
+    """Row scales rs, then column scales cs of the row-scaled J, powers of two that bring each
+    row's, then each column's, largest entry into [1/2, 1) (J itself is left as it is)."""
+    n = J.shape[0]
+    for i in range(n):
+        big = 0.0
+        for j in range(n):
+            a = abs(J[i, j])
+            if a > big:
+                big = a
+        rs[i] = _pow2_inverse(big)
+    for j in range(n):
+        big = 0.0
+        for i in range(n):
+            a = abs(J[i, j]) * rs[i]
+            if a > big:
+                big = a
+        cs[j] = _pow2_inverse(big)
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _growth(LU, perm, rs, cs):
+    """The largest entry of the factor U of P·J (in LU, as _pivot_rows leaves it) on the
+    equilibrated scale: rs of the row it came from (perm), cs of its column. The equilibrated J
+    has entries of at most 1: this is the growth factor of the factorisation on that scale."""
+    n = LU.shape[0]
+    g = 0.0
+    for i in range(n):
+        r = rs[perm[i]]
+        for j in range(i, n):
+            a = abs(LU[i, j]) * r * cs[j]
+            if a > g:
+                g = a
+    return g
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _equilibrated_order(J, Jc, perm, pv2, rs, cs):
+    """Row order of J by _pivot_rows, and whether it is the equilibrated one (J is destroyed;
+    Jc is work space). Returns (ok, scaled, growth).
+
+    The order is first found as ever, on J itself. Only when that fails (a pivot lost against
+    its column) or its factors grow beyond GROWTH_MAX on the equilibrated scale is it found
+    again on J with each row scaled by a power of two (scaled partial pivoting: a switch's row
+    Roff·i - v = 0, with Roff = 1e15, no longer becomes the pivot of the voltage it only meets
+    with a 1), kept when it succeeds with less growth. Powers of two are exact: the factors of
+    a given order are the same numbers, scaled or not; only the order can change."""
+    n = J.shape[0]
+    for i in range(n):
+        for j in range(n):
+            Jc[i, j] = J[i, j]
+    _equilibrate(Jc, rs, cs)
+    ok = _pivot_rows(J, perm)
+    g = _growth(J, perm, rs, cs) if ok else np.inf
+    if ok and g <= GROWTH_MAX:
+        return True, False, g
+    for i in range(n):
+        for j in range(n):
+            Jc[i, j] *= rs[i]
+    ok2 = _pivot_rows(Jc, pv2)
+    if ok2:
+        g2 = 0.0
+        for i in range(n):
+            for j in range(i, n):
+                a = abs(Jc[i, j]) * cs[j]
+                if a > g2:
+                    g2 = a
+        if not ok or g2 < g:
+            for i in range(n):
+                perm[i] = pv2[i]
+            return True, True, g2
+    return ok, False, g
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _scaled_pivots_ok(slot, perm, act, alpha, mode_init, is_state, Gp, Gc, Gv, Dp, Dc, Dv, jp, jc,
+                      jbuf, w, colmax, rs, LUc, Lptr, dinv, small):
+    """_refactor's pivot check on the row-equilibrated matrix (a slot in the equilibrated row
+    order): each pivot of U, scaled by its row's power of two, against small times the largest
+    scaled entry of its column. The factors are _refactor's; only the verdict differs."""
+    n = perm.shape[0]
+    c = LUc[slot]
+    lp = Lptr[slot]
+    for j in range(n):
+        colmax[j] = 0.0
+    for i in range(n):
+        _scatter_row(act[perm[i]], w, alpha, mode_init, is_state, Gp, Gc, Gv, Dp, Dc, Dv, jp, jc,
+                     jbuf, False)
+        big = abs(w[i])
+        for p in range(lp[i], lp[i + 1]):
+            a = abs(w[c[p]])
+            if a > big:
+                big = a
+        r = _pow2_inverse(big)
+        rs[i] = r
+        a = abs(w[i]) * r
+        if a > colmax[i]:
+            colmax[i] = a
+        w[i] = 0.0
+        for p in range(lp[i], lp[i + 1]):
+            cc = c[p]
+            a = abs(w[cc]) * r
+            if a > colmax[cc]:
+                colmax[cc] = a
+            w[cc] = 0.0
+    d = dinv[slot]
+    for i in range(n):
+        if not (rs[i] > small * colmax[i] * abs(d[i])):
+            return False
     return True
 
 
@@ -350,7 +499,8 @@ def _jacobian(alpha, mode_init, is_state, Gp, Gc, Gv, Dp, Dc, Dv, act, actpos, j
 @numba.njit(cache=True, error_model="numpy")
 def _refresh(f_jac, z, x, t, alpha, kind, is_state, Gp, Gc, Gv, Dp, Dc, Dv, act, actpos, jr, jp, jc,
              jbuf, J, xx, slot, LUv, LUc, Lptr, Uptr, perm, dinv, slot_mark, slot_used, marking, stats,
-             info, w, colmax, pvec, repivot, f_fac, slot_gen, gen_perm, gen_here):
+             info, w, colmax, pvec, repivot, f_fac, slot_gen, gen_perm, gen_here, slot_flag, Jc, pv2,
+             rs, cs):
     """Jacobian at the current point, factorised into slot (recorded for this marking and step
     kind); False if it is singular or not finite (info then says where).
 
@@ -361,7 +511,13 @@ def _refresh(f_jac, z, x, t, alpha, kind, is_state, Gp, Gc, Gv, Dp, Dc, Dv, act,
     order, then the pattern of the factors in that order; when that order is the generated
     code's (gen_perm, for the active rows of this marking: gen_here), the slot takes the
     generated code from then on. The generated code does the same operations in the same order
-    as :func:`_refactor`: the numbers do not depend on which of the two ran."""
+    as :func:`_refactor`: the numbers do not depend on which of the two ran.
+
+    The row order is found by :func:`_equilibrated_order`: as ever, unless that order's factors
+    grow too much on the equilibrated scale; slot_flag records per slot 0.0 (as ever), 1.0 (the
+    equilibrated order: its pivots are judged by :func:`_scaled_pivots_ok`, never by generated
+    code, and its solves are refined) or 2.0 (the order as ever, grown beyond GROWTH_VERIFY: the
+    solves of a linear net refined)."""
     mode_init = kind == 0
     _point(z, x, mode_init, is_state, xx)
     if jr.shape[0] > 0:
@@ -378,11 +534,20 @@ def _refresh(f_jac, z, x, t, alpha, kind, is_state, Gp, Gc, Gv, Dp, Dc, Dv, act,
     for q in range(jbuf.shape[0]):
         if not np.isfinite(jbuf[q]):
             finite = False
+    scaled = same and slot_flag[slot] == 1.0
     if same and finite and not repivot:
-        if slot_gen[slot]:
+        if slot_gen[slot] and not scaled:
             # out: the factors' values, then 1 / U's diagonal, then 1.0 if the pivots are good
             f_fac(jbuf.ctypes.data, alpha, LUv[slot].ctypes.data)
             if LUv[slot, Lptr[slot, perm.shape[1]] + perm.shape[1]] == 1.0:
+                return True
+        elif scaled:
+            slot_gen[slot] = False
+            if (_refactor(slot, perm[slot], act, alpha, mode_init, is_state, Gp, Gc, Gv, Dp, Dc, Dv,
+                          jp, jc, jbuf, w, colmax, LUv, LUc, Lptr, Uptr, dinv, 0.0)
+                    and _scaled_pivots_ok(slot, perm[slot], act, alpha, mode_init, is_state, Gp, Gc,
+                                          Gv, Dp, Dc, Dv, jp, jc, jbuf, w, colmax, rs, LUc, Lptr,
+                                          dinv, 1e-9)):
                 return True
         elif _refactor(slot, perm[slot], act, alpha, mode_init, is_state, Gp, Gc, Gv, Dp, Dc, Dv, jp, jc,
                        jbuf, w, colmax, LUv, LUc, Lptr, Uptr, dinv, 1e-9):
@@ -390,7 +555,11 @@ def _refresh(f_jac, z, x, t, alpha, kind, is_state, Gp, Gc, Gv, Dp, Dc, Dv, act,
     slot_gen[slot] = False
     _jacobian(alpha, mode_init, is_state, Gp, Gc, Gv, Dp, Dc, Dv, act, actpos, jr, jc, jbuf, J)
     _singular_info(J, act, info)
-    if info[2] > 0.5 or not _pivot_rows(J, pvec):
+    if info[2] > 0.5:
+        info[0] = t
+        return False
+    ok, scaled, growth = _equilibrated_order(J, Jc, pvec, pv2, rs, cs)
+    if not ok:
         info[0] = t
         return False
     for i in range(pvec.shape[0]):
@@ -398,16 +567,24 @@ def _refresh(f_jac, z, x, t, alpha, kind, is_state, Gp, Gc, Gv, Dp, Dc, Dv, act,
     _symbolic(slot, pvec, act, alpha, mode_init, is_state, Gp, Gc, Gv, Dp, Dc, Dv, jp, jc, jbuf, w, LUc,
               Lptr, Uptr)
     # the pivots of the dense LU of this same matrix: only rounding tells the two apart
-    if not _refactor(slot, pvec, act, alpha, mode_init, is_state, Gp, Gc, Gv, Dp, Dc, Dv, jp, jc, jbuf,
-                     w, colmax, LUv, LUc, Lptr, Uptr, dinv, 1e-13):
+    if scaled:
+        good = (_refactor(slot, pvec, act, alpha, mode_init, is_state, Gp, Gc, Gv, Dp, Dc, Dv, jp, jc,
+                          jbuf, w, colmax, LUv, LUc, Lptr, Uptr, dinv, 0.0)
+                and _scaled_pivots_ok(slot, pvec, act, alpha, mode_init, is_state, Gp, Gc, Gv, Dp, Dc,
+                                      Dv, jp, jc, jbuf, w, colmax, rs, LUc, Lptr, dinv, 1e-13))
+    else:
+        good = _refactor(slot, pvec, act, alpha, mode_init, is_state, Gp, Gc, Gv, Dp, Dc, Dv, jp, jc,
+                         jbuf, w, colmax, LUv, LUc, Lptr, Uptr, dinv, 1e-13)
+    if not good:
         info[0] = t
         return False
+    slot_flag[slot] = 1.0 if scaled else (2.0 if growth > GROWTH_VERIFY else 0.0)
     for i in range(nm):
         slot_mark[slot, i] = marking[i]
     slot_mark[slot, nm] = kind
     slot_used[slot] = True
     n = pvec.shape[0]
-    if gen_here and not mode_init and _same_ints(pvec, gen_perm):
+    if gen_here and not mode_init and not scaled and _same_ints(pvec, gen_perm):
         # the generated solve reads 1 / U's diagonal after the factors' values
         nnz = Lptr[slot, n]
         for i in range(n):
@@ -424,6 +601,105 @@ def _same_ints(a, b):
         return False
     for k in range(a.shape[0]):
         if a[k] != b[k]:
+            return False
+    return True
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _noise_scale(z, x, alpha, mode_init, is_state, Gp, Gc, Gv, Dp, Dc, Dv, act, sbuf, hist, nu):
+    """Per place j, nu[j] = the largest size of the terms of a linear relation k it takes part in,
+    over its coefficient there: the amount of place j that the rounding of relation k cannot tell
+    from nothing is about 1e-16 of it (the linear rows of a step or an initialisation)."""
+    n = act.shape[0]
+    for j in range(n):
+        nu[j] = 0.0
+    for k in range(n):
+        r = act[k]
+        terms = abs(sbuf[r])
+        if not mode_init:
+            terms += abs(hist[k])
+        for q in range(Gp[r], Gp[r + 1]):
+            c = Gc[q]
+            terms += abs(Gv[q] * (x[c] if (mode_init and is_state[c]) else z[c]))
+        for q in range(Dp[r], Dp[r + 1]):
+            terms += abs(Dv[q] * z[Dc[q]]) * (1.0 if mode_init else alpha)
+        for q in range(Gp[r], Gp[r + 1]):
+            c = Gc[q]
+            if not (mode_init and is_state[c]) and Gv[q] != 0.0:
+                v = terms / abs(Gv[q])
+                if v > nu[c]:
+                    nu[c] = v
+        for q in range(Dp[r], Dp[r + 1]):
+            c = Dc[q]
+            a = abs(Dv[q]) * (1.0 if mode_init else alpha)
+            if a != 0.0:
+                v = terms / a
+                if v > nu[c]:
+                    nu[c] = v
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _backward_error(z, x, t, alpha, mode_init, is_state, Gp, Gc, Gv, Dp, Dc, Dv, act, f_nl, fbuf, sbuf,
+                    hist, F, xx, where):
+    """The componentwise backward error of z: the largest residual of a relation relative to the
+    size of its terms (|G|·|x| + |D|·|x'| + |f| + |s| + |history|), and in where[0] the position
+    (in act) of that relation. F is work space (the residual)."""
+    _point(z, x, mode_init, is_state, xx)
+    _residual(f_nl, z, xx, t, alpha, mode_init, Gp, Gc, Gv, Dp, Dc, Dv, act, fbuf, sbuf, hist, F)
+    worst = 0
+    big = -1.0
+    for k in range(act.shape[0]):
+        r = act[k]
+        sc = abs(sbuf[r]) + abs(fbuf[r])
+        if not mode_init:
+            sc += abs(hist[k])
+        for q in range(Gp[r], Gp[r + 1]):
+            sc += abs(Gv[q] * xx[Gc[q]])
+        for q in range(Dp[r], Dp[r + 1]):
+            sc += abs(Dv[q] * z[Dc[q]]) * (1.0 if mode_init else alpha)
+        e = abs(F[k]) / sc if sc > 0.0 else abs(F[k])
+        if not (e <= big):
+            big = e
+            worst = k
+    where[0] = worst
+    return big
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _residual_within(z, x, t, alpha, mode_init, is_state, Gp, Gc, Gv, Dp, Dc, Dv, act, actpos, jr, jc,
+                     jbuf, f_nl, fbuf, sbuf, hist, F, xx, atol, rtol, bound):
+    """Whether the residual at z is, relation by relation, within what a point within the
+    tolerance of the solution leaves: |F_k| <= sum_j |dF_k/dz_j|·tol_j plus the rounding of the
+    relation's terms (the derivatives of the nonlinear parts as last evaluated, in jbuf).
+    Overwrites F."""
+    n = act.shape[0]
+    _point(z, x, mode_init, is_state, xx)
+    _residual(f_nl, z, xx, t, alpha, mode_init, Gp, Gc, Gv, Dp, Dc, Dv, act, fbuf, sbuf, hist, F)
+    for k in range(n):
+        r = act[k]
+        b = 0.0
+        terms = abs(sbuf[r]) + abs(fbuf[r])
+        if not mode_init:
+            terms += abs(hist[k])
+        for q in range(Gp[r], Gp[r + 1]):
+            c = Gc[q]
+            terms += abs(Gv[q] * xx[c])
+            if not (mode_init and is_state[c]):
+                b += abs(Gv[q]) * (atol + rtol * abs(z[c]))
+        for q in range(Dp[r], Dp[r + 1]):
+            c = Dc[q]
+            coef = Dv[q] if mode_init else alpha * Dv[q]
+            terms += abs(coef * z[c])
+            b += abs(coef) * (atol + rtol * abs(z[c]))
+        bound[k] = b + 1e-15 * terms
+    for q in range(jr.shape[0]):
+        k = actpos[jr[q]]
+        if k >= 0:
+            c = jc[q]
+            if not (mode_init and is_state[c]):
+                bound[k] += abs(jbuf[q]) * (atol + rtol * abs(z[c]))
+    for k in range(n):
+        if not (abs(F[k]) <= bound[k]):
             return False
     return True
 
@@ -459,7 +735,10 @@ def kernel(f_src, f_nl, f_jac, f_guard, f_res, f_fac, f_sol, gen_perm, gen_act, 
     never called).
 
     status: 0 ok, 1 Newton failed, 2 singular matrix, 3 non-finite value, 4 chattering,
-    5 wrong number of active relations.  info holds [t, row, residual norm, iterations, place].
+    5 wrong number of active relations, 6 a linear solve that refinement does not settle (accuracy
+    lost: info[2] the correction left in tolerances, info[3] the refinements, info[4] the place
+    of that correction, info[1] the relation of the largest scaled residual).  info holds
+    [t, row, residual norm, iterations, place].
     stats: [newton iterations, factorisations, firings, jacobian refreshes].
     """
     n = x.shape[0]
@@ -493,6 +772,12 @@ def kernel(f_src, f_nl, f_jac, f_guard, f_res, f_fac, f_sol, gen_perm, gen_act, 
     colmax = np.zeros(n)
     slot_rate = slot_rates[0]
     slot_first = slot_rates[1]
+    slot_flag = slot_rates[2]  # per slot: 0 as ever, 1 equilibrated row order, 2 grown (_refresh)
+    Jc = np.zeros((n, n))      # the equilibrated row order's work space
+    bound = np.zeros(n)        # _residual_within's work space
+    pv2 = np.zeros(n, np.int64)
+    rs = np.zeros(n)
+    cs = np.zeros(n)
     cache_slot = kstate[KS_CACHE_SLOT:KS_CACHE_SLOT + 3]
     cache_ver = kstate[KS_CACHE_VER:KS_CACHE_VER + 3]
     last_slot = kstate[KS_LAST_SLOT:KS_LAST_SLOT + 3]
@@ -604,7 +889,7 @@ def kernel(f_src, f_nl, f_jac, f_guard, f_res, f_fac, f_sol, gen_perm, gen_act, 
             if not _refresh(f_jac, z, x, t, alpha, kind, is_state, Gp, Gc, Gv, Dp, Dc, Dv, act, actpos,
                             jr, jp, jc, jbuf, J, xx, slot, LUv, LUc, Lptr, Uptr, perm, dinv, slot_mark,
                             slot_used, marking, stats, info, work, colmax, pvec, repivot, f_fac, slot_gen,
-                            gen_perm, gen_here):
+                            gen_perm, gen_here, slot_flag, Jc, pv2, rs, cs):
                 if extrapolated:
                     # the extrapolated guess may leave the domain of the model (a current
                     # through zero into a log()): the step again from the last point
@@ -627,6 +912,8 @@ def kernel(f_src, f_nl, f_jac, f_guard, f_res, f_fac, f_sol, gen_perm, gen_act, 
             z0[j] = z[j]
         it_fresh = 0  # the iteration after which the factors were last refreshed
         retry_plain = False
+        verify = False  # the point is a linear solve's, under refinement (see VERIFY_SIZE)
+        refine = 0
         while it < max_newton:
             it += 1
             if kind == 0:
@@ -645,6 +932,53 @@ def kernel(f_src, f_nl, f_jac, f_guard, f_res, f_fac, f_sol, gen_perm, gen_act, 
                 f_sol(F.ctypes.data, 0.0, LUv[slot].ctypes.data)
             else:
                 _solve_slot(slot, LUv, LUc, Lptr, Uptr, perm, dinv, F, tmp)
+            if verify:
+                # iterative refinement of a linear solve: F is the correction of the point from
+                # its residual; within the tolerance the point stands as it is, to the bit
+                size = 0.0
+                worst = 0
+                for j in range(n):
+                    e = abs(F[j]) / (atol + rtol * abs(z[j]))
+                    if not (e <= size):
+                        size = e
+                        worst = j
+                if size <= 1.0:
+                    converged = True
+                    break
+                # or each correction beyond its tolerance is below the rounding of the largest
+                # relation its place takes part in: as well as double precision can (the ground
+                # current, a micro-ampere sum of kilo-ampere currents, is known to their rounding
+                # only)
+                _noise_scale(z, x, alpha, kind == 0, is_state, Gp, Gc, Gv, Dp, Dc, Dv, act, sbuf, hist,
+                             bound)
+                size = 0.0
+                for j in range(n):
+                    e = abs(F[j]) / max(atol + rtol * abs(z[j]), NOISE * bound[j])
+                    if not (e <= size):
+                        size = e
+                        worst = j
+                if size <= 1.0:
+                    converged = True
+                    break
+                refine += 1
+                if refine > MAX_REFINE or not np.isfinite(size):
+                    if extrapolated:
+                        retry_plain = True  # from the last point, with fresh factors, once
+                        break
+                    _backward_error(z, x, t, alpha, kind == 0, is_state, Gp, Gc, Gv, Dp, Dc, Dv, act,
+                                    f_nl, fbuf, sbuf, hist, bound, xx, pvec)
+                    info[0] = t
+                    info[1] = act[pvec[0]]
+                    info[2] = size
+                    info[3] = refine - 1
+                    info[4] = worst
+                    status = 6
+                    break
+                # (a refinement is not a Newton iteration: not counted in stats[0], so that the
+                # counts of a linear net do not depend on the rounding of its factors)
+                for j in range(n):
+                    z[j] += F[j]
+                continue
             size = 0.0
             ok = True
             for j in range(n):
@@ -659,8 +993,13 @@ def kernel(f_src, f_nl, f_jac, f_guard, f_res, f_fac, f_sol, gen_perm, gen_act, 
             if not ok:
                 break
             if not nl_active and exact:
-                converged = True  # a linear net with its own factorisation: one solve is exact
-                break
+                # a linear net with its own factorisation: one solve is exact, up to the rounding
+                # of the residual at the first guess; checked when that may matter (VERIFY_SIZE)
+                if size <= VERIFY_SIZE and slot_flag[slot] == 0.0:
+                    converged = True
+                    break
+                verify = True
+                continue
             # the contraction rate rho of the chord iteration: this step's own, measured over two
             # updates with the same factors, or at the first update the rate the slot showed when
             # it was last used (with a floor: a rate measured on a near-linear stretch must not
@@ -676,28 +1015,37 @@ def kernel(f_src, f_nl, f_jac, f_guard, f_res, f_fac, f_sol, gen_perm, gen_act, 
                 rho = max(slot_rate[slot] * max(1.0, size / slot_first[slot]), RATE_FLOOR)
             else:
                 rho = -1.0
-            if size <= 1.0:
-                converged = True
-                break
             # the error left after this update, |error| <= rho / (1 - rho) * |update| (as in IDA
-            # and RADAU5), within the tolerance
-            if (0.0 <= rho < 0.9 and size <= SIZE_CAP and rho / (1.0 - rho) * size <= 1.0
-                    and not first_init):
+            # and RADAU5), within the tolerance; or no more contraction this close (the rounding
+            # floor)
+            accept = (size <= 1.0
+                      or (0.0 <= rho < 0.9 and size <= SIZE_CAP and rho / (1.0 - rho) * size <= 1.0
+                          and not first_init)
+                      or (it > 1 and 0.5 <= size / prev <= 2.0 and size <= 10.0))
+            # factors borrowed from another marking judge the update by that marking's equations:
+            # an open switch's Roff·i row makes the update of a switch that just closed tiny
+            # however far the point is from this marking's solution. Their point is accepted
+            # only if its own residual is as small as a point within the tolerance leaves
+            mismatch = False
+            if accept and not exact:
+                mismatch = not _residual_within(z, x, t, alpha, kind == 0, is_state, Gp, Gc, Gv, Dp,
+                                                Dc, Dv, act, actpos, jr, jc, jbuf, f_nl, fbuf, sbuf,
+                                                hist, F, xx, atol, rtol, bound)
+            if accept and not mismatch:
                 converged = True
                 break
-            if it > 1:
-                ratio = size / prev
-                if 0.5 <= ratio <= 2.0 and size <= 10.0:
-                    converged = True  # no more contraction this close: the rounding floor
-                    break
             # stale factors that will need many more updates at their rate (a kink of clamp()
             # or if() crossed since they were taken): fresh ones converge in about two
             slow = (it > 1 and not fresh and rho > 0.0
                     and math.log(size) > SLOW_UPDATES * -math.log(rho))
-            if first_init or (it > 1 and size > 0.9 * prev) or it > 20 or slow:
-                if it > 1 and size > prev and not first_init and not fresh:
+            if first_init or (it > 1 and size > 0.9 * prev) or it > 20 or slow or mismatch:
+                if (it > 1 and not first_init and not fresh and not mismatch
+                        and (size > prev or (not exact and size * rtol > 0.5))):
                     # a stale Jacobian that diverges: start again from the step's first guess,
-                    # with a Jacobian taken there (once: after that the Jacobian is fresh)
+                    # with a Jacobian taken there (once: after that the Jacobian is fresh); with
+                    # factors borrowed from another marking, updates as large as the values
+                    # themselves are divergence too, however their sizes compare (relative to
+                    # the values they blew up, they stay near 1 / rtol)
                     for j in range(n):
                         z[j] = z0[j]
                 # the initialisation at t0 takes full Newton steps (its first guess may be poor); a
@@ -711,7 +1059,7 @@ def kernel(f_src, f_nl, f_jac, f_guard, f_res, f_fac, f_sol, gen_perm, gen_act, 
                 if not _refresh(f_jac, z, x, t, alpha, kind, is_state, Gp, Gc, Gv, Dp, Dc, Dv, act,
                                 actpos, jr, jp, jc, jbuf, J, xx, slot, LUv, LUc, Lptr, Uptr, perm, dinv,
                                 slot_mark, slot_used, marking, stats, info, work, colmax, pvec,
-                                never, f_fac, slot_gen, gen_perm, gen_here):
+                                never, f_fac, slot_gen, gen_perm, gen_here, slot_flag, Jc, pv2, rs, cs):
                     if extrapolated:
                         retry_plain = True
                         break
@@ -863,15 +1211,17 @@ def workspace(n: int, n_modes: int, nslots: int) -> tuple:
     initialisation, 1 trapezoidal, 2 backward Euler): values and columns of L and U (row i's L
     columns at Lptr[i]..Uptr[i], its U columns to Lptr[i + 1]), its row order, the inverted
     diagonal of U, and the marking and kind it was taken for. slot_rates holds per slot the
-    contraction rate of the chord iteration last seen with it (-1: not known) and the size of
-    the first update it was measured after. kstate: the marking version (one more at each
+    contraction rate of the chord iteration last seen with it (-1: not known), the size of
+    the first update it was measured after, and the flag of its row order (0 as ever, 1 the
+    equilibrated order, 2 a grown order; see _refresh). kstate: the marking version (one more at each
     change of marking), the next slot to fill, the retry flags (fresh factors, a plain first
     guess), then per step kind the cached slot of the current marking, the marking version it
     was found at, and the last slot used (indices KS_*). slot_gen: whether a slot's factors are those of the
     generated code (values, then 1 / U's diagonal, then the pivot check, in LUv)."""
     cap = n * n + 1
-    rates = np.ones((2, nslots))
+    rates = np.ones((3, nslots))
     rates[0] = -1.0
+    rates[2] = 0.0
     kstate = np.full(KS_LEN, -1, np.int64)
     kstate[:KS_CACHE_SLOT] = 0
     return (np.zeros((nslots, cap)), np.zeros((nslots, cap), np.int64),

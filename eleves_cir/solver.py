@@ -838,8 +838,7 @@ class _Run:
                 raise _accuracy_error(self.s.transition_names[row], self.s.transition_origins[row],
                                       self.s.names[worst], t, self.step_no, float(size[worst]),
                                       refinements - 1)
-            z = z + c
-            self.newton_iters += 1
+            z = z + c  # (not counted as a Newton iteration, as in the kernel)
 
     def _newton_failed(self, F, t, iters):
         act = np.flatnonzero(self.act)
