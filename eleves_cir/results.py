@@ -193,13 +193,16 @@ def write_result(result: Result, path: str | Path) -> Path:
                              do_compression=True, oned_as="column")
     else:
         pa, pq = _pyarrow()
+        # the pages carry checksums; the footer's key-value metadata has none, so it carries
+        # its own digest (a damaged metadata string is refused, not read as other metadata)
         table = pa.table({n: pa.array(c, type=pa.float64()) for n, c in cols},
-                         metadata={META_KEY: meta})
+                         metadata={META_KEY: meta, META_KEY + "-sha256": _digest(meta)})
         with atomic_files(path) as (tmp,):
             # zstd without dictionaries: samples of a float seldom repeat (a dictionary only
             # costs), and zstd is read by every Parquet reader in use (arrow, pandas, polars,
             # duckdb, Spark): 204 against 288 bytes a row on the hysteresis EV, 6x faster
-            pq.write_table(table, tmp, compression="zstd", use_dictionary=False)
+            pq.write_table(table, tmp, compression="zstd", use_dictionary=False,
+                           write_page_checksum=True)  # a damaged page is found on reading
     return path
 
 
@@ -377,15 +380,35 @@ def _read_mat(path: Path) -> Result:
                   json.loads(str(np.squeeze(m["eleves_meta"]))))
 
 
+def _digest(text: str) -> str:
+    import hashlib
+    return hashlib.sha256(text.encode("utf-8")).hexdigest()
+
+
 def _read_parquet(path: Path) -> Result:
     _, pq = _pyarrow()
     import pyarrow as pa
     try:
-        table = pq.read_table(path)
+        table = pq.read_table(path, page_checksum_verification=True)
     except pa.ArrowException as exc:
         raise _bad(path, f"not a Parquet file ({exc})") from None
     kv = table.schema.metadata or {}
-    meta = json.loads(kv[META_KEY.encode()]) if META_KEY.encode() in kv else {}
+    raw = kv.get(META_KEY.encode())
+    # the metadata stands twice: in the Arrow schema (what read_table returns) and in the
+    # footer's key-value list; both must match their digest
+    try:
+        footer = pq.read_metadata(path).metadata or {}
+    except pa.ArrowException as exc:
+        raise _bad(path, f"not a Parquet file ({exc})") from None
+    for where in (kv, footer):
+        text, digest = where.get(META_KEY.encode()), where.get((META_KEY + "-sha256").encode())
+        if text is not None and digest is not None and _digest(
+                text.decode("utf-8", "replace")) != digest.decode("ascii", "replace"):
+            raise _bad(path, "its metadata does not match its checksum (the file is damaged)")
+    try:
+        meta = json.loads(raw) if raw is not None else {}
+    except ValueError:
+        raise _bad(path, "its metadata is not readable JSON (the file is damaged)") from None
     cols = {}
     for n in table.column_names:
         col = table.column(n)
