@@ -1,6 +1,10 @@
 """Generated Python code from expression trees: the reference backend (``--backend numpy``),
 and the outputs and full state computed from the samples after any run.
 
+The trees are lowered first (:mod:`eleves_cir.lowering`: one operation per distinct
+sub-expression, ``if()`` lazy); this module prints that list, one line per operation, with the
+Python text of each function from its row of :data:`eleves_cir.expr.TABLE`.
+
 Only indices and numbers reach the generated text (``x[12]``, ``2.5``): no name from the user's
 netlist is ever written into code, so nothing in a ``.cir`` can inject code.  The source is
 imported from a file under the cache, named by the hash of its text.  The compiled backend's
@@ -18,6 +22,8 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 from . import expr as E
+from . import lowering as L
+from .lowering import CodegenError as CodegenError  # raised here, and by the lowering
 
 HELPERS = '''
 import math
@@ -44,13 +50,6 @@ def _interp(x, xs, ys):
     return np.interp(x, xs, ys)
 '''
 
-_MATH = {"sin", "cos", "tan", "atan", "atan2", "asin", "acos", "sinh", "cosh", "exp", "log",
-         "log10", "sqrt", "tanh", "floor"}
-
-
-class CodegenError(ValueError):
-    pass
-
 
 def _num(v: float) -> str:
     if math.isnan(v) or math.isinf(v):
@@ -58,82 +57,81 @@ def _num(v: float) -> str:
     return repr(float(v))
 
 
-def emit(e: E.Expr, places: Mapping[str, int], tables: Mapping[str, int]) -> str:
-    """Python text of ``e`` with places as ``x[i]``, time as ``t``, tables as ``TXk``/``TYk``.
-
-    ``if()`` stays lazy (``a if c else b``), so that a guarded ``sqrt`` is never evaluated out of
-    its domain.
-    """
-    if isinstance(e, E.Num):
-        # a negative number, -0.0 included, in parentheses: -0.0**x would be -(0.0**x)
-        return _num(e.value) if math.copysign(1.0, e.value) > 0 else f"({_num(e.value)})"
-    if isinstance(e, E.Sym):
-        if e.name == E.TIME:
-            return "t"
-        if e.name in places:
-            return f"x[{places[e.name]}]"
-        raise CodegenError(f"unresolved name '{e.name}'")
-    if isinstance(e, E.Neg):
-        return f"(-{emit(e.a, places, tables)})"
-    if isinstance(e, E.Bin):
-        a, b = emit(e.a, places, tables), emit(e.b, places, tables)
-        if e.op in E.COMPARISONS:
-            return f"(1.0 if {a} {e.op} {b} else 0.0)"
-        return _arith(e, a, b)
-    if isinstance(e, E.Call):
-        fn = e.fn
-        if fn in E.TABLE_FUNCTIONS:
-            head = e.args[0]
-            if not isinstance(head, E.Sym) or head.name not in tables:
-                raise CodegenError(f"{fn}() of an unknown table")
-            k = tables[head.name]
-            arg = emit(e.args[1], places, tables)
-            f = "_interp" if fn == "lookup" else "_slope"
-            return f"{f}({arg}, TX{k}, TY{k})"
-        args = [emit(a, places, tables) for a in e.args]
-        if fn == "if":
-            return f"({args[1]} if {args[0]} != 0.0 else {args[2]})"
-        if fn in _MATH:
-            return f"math.{fn}({', '.join(args)})"
-        if fn == "abs":
-            return f"abs({args[0]})"
-        if fn == "sign":
-            return f"_sign({args[0]})"
-        if fn in ("min", "max"):
-            return f"{fn}({args[0]}, {args[1]})"
-        if fn in ("clamp", "limit"):
-            return f"min(max({args[0]}, {args[1]}), {args[2]})"
-        if fn == "and":
-            return f"(1.0 if ({args[0]} != 0.0 and {args[1]} != 0.0) else 0.0)"
-        if fn == "or":
-            return f"(1.0 if ({args[0]} != 0.0 or {args[1]} != 0.0) else 0.0)"
-        if fn == "not":
-            return f"(1.0 if {args[0]} == 0.0 else 0.0)"
-        if fn == "step":
-            return f"(1.0 if {args[0]} >= 0.0 else 0.0)"
-        if fn == "mod":
-            return f"np.fmod({args[0]}, {args[1]})"
-        raise CodegenError(f"no code for {fn}()")
-    raise CodegenError(f"cannot generate code for {e!r}")
+def _const(v: float) -> str:
+    # a negative number, -0.0 included, in parentheses: -0.0**x would be -(0.0**x)
+    return _num(v) if math.copysign(1.0, v) > 0 else f"({_num(v)})"
 
 
-def _arith(e: E.Bin, a: str, b: str) -> str:
-    """Text of an arithmetic operator whose operands are already written."""
-    if e.op == "^":
-        if isinstance(e.b, E.Num) and e.b.value == 2:
-            return f"({a}*{a})"
-        return f"({a}**{b})"
-    return f"({a} {e.op} {b})"
+def program_source(name: str, prog: L.Program) -> str:
+    """``def name(x, t, out):`` computing the operations of ``prog`` in order, one line each.
+
+    Each operation is the Python template of its row of :data:`eleves_cir.expr.TABLE` with its
+    operands as ``v<i>`` variables; a constant is written inline, ``x[j]`` inline where it is
+    read once and loaded into a variable at the start otherwise.  A region (``when c`` ...
+    ``end``) becomes ``g<i> = <its guard>`` and ``if g<i>:`` blocks: the guard of a nested region
+    is the conjunction of its own test and its parent's guard, so the code is never more than two
+    blocks deep, however deep the ``if()`` nest (CPython refuses 100 levels of indentation and 200
+    of parentheses).  The operations whose operands are inside a region (the ``if()`` itself) then
+    read them only when the region ran, as their templates are lazy too: ``(v5 if v3 != 0.0 else
+    v7)`` reads v5 only when v3 != 0.0."""
+    ops = prog.ops
+    uses = prog.uses()
+    table = E.TABLE
+    ref: list[str] = [""] * len(ops)
+    head = [f"def {name}(x, t, out):"]
+    for i, op in enumerate(ops):
+        if op.code == L.CONST:
+            ref[i] = _const(op.value)  # type: ignore[arg-type]
+        elif op.code == L.TIME:
+            ref[i] = "t"
+        elif op.code == L.LOAD:
+            if uses[i] > 1:
+                ref[i] = f"v{i}"
+                head.append(f"    v{i} = x[{int(op.value)}]")  # type: ignore[arg-type]
+            else:
+                ref[i] = f"x[{int(op.value)}]"  # type: ignore[arg-type]
+        elif op.code not in (L.STORE, L.WHEN, L.END):
+            ref[i] = f"v{i}"
+    body: list[str] = []
+    guards: list[str] = []  # the guard variables of the open regions
+    block = ""              # the guard of the ``if`` block the last line went into
+    for i, op in enumerate(ops):
+        code = op.code
+        if code in L.LEAVES:
+            continue
+        if code == L.WHEN:
+            test = f"{ref[op.args[0]]} {'!=' if op.value else '=='} 0.0"
+            g = f"g{i}"
+            body.append(f"    {g} = {test}" if not guards else f"    {g} = {guards[-1]} and {test}")
+            guards.append(g)
+            block = ""
+            continue
+        if code == L.END:
+            guards.pop()
+            continue
+        if code == L.STORE:
+            line = f"out[{int(op.value)}] = {ref[op.args[0]]}"  # type: ignore[arg-type]
+        else:
+            f = table[code]
+            if not f.python:
+                raise CodegenError(f"no code for {code}()")
+            line = f"v{i} = " + f.python.format(*[ref[a] for a in op.args], k=op.value)
+        if guards:
+            if block != guards[-1]:
+                block = guards[-1]
+                body.append(f"    if {block}:")
+            body.append(f"        {line}")
+        else:
+            block = ""
+            body.append(f"    {line}")
+    return "\n".join(head + body + ["    return out"]) + "\n"
 
 
 def function_source(name: str, assignments: Sequence[tuple[int, E.Expr]],
                     places: Mapping[str, int], tables: Mapping[str, int]) -> str:
-    """``def name(x, t, out):`` assigning ``out[k] = expr`` for each (k, expr)."""
-    lines = [f"def {name}(x, t, out):"]
-    for k, e in assignments:
-        lines.append(f"    out[{int(k)}] = {emit(e, places, tables)}")
-    lines.append("    return out")
-    return "\n".join(lines) + "\n"
+    """``def name(x, t, out):`` assigning ``out[k] = expr`` for each (k, expr), from their
+    lowering (:func:`eleves_cir.lowering.lower`)."""
+    return program_source(name, L.lower(assignments, places, tables))
 
 
 def table_source(tables: Sequence[tuple[Sequence[float], Sequence[float]]]) -> str:

@@ -58,42 +58,254 @@ TIME = "time"
 CONSTANTS = {"pi": math.pi, "e_": math.e}
 COMPARISONS = ("<", "<=", ">", ">=", "==", "!=")
 
-# name -> (minimum args, maximum args)
-FUNCTIONS: dict[str, tuple[int, int]] = {
-    "sin": (1, 1), "cos": (1, 1), "tan": (1, 1), "atan": (1, 1), "atan2": (2, 2),
-    "asin": (1, 1), "acos": (1, 1), "sinh": (1, 1), "cosh": (1, 1),
-    "exp": (1, 1), "log": (1, 1), "log10": (1, 1), "sqrt": (1, 1), "abs": (1, 1), "tanh": (1, 1),
-    "sign": (1, 1), "min": (2, 2), "max": (2, 2), "clamp": (3, 3), "limit": (3, 3),
-    "if": (3, 3), "der": (1, 1), "and": (2, 2), "or": (2, 2), "not": (1, 1),
-    "floor": (1, 1), "mod": (2, 2), "step": (1, 1),
-    "lookup": (2, 2), "lookup_slope": (2, 2),
-}
-# functions whose first argument names a table rather than a value
-TABLE_FUNCTIONS = ("lookup", "lookup_slope")
+
+# ---------------------------------------------------------------------------------------------
+# the functions and operators of the language: one row each
+#
+# Every part of the program that gives a function a meaning reads its row here: the parser (its
+# name and arity), constant folding and evaluate() (its value), diff() (its derivative), the
+# lowering (which operands it evaluates only under a condition) and the backends that print the
+# lowered operations (eleves_cir/codegen.py: Python; eleves_cir/llvmgen.py: LLVM IR).  A C
+# backend would add one column.  The backend columns hold only templates of indices and numbers:
+# ``{0}``, ``{1}`` are the operands, ``{k}`` a table's index, ``{r0}``, ``{r1}`` the results of
+# the row's earlier LLVM instructions (the value is the last instruction's).
+
+
+@dataclass(frozen=True)
+class Function:
+    """One function or operator of the expression language.
+
+    ``value``: its number from numbers (constant folding, :func:`evaluate`), None where it has
+    none by itself (``der``; the tables take their values from the net).  ``dargs``: the
+    operands whose derivatives ``rule(e, operands, derivatives)`` takes, in that order; None: a
+    piecewise constant function, of derivative 0.  ``lazy``: ``(i, when)``, operand i is
+    evaluated only when operand 0 is non-zero (``when`` True; NaN is non-zero) or zero (False):
+    ``if(x > 0, sqrt(x), 0)`` never takes the root of a negative number.  ``python``: the text
+    of the reference backend; ``llvm``: the instructions of the compiled one, ``llvm_decls`` the
+    module-level lines they need and ``c_library`` the C functions they call.  ``kind``:
+    "function" (a name the parser accepts), "operator" (infix, or "neg" for unary minus),
+    "lowered" (an operation only the lowering makes).  ``table``: the first operand names a
+    table and the lowering keeps its index (``{k}``), not a value."""
+
+    name: str
+    arity: int
+    value: Callable[..., float] | None = None
+    dargs: tuple[int, ...] | None = None
+    rule: Callable[[Expr, tuple[Expr, ...], list[Expr]], Expr] | None = None
+    lazy: tuple[tuple[int, bool], ...] = ()
+    python: str = ""
+    llvm: tuple[str, ...] = ()
+    llvm_decls: tuple[str, ...] = ()
+    c_library: tuple[str, ...] = ()
+    kind: str = "function"
+    table: bool = False
 
 
 def _sign(x: float) -> float:
-    return (x > 0) - (x < 0)
+    """1.0, -1.0 or 0.0 (a NaN too), a float: the generated Python's ``_sign``."""
+    return 1.0 if x > 0 else (-1.0 if x < 0 else 0.0)
 
 
+# exact LLVM spellings of 0.0, 1.0 and -1.0 (IEEE bits in hex)
+_L0, _L1, _LM1 = "0x0000000000000000", "0x3FF0000000000000", "0xBFF0000000000000"
+
+
+def _truth(test: str) -> tuple[str, str]:
+    """LLVM: 1.0 if the i1 ``test`` holds, else 0.0."""
+    return test, f"select i1 {{r0}}, double {_L1}, double {_L0}"
+
+
+def _chain(outer: Callable[[Expr], Expr]):
+    """The chain rule of a function of one operand: ``outer(a) * da`` (0 when da is)."""
+    def rule(e: Expr, args: tuple[Expr, ...], ds: list[Expr]) -> Expr:
+        return ZERO if ds[0] == ZERO else binop("*", outer(args[0]), ds[0])
+    return rule
+
+
+def _math(name: str, outer: Callable[[Expr], Expr] | None, intrinsic: bool = False,
+          arity: int = 1, rule=None) -> Function:
+    """A function of Python's math module: an LLVM intrinsic (instructions, or a C library call
+    LLVM chooses) or the C function of the same name."""
+    if intrinsic:
+        llvm = (f"call double @llvm.{name}.f64(double {{0}})",)
+        decls: tuple[str, ...] = (f"declare double @llvm.{name}.f64(double)",)
+        clib: tuple[str, ...] = ()
+    else:
+        params = ", ".join(["double"] * arity)
+        llvm = (f"call double @{name}({', '.join(f'double {{{i}}}' for i in range(arity))})",)
+        decls = (f"declare double @{name}({params}) nounwind",)
+        clib = (name,)
+    return Function(name, arity, getattr(math, name), tuple(range(arity)),
+                    rule or _chain(outer),  # type: ignore[arg-type]
+                    python=f"math.{name}({', '.join(f'{{{i}}}' for i in range(arity))})",
+                    llvm=llvm, llvm_decls=decls, c_library=clib)
+
+
+def _arith(op: str, value, instr: str, rule) -> Function:
+    return Function(op, 2, value, (0, 1), rule, python=f"({{0}} {op} {{1}})",
+                    llvm=(f"{instr} double {{0}}, {{1}}",), kind="operator")
+
+
+def _compare(op: str, value, pred: str) -> Function:
+    return Function(op, 2, value, python=f"(1.0 if {{0}} {op} {{1}} else 0.0)",
+                    llvm=_truth(f"fcmp {pred} double {{0}}, {{1}}"), kind="operator")
+
+
+def _d_div(e: Expr, args: tuple[Expr, ...], ds: list[Expr]) -> Expr:
+    a, b = args
+    da, db = ds
+    if db == ZERO:
+        return binop("/", da, b)
+    return binop("/", binop("-", binop("*", da, b), binop("*", a, db)), binop("^", b, Num(2.0)))
+
+
+def _d_pow(e: Expr, args: tuple[Expr, ...], ds: list[Expr]) -> Expr:
+    a, b = args
+    da, db = ds
+    if db == ZERO:
+        return binop("*", binop("*", b, binop("^", a, binop("-", b, ONE))), da)
+    return binop("*", e, binop("+", binop("*", db, call("log", (a,))),
+                               binop("/", binop("*", b, da), a)))
+
+
+def _d_atan2(e: Expr, args: tuple[Expr, ...], ds: list[Expr]) -> Expr:
+    y, xx = args
+    dy, dxx = ds
+    return binop("/", binop("-", binop("*", xx, dy), binop("*", y, dxx)),
+                 binop("+", binop("*", xx, xx), binop("*", y, y)))
+
+
+def _d_minmax(cmp: str):
+    def rule(e: Expr, args: tuple[Expr, ...], ds: list[Expr]) -> Expr:
+        return call("if", (binop(cmp, args[0], args[1]), ds[0], ds[1]))
+    return rule
+
+
+def _d_clamp(e: Expr, args: tuple[Expr, ...], ds: list[Expr]) -> Expr:
+    v, lo, hi = args
+    dv, dlo, dhi = ds
+    return call("if", (binop("<", v, lo), dlo, call("if", (binop(">", v, hi), dhi, dv))))
+
+
+def _clamp(x: float, lo: float, hi: float) -> float:
+    return min(max(x, lo), hi)
+
+
+def _sqrt_of_one_minus_square(a: Expr) -> Expr:
+    return call("sqrt", (binop("-", ONE, binop("*", a, a)),))
+
+
+# min(a, b) is Python's: b only if b < a (so min(NaN, 1) is NaN, min(1, NaN) is 1); clamp is
+# min(max(x, lo), hi)
+_MIN = ("fcmp olt double {1}, {0}", "select i1 {r0}, double {1}, double {0}")
+_MAX = ("fcmp ogt double {1}, {0}", "select i1 {r0}, double {1}, double {0}")
+_CLAMP = ("fcmp ogt double {1}, {0}", "select i1 {r0}, double {1}, double {0}",
+          "fcmp olt double {2}, {r1}", "select i1 {r2}, double {2}, double {r1}")
+_TWO = Num(2.0)
+
+TABLE: dict[str, Function] = {f.name: f for f in (
+    # operators; comparisons give 1.0/0.0, ordered (false with a NaN) except != (true)
+    _arith("+", lambda a, b: a + b, "fadd", lambda e, ab, d: binop("+", d[0], d[1])),
+    _arith("-", lambda a, b: a - b, "fsub", lambda e, ab, d: binop("-", d[0], d[1])),
+    _arith("*", lambda a, b: a * b, "fmul",
+           lambda e, ab, d: binop("+", binop("*", d[0], ab[1]), binop("*", ab[0], d[1]))),
+    _arith("/", lambda a, b: a / b, "fdiv", _d_div),
+    # the C pow, as Python's ** calls it: ``nobuiltin`` keeps LLVM from rewriting pow(2, y) as
+    # exp2(y), which differs from pow in the last bit now and then
+    Function("^", 2, lambda a, b: a ** b, (0, 1), _d_pow, python="({0}**{1})",
+             llvm=("call double @pow(double {0}, double {1}) #0",),
+             llvm_decls=("declare double @pow(double, double) nounwind",
+                         "attributes #0 = { nobuiltin }"), c_library=("pow",), kind="operator"),
+    _compare("<", lambda a, b: float(a < b), "olt"),
+    _compare("<=", lambda a, b: float(a <= b), "ole"),
+    _compare(">", lambda a, b: float(a > b), "ogt"),
+    _compare(">=", lambda a, b: float(a >= b), "oge"),
+    _compare("==", lambda a, b: float(a == b), "oeq"),
+    _compare("!=", lambda a, b: float(a != b), "une"),
+    Function("neg", 1, lambda a: -a, (0,), lambda e, a, d: neg(d[0]), python="(-{0})",
+             llvm=("fneg double {0}",), kind="operator"),
+    # a ^ 2 (the number 2) as the lowering writes it: a*a in both backends, where evaluate()
+    # and constant folding call pow (which differs from a*a in the last bit for about 0.1 % of
+    # the values of a)
+    Function("square", 1, lambda a: a * a, python="({0}*{0})", llvm=("fmul double {0}, {0}",),
+             kind="lowered"),
+    # functions of one value; floor: Python's math.floor gives an integer, so floor(-0.0) is
+    # +0 (the LLVM adds +0.0)
+    _math("sin", lambda a: call("cos", (a,)), intrinsic=True),
+    _math("cos", lambda a: neg(call("sin", (a,))), intrinsic=True),
+    _math("tan", lambda a: binop("+", ONE, binop("^", call("tan", (a,)), _TWO))),
+    _math("atan", lambda a: binop("/", ONE, binop("+", ONE, binop("*", a, a)))),
+    _math("atan2", None, arity=2, rule=_d_atan2),
+    _math("asin", lambda a: binop("/", ONE, _sqrt_of_one_minus_square(a))),
+    _math("acos", lambda a: neg(binop("/", ONE, _sqrt_of_one_minus_square(a)))),
+    _math("sinh", lambda a: call("cosh", (a,))),
+    _math("cosh", lambda a: call("sinh", (a,))),
+    _math("exp", lambda a: call("exp", (a,)), intrinsic=True),
+    _math("log", lambda a: binop("/", ONE, a), intrinsic=True),
+    _math("log10", lambda a: binop("/", ONE, binop("*", Num(math.log(10.0)), a)), intrinsic=True),
+    _math("sqrt", lambda a: binop("/", ONE, binop("*", _TWO, call("sqrt", (a,)))), intrinsic=True),
+    _math("tanh", lambda a: binop("-", ONE, binop("^", call("tanh", (a,)), _TWO))),
+    Function("floor", 1, math.floor, python="math.floor({0})",
+             llvm=("call double @llvm.floor.f64(double {0})", f"fadd double {{r0}}, {_L0}"),
+             llvm_decls=("declare double @llvm.floor.f64(double)",)),
+    Function("abs", 1, abs, (0,), _chain(lambda a: call("sign", (a,))), python="abs({0})",
+             llvm=("call double @llvm.fabs.f64(double {0})",),
+             llvm_decls=("declare double @llvm.fabs.f64(double)",)),
+    Function("sign", 1, _sign, python="_sign({0})",
+             llvm=(f"fcmp olt double {{0}}, {_L0}", f"select i1 {{r0}}, double {_LM1}, double {_L0}",
+                   f"fcmp ogt double {{0}}, {_L0}", f"select i1 {{r2}}, double {_L1}, double {{r1}}")),
+    Function("step", 1, lambda x: 1.0 if x >= 0 else 0.0, python="(1.0 if {0} >= 0.0 else 0.0)",
+             llvm=_truth(f"fcmp oge double {{0}}, {_L0}")),
+    Function("min", 2, min, (0, 1), _d_minmax("<="), python="min({0}, {1})", llvm=_MIN),
+    Function("max", 2, max, (0, 1), _d_minmax(">="), python="max({0}, {1})", llvm=_MAX),
+    Function("clamp", 3, _clamp, (0, 1, 2), _d_clamp, python="min(max({0}, {1}), {2})",
+             llvm=_CLAMP),
+    Function("limit", 3, _clamp, (0, 1, 2), _d_clamp, python="min(max({0}, {1}), {2})",
+             llvm=_CLAMP),
+    # mod is C's fmod (LLVM's frem); the Python reference prints numpy's, which gives NaN where
+    # math.fmod raises
+    Function("mod", 2, math.fmod, (0,), lambda e, a, d: d[0], python="np.fmod({0}, {1})",
+             llvm=("frem double {0}, {1}",)),
+    # the lazy ones: if(c, a, b) evaluates a only when c != 0 (NaN included), b only when not;
+    # and/or their second operand only when the first does not decide.  The LLVM backend
+    # computes both sides and selects (IEEE arithmetic does not trap: an unused side's Inf or
+    # NaN is dropped), the Python one only the side it takes.
+    Function("if", 3, lambda c, a, b: a if c != 0 else b, (1, 2),
+             lambda e, a, d: call("if", (a[0], d[0], d[1])), lazy=((1, True), (2, False)),
+             python="({1} if {0} != 0.0 else {2})",
+             llvm=(f"fcmp une double {{0}}, {_L0}", "select i1 {r0}, double {1}, double {2}")),
+    Function("and", 2, lambda a, b: float(bool(a) and bool(b)), lazy=((1, True),),
+             python="(1.0 if ({0} != 0.0 and {1} != 0.0) else 0.0)",
+             llvm=(f"fcmp une double {{0}}, {_L0}", f"fcmp une double {{1}}, {_L0}",
+                   "and i1 {r0}, {r1}", f"select i1 {{r2}}, double {_L1}, double {_L0}")),
+    Function("or", 2, lambda a, b: float(bool(a) or bool(b)), lazy=((1, False),),
+             python="(1.0 if ({0} != 0.0 or {1} != 0.0) else 0.0)",
+             llvm=(f"fcmp une double {{0}}, {_L0}", f"fcmp une double {{1}}, {_L0}",
+                   "or i1 {r0}, {r1}", f"select i1 {{r2}}, double {_L1}, double {_L0}")),
+    Function("not", 1, lambda a: float(not a), python="(1.0 if {0} == 0.0 else 0.0)",
+             llvm=_truth(f"fcmp oeq double {{0}}, {_L0}")),
+    # der(): the solver substitutes it before any value or derivative is asked of it
+    Function("der", 1),
+    # tables: lookup is numpy.interp, lookup_slope the slope of the interpolant (0 outside the
+    # table, where it is held); the LLVM helpers interp<k>, slope<k> are llvmgen's
+    Function("lookup", 2, dargs=(1,),
+             rule=lambda e, a, d: binop("*", call("lookup_slope", a), d[0]),
+             python="_interp({0}, TX{k}, TY{k})", llvm=("call double @interp{k}(double {0})",),
+             table=True),
+    Function("lookup_slope", 2, python="_slope({0}, TX{k}, TY{k})",
+             llvm=("call double @slope{k}(double {0})",), table=True),
+)}
+
+# name -> (minimum args, maximum args): the names the parser accepts
+FUNCTIONS: dict[str, tuple[int, int]] = {f.name: (f.arity, f.arity) for f in TABLE.values()
+                                         if f.kind == "function"}
+# functions whose first argument names a table rather than a value
+TABLE_FUNCTIONS = tuple(f.name for f in TABLE.values() if f.table)
 # Pure-number implementations, used by constant folding and the reference evaluator.
-NUMERIC: dict[str, Callable[..., float]] = {
-    "sin": math.sin, "cos": math.cos, "tan": math.tan, "atan": math.atan, "atan2": math.atan2,
-    "asin": math.asin, "acos": math.acos, "sinh": math.sinh, "cosh": math.cosh,
-    "exp": math.exp, "log": math.log, "log10": math.log10, "sqrt": math.sqrt, "abs": abs,
-    "tanh": math.tanh, "sign": _sign, "min": min, "max": max,
-    "clamp": lambda x, lo, hi: min(max(x, lo), hi), "limit": lambda x, lo, hi: min(max(x, lo), hi),
-    "and": lambda a, b: float(bool(a) and bool(b)), "or": lambda a, b: float(bool(a) or bool(b)),
-    "not": lambda a: float(not a), "floor": math.floor, "mod": math.fmod,
-    "step": lambda x: 1.0 if x >= 0 else 0.0,
-}
+NUMERIC: dict[str, Callable[..., float]] = {f.name: f.value for f in TABLE.values()
+                                            if f.kind == "function" and f.value is not None}
 BINARY: dict[str, Callable[[float, float], float]] = {
-    "+": lambda a, b: a + b, "-": lambda a, b: a - b, "*": lambda a, b: a * b,
-    "/": lambda a, b: a / b, "^": lambda a, b: a ** b,
-    "<": lambda a, b: float(a < b), "<=": lambda a, b: float(a <= b),
-    ">": lambda a, b: float(a > b), ">=": lambda a, b: float(a >= b),
-    "==": lambda a, b: float(a == b), "!=": lambda a, b: float(a != b),
-}
+    f.name: f.value for f in TABLE.values() if f.kind == "operator" and f.arity == 2}  # type: ignore[misc]
 
 ZERO = Num(0.0)
 ONE = Num(1.0)
@@ -309,8 +521,8 @@ def fold(e: Expr) -> Expr:
 def diff(e: Expr, x: str) -> Expr:
     """d e / d x, folded.  ``der(y)`` is treated as an independent symbol (``der(y)`` of y).
 
-    Iterative (an explicit stack): the derivative of a very deep tree does not hit the recursion
-    limit.
+    The rules are the rows of :data:`TABLE`.  Iterative (an explicit stack): the derivative of
+    a very deep tree does not hit the recursion limit.
     """
     out: list[Expr] = []
     stack: list[tuple[Expr, bool]] = [(e, False)]
@@ -330,7 +542,26 @@ def diff(e: Expr, x: str) -> Expr:
     return out[0]
 
 
-_ZERO_DERIVATIVE = ("and", "or", "not", "sign", "floor", "step", "der", "lookup_slope")
+def _row(e: Expr) -> Function | None:
+    """The row of :data:`TABLE` that gives the node ``e`` its meaning (None: an unknown name)."""
+    if isinstance(e, Call):
+        f = TABLE.get(e.fn)
+        return f if f is not None and f.kind == "function" else None
+    if isinstance(e, Bin):
+        f = TABLE.get(e.op)
+        return f if f is not None and f.kind == "operator" else None
+    if isinstance(e, Neg):
+        return TABLE["neg"]
+    return None
+
+
+def _operands(e: Expr) -> tuple[Expr, ...]:
+    if isinstance(e, Bin):
+        return (e.a, e.b)
+    if isinstance(e, Neg):
+        return (e.a,)
+    assert isinstance(e, Call)
+    return e.args
 
 
 def _diff_children(e: Expr) -> tuple[Expr, ...] | None:
@@ -338,110 +569,32 @@ def _diff_children(e: Expr) -> tuple[Expr, ...] | None:
     (or a symbol, whose derivative is 1 or 0)."""
     if isinstance(e, (Num, Sym)):
         return None
-    if isinstance(e, Neg):
-        return (e.a,)
-    if isinstance(e, Bin):
-        return None if e.op in COMPARISONS else (e.a, e.b)
-    if isinstance(e, Call):
-        fn, args = e.fn, e.args
-        if fn in _ZERO_DERIVATIVE:
-            return None  # der(): the solver substitutes der() before differentiating
-        if fn == "lookup":
-            return (args[1],)
-        if fn == "if":
-            return (args[1], args[2])
-        if fn == "mod":
-            return (args[0],)
-        if len(args) == 0:
-            raise ExprError(f"cannot differentiate {fn}()", e.span)
-        return args
-    raise TypeError(e)
+    if not isinstance(e, (Neg, Bin, Call)):
+        raise TypeError(e)
+    f = _row(e)
+    if f is None:
+        if isinstance(e, Bin):
+            raise ExprError(f"cannot differentiate the operator '{e.op}'", e.span)
+        if len(e.args) != 1:  # type: ignore[union-attr]
+            raise ExprError(f"cannot differentiate {e.fn}()", e.span)  # type: ignore[union-attr]
+        return e.args  # type: ignore[union-attr]
+    if f.dargs is None:
+        return None  # piecewise constant; der(): the solver substitutes it before differentiating
+    args = _operands(e)
+    if len(args) != f.arity:
+        raise ExprError(f"cannot differentiate {f.name}() of {len(args)} arguments", e.span)
+    return tuple(args[i] for i in f.dargs)
 
 
 def _diff_combine(e: Expr, ds: list[Expr]) -> Expr:
     """The derivative of ``e`` from the derivatives ``ds`` of :func:`_diff_children` (e)."""
-    if isinstance(e, Neg):
-        return neg(ds[0])
-    if isinstance(e, Bin):
-        a, b, op = e.a, e.b, e.op
-        da, db = ds
-        if op == "+":
-            return binop("+", da, db)
-        if op == "-":
-            return binop("-", da, db)
-        if op == "*":
-            return binop("+", binop("*", da, b), binop("*", a, db))
-        if op == "/":
-            if db == ZERO:
-                return binop("/", da, b)
-            return binop("/", binop("-", binop("*", da, b), binop("*", a, db)), binop("^", b, Num(2.0)))
-        if op == "^":
-            if db == ZERO:
-                return binop("*", binop("*", b, binop("^", a, binop("-", b, ONE))), da)
-            return binop("*", e, binop("+", binop("*", db, call("log", (a,))),
-                                        binop("/", binop("*", b, da), a)))
-        raise ExprError(f"cannot differentiate the operator '{op}'", e.span)
-    assert isinstance(e, Call)
-    fn, args = e.fn, e.args
-    if fn == "lookup":
-        return binop("*", call("lookup_slope", args), ds[0])
-    if fn == "if":
-        return call("if", (args[0], ds[0], ds[1]))
-    if fn == "mod":
-        return ds[0]
-    if fn == "atan2":
-        y, xx = args
-        dy, dxx = ds
-        return binop("/", binop("-", binop("*", xx, dy), binop("*", y, dxx)),
-                     binop("+", binop("*", xx, xx), binop("*", y, y)))
-    if fn in ("min", "max"):
-        a, b = args
-        cmp = "<=" if fn == "min" else ">="
-        return call("if", (binop(cmp, a, b), ds[0], ds[1]))
-    if fn in ("clamp", "limit"):
-        v, lo, hi = args
-        dv, dlo, dhi = ds
-        return call("if", (binop("<", v, lo), dlo, call("if", (binop(">", v, hi), dhi, dv))))
-    if len(args) != 1:
-        raise ExprError(f"cannot differentiate {fn}()", e.span)
-    (a,) = args
-    da = ds[0]
-    if da == ZERO:
-        return ZERO
-    return binop("*", _outer_derivative(fn, a), da)
-
-
-def _outer_derivative(fn: str, a: Expr) -> Expr:
-    two = Num(2.0)
-    if fn == "sin":
-        return call("cos", (a,))
-    if fn == "cos":
-        return neg(call("sin", (a,)))
-    if fn == "tan":
-        return binop("+", ONE, binop("^", call("tan", (a,)), two))
-    if fn == "atan":
-        return binop("/", ONE, binop("+", ONE, binop("*", a, a)))
-    if fn == "asin":
-        return binop("/", ONE, call("sqrt", (binop("-", ONE, binop("*", a, a)),)))
-    if fn == "acos":
-        return neg(binop("/", ONE, call("sqrt", (binop("-", ONE, binop("*", a, a)),))))
-    if fn == "sinh":
-        return call("cosh", (a,))
-    if fn == "cosh":
-        return call("sinh", (a,))
-    if fn == "exp":
-        return call("exp", (a,))
-    if fn == "log":
-        return binop("/", ONE, a)
-    if fn == "log10":
-        return binop("/", ONE, binop("*", Num(math.log(10.0)), a))
-    if fn == "sqrt":
-        return binop("/", ONE, binop("*", two, call("sqrt", (a,))))
-    if fn == "abs":
-        return call("sign", (a,))
-    if fn == "tanh":
-        return binop("-", ONE, binop("^", call("tanh", (a,)), two))
-    raise ExprError(f"cannot differentiate {fn}()")
+    f = _row(e)
+    if f is None:  # an unknown function of one operand: only a constant one has a derivative
+        if ds[0] == ZERO:
+            return ZERO
+        raise ExprError(f"cannot differentiate {e.fn}()", e.span)  # type: ignore[union-attr]
+    assert f.rule is not None
+    return f.rule(e, _operands(e), ds)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -613,11 +766,12 @@ def _sep(op: str) -> str:
 def evaluate(e: Expr, env: Mapping[str, float], tables: Mapping[str, tuple] | None = None) -> float:
     """Reference (slow) evaluation of a tree, for elaboration and tests.
 
-    Iterative, and lazy in ``if()`` as the generated code is.  Every failure (an unknown name, a
-    division by zero, a math domain error, a table without its values) is an :class:`ExprError`
-    carrying the span of the sub-expression at fault.
+    Iterative, and lazy where the generated code is (the ``lazy`` operands of :data:`TABLE`:
+    the branches of ``if()``, the second operand of ``and()`` and ``or()``).  Every failure (an
+    unknown name, a division by zero, a math domain error, a table without its values) is an
+    :class:`ExprError` carrying the span of the sub-expression at fault.
     """
-    vals: list[float] = []
+    vals: list = []
     stack: list[tuple[Expr, int]] = [(e, 0)]
     while stack:
         n, phase = stack.pop()
@@ -652,15 +806,8 @@ def evaluate(e: Expr, env: Mapping[str, float], tables: Mapping[str, tuple] | No
             vals.append(v)
         elif isinstance(n, Call):
             fn, args = n.fn, n.args
-            if fn == "if":
-                if phase == 0:
-                    stack.append((n, 1))
-                    stack.append((args[0], 0))
-                else:
-                    c = vals.pop()
-                    stack.append((args[1] if c != 0 else args[2], 0))
-                continue
-            if fn in TABLE_FUNCTIONS:
+            f = TABLE.get(fn)
+            if f is not None and f.table:
                 if phase == 0:
                     if tables is None or not isinstance(args[0], Sym) or args[0].name not in tables:
                         raise ExprError(f"{fn}() of a table has no constant value here", n.span)
@@ -672,19 +819,27 @@ def evaluate(e: Expr, env: Mapping[str, float], tables: Mapping[str, tuple] | No
                 xv = vals.pop()
                 vals.append(float(np.interp(xv, xs, ys)) if fn == "lookup" else table_slope(xs, ys, xv))
                 continue
-            if fn not in NUMERIC:
+            if f is None or f.kind != "function" or f.value is None:
                 raise ExprError(f"{fn}() has no value here", n.span)
-            if phase == 0:
-                stack.append((n, 1))
-                stack.extend((a, 0) for a in reversed(args))
-                continue
             k = len(args)
+            if phase < k:
+                # operand `phase` next; a lazy one whose condition on operand 0 fails is not
+                # evaluated (None in its place: the function does not read it)
+                if phase and f.lazy:
+                    when = dict(f.lazy).get(phase)
+                    if when is not None and (vals[len(vals) - phase] != 0) != when:
+                        vals.append(None)
+                        stack.append((n, phase + 1))
+                        continue
+                stack.append((n, phase + 1))
+                stack.append((args[phase], 0))
+                continue
             xs_ = vals[len(vals) - k:] if k else []
             del vals[len(vals) - k:]
             try:
-                v = NUMERIC[fn](*xs_)
+                v = f.value(*xs_)
             except (ArithmeticError, ValueError, TypeError) as exc:
-                shown = ", ".join(f"{a:g}" for a in xs_)
+                shown = ", ".join("-" if a is None else f"{a:g}" for a in xs_)
                 raise ExprError(f"cannot evaluate {fn}({shown}): {exc}", n.span) from None
             vals.append(v)
         else:
@@ -693,10 +848,19 @@ def evaluate(e: Expr, env: Mapping[str, float], tables: Mapping[str, tuple] | No
 
 
 def table_slope(xs, ys, x: float) -> float:
-    """Slope of the piecewise-linear interpolant at x (0 outside the table, where it is held)."""
-    import bisect
-    if x <= xs[0] or x >= xs[-1] or len(xs) < 2:
+    """Slope of the piecewise-linear interpolant at x (0 outside the table, where it is held).
+
+    The bisection of the generated code's ``_slope`` (codegen.HELPERS, llvmgen's slope<k>):
+    the segment [xs[lo], xs[lo + 1]] with lo the last index where xs[lo] <= x (a NaN x takes
+    the first segment)."""
+    n = len(xs)
+    if n < 2 or x <= xs[0] or x >= xs[n - 1]:
         return 0.0
-    k = bisect.bisect_right(list(xs), x) - 1
-    k = min(max(k, 0), len(xs) - 2)
-    return (ys[k + 1] - ys[k]) / (xs[k + 1] - xs[k])
+    lo, hi = 0, n - 1
+    while hi - lo > 1:
+        mid = (lo + hi) // 2
+        if xs[mid] <= x:
+            lo = mid
+        else:
+            hi = mid
+    return (ys[hi] - ys[lo]) / (xs[hi] - xs[lo])

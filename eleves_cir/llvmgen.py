@@ -1,7 +1,9 @@
 """Native code for the hot loop: expression trees -> LLVM IR text -> machine code (llvmlite MCJIT).
 
 A second back end beside :mod:`eleves_cir.codegen`: the same assignments ``out[k] = expr(x, t)``
-are lowered straight to LLVM IR and compiled in milliseconds, where numba needs seconds for the
+are lowered (:func:`eleves_cir.lowering.lower`: one operation per distinct sub-expression), the
+operations are printed as LLVM IR (each function's instructions come from its row of
+:data:`eleves_cir.expr.TABLE`) and compiled in milliseconds, where numba needs seconds for the
 Python text of a large Jacobian.  Each generated function has the C shape
 
     void f(uint64 x_addr, double t, uint64 out_addr)
@@ -12,7 +14,7 @@ whose explicit signature has an argument of type ``types.FunctionType(NATIVE_SIG
 as a first-class function and calls it as ``f(x.ctypes.data, t, out.ctypes.data)``.  From plain
 Python it is called like the generated Python functions: ``f(x, t, out)`` returns ``out``.
 
-Semantics are those of the lazy Python reference (``codegen.emit``) in IEEE
+Semantics are those of the lazy Python reference (:mod:`eleves_cir.codegen`) in IEEE
 double arithmetic: comparisons give 1.0/0.0 (ordered, so NaN compares false, except ``!=``),
 ``if(c, a, b)`` is ``a`` when ``c != 0.0`` (NaN included) and evaluates both branches (no FP op
 traps, a division by zero gives an unused Inf/NaN), ``min``/``max`` keep Python's argument order,
@@ -44,7 +46,8 @@ import numpy as np
 from numba.core import types
 
 from . import expr as E
-from .codegen import CodegenError
+from . import lowering as L
+from .lowering import CodegenError
 
 # void f(uint64 x_addr, double t, uint64 out_addr): numba's ``arr.ctypes.data`` is a uintp
 NATIVE_SIGNATURE = types.void(types.uintp, types.float64, types.uintp)
@@ -52,21 +55,13 @@ NATIVE_FUNCTION_TYPE = types.FunctionType(NATIVE_SIGNATURE)
 
 _CFUNC = ctypes.CFUNCTYPE(None, ctypes.c_uint64, ctypes.c_double, ctypes.c_uint64)
 
-# functions lowered to an LLVM intrinsic (instructions or a libm call chosen by LLVM)
-_INTRINSIC = {"sin": "llvm.sin.f64", "cos": "llvm.cos.f64", "exp": "llvm.exp.f64",
-              "log": "llvm.log.f64", "log10": "llvm.log10.f64", "sqrt": "llvm.sqrt.f64",
-              "floor": "llvm.floor.f64", "abs": "llvm.fabs.f64"}
-# functions called in the C library by their C name (resolved in the running process)
-_LIBM = {"tan": 1, "atan": 1, "asin": 1, "acos": 1, "sinh": 1, "cosh": 1, "tanh": 1, "atan2": 2}
-_ARITY = {**{k: 1 for k in _INTRINSIC}, **_LIBM, "if": 3, "sign": 1, "min": 2, "max": 2,
-          "clamp": 3, "limit": 3, "and": 2, "or": 2, "not": 1, "step": 1, "mod": 2}
-_ARITH = {"+": "fadd", "-": "fsub", "*": "fmul", "/": "fdiv"}
-# Python's float comparisons: ordered (False with a NaN) except != (True with a NaN)
-_FCMP = {"<": "olt", "<=": "ole", ">": "ogt", ">=": "oge", "==": "oeq", "!=": "une"}
+# the C library's functions the generated code may call (the rows of expr.TABLE, and those LLVM
+# calls for its intrinsics), bound at start-up where the process does not have them already
+_C_LIBRARY = (*sorted({c for f in E.TABLE.values() for c in f.c_library}),
+              "sin", "cos", "sincos", "exp", "log", "log10", "fmod")
 
 ONE = "0x3FF0000000000000"
 ZERO = "0x0000000000000000"
-MINUS_ONE = "0xBFF0000000000000"
 
 
 def _hex(v: float) -> str:
@@ -104,7 +99,7 @@ def _init() -> None:
     # the math functions of the C library, for MCJIT's symbol resolution (they are normally in
     # the process already, through Python's math module; bind them explicitly when not)
     libm = None
-    for name in (*_LIBM, "sin", "cos", "sincos", "exp", "log", "log10", "pow", "fmod"):
+    for name in _C_LIBRARY:
         if llvm.address_of_symbol(name) is None:
             if libm is None:
                 libm = ctypes.CDLL(ctypes.util.find_library("m") or "libm.so.6")
@@ -256,189 +251,77 @@ class NativeFunction(types.WrapperAddressProtocol):
 # IR generation
 
 
-def _operands(e: E.Expr) -> tuple[E.Expr, ...]:
-    """Sub-trees whose values ``e`` needs (a table call's first argument is the table's name)."""
-    if isinstance(e, E.Neg):
-        return (e.a,)
-    if isinstance(e, E.Bin):
-        return (e.a, e.b)
-    if isinstance(e, E.Call):
-        return e.args[1:] if e.fn in E.TABLE_FUNCTIONS else e.args
-    return ()
+class _Printer:
+    """The instructions of one part of a function body: each value number once, in the order a
+    post-order walk from the stores first needs it.
 
+    An ``if()`` computes both branches and selects (native IEEE arithmetic does not trap, so the
+    unused branch's Inf or NaN is harmless): the programs come from ``lower(..., lazy=False)``;
+    a lazy one prints too, its regions flattened (the operations of equal value number in
+    different regions are one instruction)."""
 
-def _key(e: E.Expr, args: list[str]) -> tuple:
-    """Hash-consing key of a node whose children's operands are ``args``."""
-    if isinstance(e, E.Num):
-        return ("num", _hex(e.value))
-    if isinstance(e, E.Sym):
-        return ("sym", type(e).__name__, e.name)
-    if isinstance(e, E.Neg):
-        return ("neg", *args)
-    if isinstance(e, E.Bin):
-        return ("bin", e.op, *args)
-    if isinstance(e, E.Call):
-        head = e.args[0] if e.fn in E.TABLE_FUNCTIONS and e.args else None
-        return ("call", e.fn, head.name if isinstance(head, E.Sym) else repr(head), *args)
-    return ("other", id(e))
-
-
-class _Emitter:
-    """Straight-line body of one function; every distinct sub-tree is emitted once."""
-
-    def __init__(self, places: Mapping[str, int], table_index: Mapping[str, int], n_tables: int,
-                 used_tables: set[int], decls: set[str]):
-        self.places = places
-        self.table_index = table_index
+    def __init__(self, ops: Sequence[L.Op], n_tables: int, used_tables: set[int],
+                 decls: set[str]):
+        self.ops = ops
         self.n_tables = n_tables
         self.used_tables = used_tables
         self.decls = decls
         self.lines: list[str] = []
-        self.by_id: dict[int, str] = {}
-        self.by_key: dict[tuple, str] = {}
-        self.seen: list[E.Expr] = []
-        self.loads: dict[int, str] = {}
+        self.named: dict[int, str] = {}  # value number -> its operand (%vN, or a constant)
         self.n = 0
         self.x_len = 0
 
-    def tmp(self) -> str:
-        self.n += 1
-        return f"%v{self.n}"
-
     def op(self, text: str) -> str:
         """Emit ``%vN = text``; returns %vN."""
-        name = self.tmp()
+        self.n += 1
+        name = f"%v{self.n}"
         self.lines.append(f"  {name} = {text}")
         return name
 
-    def load(self, j: int) -> str:
-        if j in self.loads:
-            return self.loads[j]
-        if j < 0:
-            raise CodegenError(f"negative place index {j}")
-        p = self.op(f"getelementptr inbounds double, ptr %x, i64 {j}")
-        v = self.op(f"load double, ptr {p}, align 8")
-        self.loads[j] = v
-        self.x_len = max(self.x_len, j + 1)
-        return v
-
-    def select_cmp(self, pred: str, a: str, b: str, yes: str, no: str) -> str:
-        c = self.op(f"fcmp {pred} double {a}, {b}")
-        return self.op(f"select i1 {c}, double {yes}, double {no}")
-
-    def value(self, root: E.Expr) -> str:
-        """The operand holding the value of ``root`` (iterative post-order).
-
-        Hash-consing: a node is keyed by its kind and the operands of its children (SSA names,
-        or constants as exact hex), so each distinct sub-tree is emitted once.  The trees' own
-        equality is not used as the key: it takes ``Num(0.0) == Num(-0.0)``, which must not share
-        a value.  Objects already seen are skipped by identity (shared sub-trees of a Jacobian are
-        walked once).
-        """
-        stack: list[tuple[E.Expr, bool]] = [(root, False)]
+    def value(self, root: int) -> str:
+        """The operand holding the value of operation ``root`` (iterative post-order)."""
+        ops, named = self.ops, self.named
+        stack: list[tuple[int, bool]] = [(root, False)]
         while stack:
-            n, ready = stack.pop()
-            if id(n) in self.by_id:
+            i, ready = stack.pop()
+            op = ops[i]
+            if op.vn in named:
                 continue
-            kids = _operands(n)
             if not ready:
-                stack.append((n, True))
-                stack.extend((c, False) for c in reversed(kids) if id(c) not in self.by_id)
+                stack.append((i, True))
+                stack.extend((a, False) for a in reversed(op.args) if ops[a].vn not in named)
                 continue
-            args = [self.by_id[id(c)] for c in kids]
-            key = _key(n, args)
-            v = self.by_key.get(key)
-            if v is None:
-                v = self.by_key[key] = self.node(n, args)
-            self.by_id[id(n)] = v
-            self.seen.append(n)  # keeps the node alive, so its id is not reused
-        return self.by_id[id(root)]
+            named[op.vn] = self.emit(op)
+        return named[ops[root].vn]
 
-    def node(self, n: E.Expr, a: list[str]) -> str:
-        if isinstance(n, E.Num):
-            return _const(n.value)
-        if isinstance(n, E.Sym):
-            if type(n) is not E.Sym:
-                raise CodegenError(f"cannot generate code for {n!r}")
-            if n.name == E.TIME:
-                return "%t"
-            if n.name in self.places:
-                return self.load(int(self.places[n.name]))
-            raise CodegenError(f"unresolved name '{n.name}'")
-        if isinstance(n, E.Neg):
-            return self.op(f"fneg double {a[0]}")
-        if isinstance(n, E.Bin):
-            if n.op in _FCMP:
-                return self.select_cmp(_FCMP[n.op], a[0], a[1], ONE, ZERO)
-            if n.op in _ARITH:
-                return self.op(f"{_ARITH[n.op]} double {a[0]}, {a[1]}")
-            if n.op == "^":
-                if isinstance(n.b, E.Num) and n.b.value == 2:
-                    return self.op(f"fmul double {a[0]}, {a[0]}")
-                # the C pow as Python's ** calls it: ``nobuiltin`` keeps LLVM from rewriting
-                # pow(2, y) as exp2(y), which differs from pow in the last bit now and then
-                self.decls.add("declare double @pow(double, double) nounwind")
-                self.decls.add("attributes #0 = { nobuiltin }")
-                return self.op(f"call double @pow(double {a[0]}, double {a[1]}) #0")
-            raise CodegenError(f"cannot generate code for the operator '{n.op}'")
-        if isinstance(n, E.Call):
-            return self.call(n, a)
-        raise CodegenError(f"cannot generate code for {n!r}")
-
-    def call(self, n: E.Call, a: list[str]) -> str:
-        fn = n.fn
-        if fn in E.TABLE_FUNCTIONS:
-            head = n.args[0] if n.args else None
-            if (len(n.args) != 2 or not isinstance(head, E.Sym)
-                    or head.name not in self.table_index):
-                raise CodegenError(f"{fn}() of an unknown table")
-            k = int(self.table_index[head.name])
+    def emit(self, op: L.Op) -> str:
+        code = op.code
+        if code == L.CONST:
+            return _hex(op.value)  # type: ignore[arg-type]
+        if code == L.TIME:
+            return "%t"
+        if code == L.LOAD:
+            j = int(op.value)  # type: ignore[arg-type]
+            p = self.op(f"getelementptr inbounds double, ptr %x, i64 {j}")
+            self.x_len = max(self.x_len, j + 1)
+            return self.op(f"load double, ptr {p}, align 8")
+        f = E.TABLE[code]
+        if not f.llvm:
+            raise CodegenError(f"no code for {code}()")
+        a = [self.named[self.ops[j].vn] for j in op.args]
+        k = op.value
+        if f.table:
+            k = int(k)  # type: ignore[arg-type]
             if not 0 <= k < self.n_tables:
-                raise CodegenError(f"{fn}(): table index {k} out of range")
+                raise CodegenError(f"{code}(): table index {k} out of range")
             self.used_tables.add(k)
-            helper = "interp" if fn == "lookup" else "slope"
-            return self.op(f"call double @{helper}{k}(double {a[0]})")
-        if fn not in _ARITY:
-            raise CodegenError(f"no code for {fn}()")
-        if len(a) != _ARITY[fn]:
-            raise CodegenError(f"{fn}() takes {_ARITY[fn]} argument(s), not {len(a)}")
-        if fn in _INTRINSIC:
-            name = _INTRINSIC[fn]
-            self.decls.add(f"declare double @{name}(double)")
-            v = self.op(f"call double @{name}(double {a[0]})")
-            if fn == "floor":  # Python's math.floor gives an integer: floor(-0.0) is +0
-                v = self.op(f"fadd double {v}, {ZERO}")
-            return v
-        if fn in _LIBM:
-            params = ", ".join(["double"] * _LIBM[fn])
-            self.decls.add(f"declare double @{fn}({params}) nounwind")
-            args = ", ".join(f"double {v}" for v in a)
-            return self.op(f"call double @{fn}({args})")
-        if fn == "if":
-            c = self.op(f"fcmp une double {a[0]}, {ZERO}")
-            return self.op(f"select i1 {c}, double {a[1]}, double {a[2]}")
-        if fn == "sign":
-            neg = self.select_cmp("olt", a[0], ZERO, MINUS_ONE, ZERO)
-            return self.select_cmp("ogt", a[0], ZERO, ONE, neg)
-        if fn == "min":  # Python's min(a, b): b only if b < a
-            return self.select_cmp("olt", a[1], a[0], a[1], a[0])
-        if fn == "max":  # Python's max(a, b): b only if b > a
-            return self.select_cmp("ogt", a[1], a[0], a[1], a[0])
-        if fn in ("clamp", "limit"):  # min(max(x, lo), hi)
-            lo = self.select_cmp("ogt", a[1], a[0], a[1], a[0])
-            return self.select_cmp("olt", a[2], lo, a[2], lo)
-        if fn in ("and", "or"):
-            ca = self.op(f"fcmp une double {a[0]}, {ZERO}")
-            cb = self.op(f"fcmp une double {a[1]}, {ZERO}")
-            c = self.op(f"{fn} i1 {ca}, {cb}")
-            return self.op(f"select i1 {c}, double {ONE}, double {ZERO}")
-        if fn == "not":
-            return self.select_cmp("oeq", a[0], ZERO, ONE, ZERO)
-        if fn == "step":
-            return self.select_cmp("oge", a[0], ZERO, ONE, ZERO)
-        if fn == "mod":  # frem is C's fmod
-            return self.op(f"frem double {a[0]}, {a[1]}")
-        raise CodegenError(f"no code for {fn}()")
+        self.decls.update(f.llvm_decls)
+        results: dict[str, str] = {}
+        name = ""
+        for m, instr in enumerate(f.llvm):
+            name = self.op(instr.format(*a, k=k, **results))
+            results[f"r{m}"] = name
+        return name
 
 
 # a function whose body would pass this many IR lines is cut into parts, each a function of its
@@ -448,19 +331,18 @@ class _Emitter:
 PART_LINES = 2000
 
 
-def _function_ir(index: int, assignments: Sequence[tuple[int, E.Expr]],
-                 places: Mapping[str, int], table_index: Mapping[str, int], n_tables: int,
-                 used_tables: set[int], decls: set[str]) -> tuple[str, int, int]:
+def _function_ir(index: int, prog: L.Program, n_tables: int, used_tables: set[int],
+                 decls: set[str]) -> tuple[str, int, int]:
     """IR of ``fn<index>``; returns (text, entries of x read, entries of out written).
 
-    The assignments are emitted in order; a body that grows past PART_LINES is closed as a part
+    The stores are emitted in order; a body that grows past PART_LINES is closed as a part
     (``fn<index>.p<j>``, its own common sub-expressions, its stores at its end) and the next
-    assignments go to a new one; ``fn<index>`` then calls the parts in order, so that the last
-    assignment to an entry still wins."""
+    stores go to a new one, which computes again what it needs; ``fn<index>`` then calls the
+    parts in order, so that the last store to an entry still wins."""
     head = ["entry:", "  %x = inttoptr i64 %xa to ptr", "  %o = inttoptr i64 %oa to ptr"]
     parts: list[list[str]] = []
-    x_len = out_len = 0
-    em: _Emitter | None = None
+    x_len = 0
+    em: _Printer | None = None
     stores: list[tuple[int, str]] = []
 
     def close() -> None:
@@ -475,17 +357,14 @@ def _function_ir(index: int, assignments: Sequence[tuple[int, E.Expr]],
         x_len = max(x_len, em.x_len)
         em, stores = None, []
 
-    for k, e in assignments:
-        k = int(k)
-        if k < 0:
-            raise CodegenError(f"negative output index {k}")
+    for k, root in prog.stores:
         if em is None:
-            em = _Emitter(places, table_index, n_tables, used_tables, decls)
-        stores.append((k, em.value(e)))
-        out_len = max(out_len, k + 1)
+            em = _Printer(prog.ops, n_tables, used_tables, decls)
+        stores.append((k, em.value(root)))
         if len(em.lines) > PART_LINES:
             close()
     close()
+    out_len = prog.out_len
     sig = "(i64 %xa, double %t, i64 %oa) nounwind"
     if len(parts) <= 1:
         body = parts[0] if parts else []
@@ -637,8 +516,9 @@ def native_ir(functions: Sequence[tuple[str, Sequence[tuple[int, E.Expr]]]],
     bodies: list[str] = []
     sizes: list[tuple[int, int]] = []
     for i, (_, assignments) in enumerate(functions):
-        text, x_len, out_len = _function_ir(i, assignments, places, table_index, len(tables),
-                                            used, decls)
+        # both branches of an if() are computed (no FP op traps), so no regions
+        prog = L.lower(assignments, places, table_index, lazy=False)
+        text, x_len, out_len = _function_ir(i, prog, len(tables), used, decls)
         bodies.append(text)
         sizes.append((x_len, out_len))
     parts = sorted(decls)

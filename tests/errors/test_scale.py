@@ -10,6 +10,7 @@ no absolute wall-time target is asserted.
 from __future__ import annotations
 
 import cProfile
+import math
 import pstats
 import sys
 from contextlib import contextmanager
@@ -152,3 +153,33 @@ def test_long_netlist_compiles_in_linear_time():
         large = _work_of_compile("* large\n" + ladder(10_000))
     ratio = large / small
     assert 3.6 < ratio < 4.4, f"compile work grows faster than linear: {small:,} -> {large:,} calls"
+
+
+def test_a_3000_deep_relation_generates_code_and_runs_on_a_shallow_stack():
+    """A nonlinear resistor whose law is 3000 levels deep (nested functions, products, sums):
+    its relation, Jacobian and generated code (the Python reference and the LLVM IR) need no
+    frame per level; the lowering (eleves_cir/lowering.py) is iterative and its operations are
+    one line each. The Python reference once printed it by recursion (RecursionError)."""
+    from eleves_cir import llvmgen
+    from eleves_cir.solver import build_system, run_options, simulate
+    _lark()
+    inner = "p.v"
+    for k in range(1000):  # three levels each: atan, +, *
+        inner = f"atan(0.5*({inner}) + {k % 7}e-3)"
+    text = "\n".join(['.include "electrical.cir"', ".component sink (p : electrical)",
+                      f"  p.i = {inner}", ".ends", "V1 a gnd vsource V=1", "R1 a b resistor R=1",
+                      "G0 gnd ground", "K1 b sink", ".output i = R1.p.i",
+                      ".tran step=1u stop=3u"]) + "\n"
+    with shallow_stack():
+        net = _compile(text).net
+        system = build_system(net, backend="numpy")
+        result = simulate(net, options=run_options(net, backend="numpy"), system=system)
+        tables = {t.name: k for k, t in enumerate(net.tables)}
+        ir, _ = llvmgen.native_ir([("f_nl", system.nl_exprs)], system.index, [], tables)
+    assert ir.count("call double @atan(") == 1000
+    # i = atan(...) solves 1 - i = v_b with i = f(v_b): a point of the nested map, to 1e-12
+    i = float(result["i"][-1])
+    v = 1.0 - i
+    for k in range(1000):
+        v = math.atan(0.5 * v + (k % 7) * 1e-3)
+    assert abs(v - i) < 1e-12
