@@ -74,8 +74,8 @@ GROWTH_MAX = 1e13
 GROWTH_VERIFY = 1e6
 VERIFY_SIZE = 1e4
 MAX_REFINE = 8
-# a correction below this fraction of the largest amount of its place that a relation's terms
-# hold (_noise_scale) is the rounding of that relation (about 90 roundings of 1.1e-16)
+# the rounding of a relation's terms, relative to their size (about 90 roundings of 1.1e-16):
+# a correction within what that much of each relation (_terms) leaves in its place is rounding
 NOISE = 1e-14
 
 # the layout of the kernel's kstate (see workspace()): marking version, next slot to fill, the
@@ -422,6 +422,33 @@ def _solve_slot(slot, LUv, LUc, Lptr, Uptr, perm, dinv, b, tmp):
 
 
 @numba.njit(cache=True, error_model="numpy")
+def _solve_slot_t(slot, LUv, LUc, Lptr, Uptr, perm, dinv, gen, b, tmp):
+    """Solve J^T·y = b with the factors of slot (P·J = L·U), in place on b: b indexed by place,
+    y by active relation (b = e_j gives row j of J^-1). gen: the slot's factors are the generated
+    code's, which keeps 1 / U's diagonal after the values."""
+    n = b.shape[0]
+    v = LUv[slot]
+    c = LUc[slot]
+    lp = Lptr[slot]
+    up = Uptr[slot]
+    pr = perm[slot]
+    nnz = lp[n]
+    for i in range(n):
+        tmp[i] = b[i]
+    for i in range(n):  # U^T·w = b, U's rows scattered
+        w = tmp[i] * (v[nnz + i] if gen else dinv[slot, i])
+        tmp[i] = w
+        for q in range(up[i], lp[i + 1]):
+            tmp[c[q]] -= v[q] * w
+    for i in range(n - 1, -1, -1):  # L^T·u = w, unit diagonal
+        u = tmp[i]
+        for q in range(lp[i], up[i]):
+            tmp[c[q]] -= v[q] * u
+    for i in range(n):
+        b[pr[i]] = tmp[i]
+
+
+@numba.njit(cache=True, error_model="numpy")
 def _select(marking, row_mode_ptr, row_mode_idx, act, actpos):
     """Active rows of a marking into act (positions in actpos); returns their count."""
     m = actpos.shape[0]
@@ -606,14 +633,11 @@ def _same_ints(a, b):
 
 
 @numba.njit(cache=True, error_model="numpy")
-def _noise_scale(z, x, alpha, mode_init, is_state, Gp, Gc, Gv, Dp, Dc, Dv, act, sbuf, hist, nu):
-    """Per place j, nu[j] = the largest size of the terms of a linear relation k it takes part in,
-    over its coefficient there: the amount of place j that the rounding of relation k cannot tell
-    from nothing is about 1e-16 of it (the linear rows of a step or an initialisation)."""
-    n = act.shape[0]
-    for j in range(n):
-        nu[j] = 0.0
-    for k in range(n):
+def _terms(z, x, alpha, mode_init, is_state, Gp, Gc, Gv, Dp, Dc, Dv, act, sbuf, hist, out):
+    """Per active linear relation k, the size of its terms at z: |G|·|x| + |D|·|x'| + |s| +
+    |history| (a step, x = z and x' = alpha·z - history; an initialisation, the held states of x
+    and the derivatives z). Their rounding is what no solve can remove."""
+    for k in range(act.shape[0]):
         r = act[k]
         terms = abs(sbuf[r])
         if not mode_init:
@@ -623,19 +647,7 @@ def _noise_scale(z, x, alpha, mode_init, is_state, Gp, Gc, Gv, Dp, Dc, Dv, act, 
             terms += abs(Gv[q] * (x[c] if (mode_init and is_state[c]) else z[c]))
         for q in range(Dp[r], Dp[r + 1]):
             terms += abs(Dv[q] * z[Dc[q]]) * (1.0 if mode_init else alpha)
-        for q in range(Gp[r], Gp[r + 1]):
-            c = Gc[q]
-            if not (mode_init and is_state[c]) and Gv[q] != 0.0:
-                v = terms / abs(Gv[q])
-                if v > nu[c]:
-                    nu[c] = v
-        for q in range(Dp[r], Dp[r + 1]):
-            c = Dc[q]
-            a = abs(Dv[q]) * (1.0 if mode_init else alpha)
-            if a != 0.0:
-                v = terms / a
-                if v > nu[c]:
-                    nu[c] = v
+        out[k] = terms
 
 
 @numba.njit(cache=True, error_model="numpy")
@@ -774,7 +786,8 @@ def kernel(f_src, f_nl, f_jac, f_guard, f_res, f_fac, f_sol, gen_perm, gen_act, 
     slot_first = slot_rates[1]
     slot_flag = slot_rates[2]  # per slot: 0 as ever, 1 equilibrated row order, 2 grown (_refresh)
     Jc = np.zeros((n, n))      # the equilibrated row order's work space
-    bound = np.zeros(n)        # _residual_within's work space
+    bound = np.zeros(n)        # _residual_within's and the refinement's work space
+    resv = np.zeros(n)         # the refinement's row of the inverse
     pv2 = np.zeros(n, np.int64)
     rs = np.zeros(n)
     cs = np.zeros(n)
@@ -914,6 +927,7 @@ def kernel(f_src, f_nl, f_jac, f_guard, f_res, f_fac, f_sol, gen_perm, gen_act, 
         retry_plain = False
         verify = False  # the point is a linear solve's, under refinement (see VERIFY_SIZE)
         refine = 0
+        worst = 0
         while it < max_newton:
             it += 1
             if kind == 0:
@@ -945,35 +959,36 @@ def kernel(f_src, f_nl, f_jac, f_guard, f_res, f_fac, f_sol, gen_perm, gen_act, 
                 if size <= 1.0:
                     converged = True
                     break
-                # or each correction beyond its tolerance is below the rounding of the largest
-                # relation its place takes part in: as well as double precision can (the ground
-                # current, a micro-ampere sum of kilo-ampere currents, is known to their rounding
-                # only)
-                _noise_scale(z, x, alpha, kind == 0, is_state, Gp, Gc, Gv, Dp, Dc, Dv, act, sbuf, hist,
-                             bound)
+                # or each correction beyond its tolerance is within the error that the rounding
+                # of the relations' terms leaves in its place, |row j of J^-1|·(NOISE·terms) (the
+                # first-order bound of LAPACK's error estimate; row j from a transposed solve):
+                # as well as double precision can (the ground current, a micro-ampere sum of
+                # kilo-ampere currents, is known to their rounding only)
+                _terms(z, x, alpha, kind == 0, is_state, Gp, Gc, Gv, Dp, Dc, Dv, act, sbuf, hist, bound)
                 size = 0.0
                 for j in range(n):
-                    e = abs(F[j]) / max(atol + rtol * abs(z[j]), NOISE * bound[j])
+                    tol = atol + rtol * abs(z[j])
+                    if abs(F[j]) <= tol:
+                        continue
+                    for k in range(n):
+                        resv[k] = 0.0
+                    resv[j] = 1.0
+                    _solve_slot_t(slot, LUv, LUc, Lptr, Uptr, perm, dinv, slot_gen[slot], resv, tmp)
+                    floor = 0.0
+                    for k in range(n):
+                        floor += abs(resv[k]) * bound[k]
+                    e = abs(F[j]) / max(tol, NOISE * floor)
                     if not (e <= size):
                         size = e
                         worst = j
+                    if not (size <= 1.0):
+                        break  # one place beyond is enough to refine
                 if size <= 1.0:
                     converged = True
                     break
+                if refine >= MAX_REFINE or not np.isfinite(size):
+                    break  # does not settle (below)
                 refine += 1
-                if refine > MAX_REFINE or not np.isfinite(size):
-                    if extrapolated:
-                        retry_plain = True  # from the last point, with fresh factors, once
-                        break
-                    _backward_error(z, x, t, alpha, kind == 0, is_state, Gp, Gc, Gv, Dp, Dc, Dv, act,
-                                    f_nl, fbuf, sbuf, hist, bound, xx, pvec)
-                    info[0] = t
-                    info[1] = act[pvec[0]]
-                    info[2] = size
-                    info[3] = refine - 1
-                    info[4] = worst
-                    status = 6
-                    break
                 # (a refinement is not a Newton iteration: not counted in stats[0], so that the
                 # counts of a linear net do not depend on the rounding of its factors)
                 for j in range(n):
@@ -1071,6 +1086,20 @@ def kernel(f_src, f_nl, f_jac, f_guard, f_res, f_fac, f_sol, gen_perm, gen_act, 
                 it_fresh = it
                 _cache_refreshed(cache_slot, cache_ver, slot, kind, mver)
             prev = size
+        if verify and not converged and status == 0:
+            # refinement that does not settle in MAX_REFINE corrections (or in the iterations
+            # max_newton leaves): from the last point, with fresh factors, once; then an error
+            if extrapolated:
+                retry_plain = True
+            else:
+                _backward_error(z, x, t, alpha, kind == 0, is_state, Gp, Gc, Gv, Dp, Dc, Dv, act,
+                                f_nl, fbuf, sbuf, hist, bound, xx, pvec)
+                info[0] = t
+                info[1] = act[pvec[0]]
+                info[2] = size
+                info[3] = refine
+                info[4] = worst
+                status = 6
         if status != 0:
             break
         if not converged and extrapolated and (retry_plain or fresh):

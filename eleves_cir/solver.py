@@ -538,17 +538,18 @@ def _nan_error(name: str, origin: str | None, t: float, step: int) -> RunError:
 
 def _accuracy_error(name: str, origin: str | None, place: str, t: float, step: int, size: float,
                     refinements: int) -> RunError:
-    """The error for a linear solve that iterative refinement does not settle: the relation
-    whose residual is the largest against the size of its terms, and the place whose correction
-    stays beyond the tolerance (both backends)."""
+    """The error for a linear solve that iterative refinement does not settle: the place whose
+    correction stays beyond its tolerance and the rounding of its relations, and the relation
+    whose residual is the largest for the size of its terms (both backends)."""
+    times = f"{refinements} refinement" + ("" if refinements == 1 else "s")
     return RunError(
-        f"accuracy lost at t = {t:.9g} s (step {step}): the equations of this step cannot be solved "
-        f"to the tolerance in double precision; after {refinements} refinements place '{place}' "
-        f"still moves by {size:.3g} tolerances, and relation '{name}'"
-        + (f" ({origin})" if origin else "") + " has the largest residual for the size of its terms",
-        hint="values of very different magnitudes meet in these relations (an off resistance of "
-        "1e18 ohm beside milliohms, a huge voltage across an open switch): bring the extremes "
-        "closer (Roff = 1e12 ohm is as open as a switch needs to be), or loosen atol and rtol")
+        f"accuracy lost at t = {t:.9g} s (step {step}): after {times} of the step's linear solve, "
+        f"place '{place}' still moves by {size:.3g} times its tolerance; relation '{name}'"
+        + (f" ({origin})" if origin else "") + " has the largest residual for the size of its "
+        "terms", hint="values of very different magnitudes meet in these relations (an off "
+        "resistance of 1e18 ohm beside milliohms, a huge voltage across an open switch) and double "
+        "precision does not resolve them together: bring the extremes closer (Roff = 1e12 ohm is as "
+        "open as a switch needs to be), loosen atol and rtol, or allow more iterations (max_newton)")
 
 
 def codegen_eval(e: E.Expr, x: np.ndarray, t: float, system: System) -> float:
@@ -644,6 +645,18 @@ class _Factor:
                 return sla.lu_solve(self.lu, self.rs * b, check_finite=False)
             return sla.lu_solve(self.lu, b, check_finite=False)
         return self.lu.solve(b)
+
+    def solve_t(self, b: np.ndarray) -> np.ndarray:
+        """Solve A^T·y = b (b a vector or columns): b = e_j gives row j of A^-1."""
+        if self.dense:
+            y = sla.lu_solve(self.lu, b, trans=1, check_finite=False)
+            if self.rs is not None:
+                y = y * (self.rs if y.ndim == 1 else self.rs[:, None])
+            return y
+        if b.ndim == 1:
+            return self.lu.solve(b, trans="T")
+        return np.column_stack([self.lu.solve(np.ascontiguousarray(b[:, k]), trans="T")
+                                for k in range(b.shape[1])])
 
 
 # ---------------------------------------------------------------------------------------------
@@ -806,8 +819,9 @@ class _Run:
 
     def _refine(self, residual, jacobian, fac: _Factor, z: np.ndarray, t: float) -> np.ndarray:
         """Iterative refinement of a linear solve (as the kernel does): the correction from the
-        residual of z, with the same factors. A correction within the tolerance, or below the
-        rounding of the largest relation its place takes part in (kernel.NOISE), leaves z as it
+        residual of z, with the same factors. A correction within the tolerance, or within the
+        error that the rounding of the relations' terms leaves in its place (|row of A^-1|·
+        kernel.NOISE·terms, LAPACK's first-order bound), leaves z as it
         is, to the bit; a larger one is applied and checked again, at most kernel.MAX_REFINE
         times, after which the run stops (accuracy lost), naming the place that does not settle
         and the relation of the largest residual for the size of its terms."""
@@ -815,29 +829,36 @@ class _Run:
         o = self.o
         A = jacobian(z)
         absA = abs(A) if sp.issparse(A) else np.abs(A)
-        rows, cols = (absA.nonzero())
-        vals = np.asarray(absA[rows, cols]).ravel()
         refinements = 0
+        checks = max(0, o.max_newton - 1)  # the solves that max_newton leaves
         while True:
             F = residual(z)
             c = fac.solve(-F)
-            # the size of each relation's terms: |A|·|z| and the right-hand side, A·z - F
-            terms = absA @ np.abs(z) + np.abs(A @ z - F)
-            nu = np.zeros(len(z))
-            np.maximum.at(nu, cols, terms[rows] / vals)
-            size = np.abs(c) / np.maximum(o.atol + o.rtol * np.abs(z), NOISE * nu)
+            # the size of each relation's terms: |A|·|z| and the right-hand side, A·z - F; the
+            # error their rounding leaves in a place j beyond its tolerance, |row j of A^-1|·
+            # (NOISE·terms), rows of the inverse from transposed solves
+            terms = NOISE * (absA @ np.abs(z) + np.abs(A @ z - F))
+            tol = o.atol + o.rtol * np.abs(z)
+            floor = np.zeros(len(z))
+            beyond = np.flatnonzero(~(np.abs(c) <= tol))
+            if len(beyond):
+                E = np.zeros((len(z), len(beyond)))
+                E[beyond, np.arange(len(beyond))] = 1.0
+                floor[beyond] = np.abs(fac.solve_t(E)).T @ terms
+            size = np.abs(c) / np.maximum(tol, floor)
             worst = int(np.nanargmax(np.where(np.isfinite(size), size, np.inf))) if len(z) else 0
             if np.all(size <= 1.0):
                 return z
-            refinements += 1
-            if refinements > MAX_REFINE or not np.all(np.isfinite(c)):
+            checks -= 1
+            if refinements >= MAX_REFINE or checks <= 0 or not np.all(np.isfinite(c)):
                 with np.errstate(divide="ignore", invalid="ignore"):
-                    back = np.where(terms > 0, np.abs(F) / terms, np.abs(F))
+                    back = np.where(terms > 0, NOISE * np.abs(F) / terms, np.abs(F))
                 k = int(np.nanargmax(np.where(np.isfinite(back), back, np.inf)))
                 row = np.flatnonzero(self.act)[k]
                 raise _accuracy_error(self.s.transition_names[row], self.s.transition_origins[row],
                                       self.s.names[worst], t, self.step_no, float(size[worst]),
-                                      refinements - 1)
+                                      refinements + (checks <= 0))
+            refinements += 1
             z = z + c  # (not counted as a Newton iteration, as in the kernel)
 
     def _newton_failed(self, F, t, iters):
