@@ -163,7 +163,7 @@ class _Pass:
         self.ip = grammar.parse_interactive(text, start="start")
         self.line_ends: deque = deque(maxlen=_KEPT_LINE_ENDS)
         self.error: lark.exceptions.UnexpectedInput | None = None
-        self.reparses = 0  # parses of the whole text again (no kept line end before the change)
+        self.reparses = 0  # parses of the text from its start again (no kept line end before it)
 
     def run(self):
         """Parse on to the end: the tree, or None and ``self.error``."""
@@ -194,7 +194,8 @@ class _Pass:
             tok, stack = self.line_ends.pop()
             if tok.line <= line:  # lexer line tok.line is file line tok.line - 1
                 break
-        else:  # no kept line end before the change: parse the text again from its start
+        else:  # no kept line end before the change (a '+' first on line 1 makes the newline in
+            # front a continuation, and the change starts on line 1): go on from the text's start
             self.reparses += 1
             self.ip = self.grammar.parse_interactive(text, start="start")
             self._without_tree()
