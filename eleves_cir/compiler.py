@@ -147,18 +147,10 @@ class _Scope:
 
 
 def _written_suffix(n: E.Num) -> str:
-    """The letters the user wrote after a literal (``mH`` in ``10mH``), from the source text."""
-    sp = n.span
-    if sp is not None and sp.end_line == sp.line and sp.end_col > sp.col:
-        text = SourceRegistry.line(sp.file, sp.line)
-        if text is not None:
-            lit = text[sp.col - 1:sp.end_col - 1]
-            i = len(lit)
-            while i > 0 and (lit[i - 1].isalpha() or lit[i - 1] in "µΩ"):
-                i -= 1
-            if lit[i:].endswith(n.unit or ""):
-                return lit[i:]
-    return n.unit or ""
+    """The letters the user wrote after a literal (``mH`` in ``10mH``), which the parser keeps on
+    the number (its unit word is ``H``)."""
+    from .ast_builder import written_suffix
+    return written_suffix(n)
 
 
 def _literal_value(ir: IR, value: E.Expr, unit: str | None, what: str) -> E.Expr:
