@@ -306,6 +306,7 @@ NUMERIC: dict[str, Callable[..., float]] = {f.name: f.value for f in TABLE.value
                                             if f.kind == "function" and f.value is not None}
 BINARY: dict[str, Callable[[float, float], float]] = {
     f.name: f.value for f in TABLE.values() if f.kind == "operator" and f.arity == 2}  # type: ignore[misc]
+_NEG = TABLE["neg"]
 
 ZERO = Num(0.0)
 ONE = Num(1.0)
@@ -525,76 +526,58 @@ def diff(e: Expr, x: str) -> Expr:
     a very deep tree does not hit the recursion limit.
     """
     out: list[Expr] = []
-    stack: list[tuple[Expr, bool]] = [(e, False)]
+    # (node, its row and operands once its operands' derivatives are on ``out``)
+    stack: list[tuple[Expr, Function | None, tuple[Expr, ...]]] = [(e, None, ())]
+    table = TABLE
     while stack:
-        n, done = stack.pop()
-        kids = _diff_children(n)
-        if kids is None:
+        n, f, args = stack.pop()
+        if f is not None:
+            k = len(f.dargs)  # type: ignore[arg-type]
+            ds = out[len(out) - k:]
+            del out[len(out) - k:]
+            out.append(f.rule(n, args, ds))  # type: ignore[misc]
+            continue
+        t = type(n)
+        if t is Bin:
+            f = table.get(n.op)  # type: ignore[attr-defined]
+            args = (n.a, n.b)  # type: ignore[attr-defined]
+            if f is None or f.kind != "operator":
+                raise ExprError(f"cannot differentiate the operator '{n.op}'", n.span)  # type: ignore[attr-defined]
+        elif t is Call:
+            f = table.get(n.fn)  # type: ignore[attr-defined]
+            args = n.args  # type: ignore[attr-defined]
+            if f is None or f.kind != "function":
+                f = _unknown_function(n)  # type: ignore[arg-type]
+        elif t is Neg:
+            f = _NEG
+            args = (n.a,)  # type: ignore[attr-defined]
+        elif isinstance(n, (Num, Sym)):
             out.append(ONE if isinstance(n, Sym) and n.name == x else ZERO)
             continue
-        if not done:
-            stack.append((n, True))
-            stack.extend((k, False) for k in reversed(kids))
+        else:
+            raise TypeError(n)
+        if f.dargs is None:
+            # piecewise constant; der(): the solver substitutes it before differentiating
+            out.append(ZERO)
             continue
-        ds = out[len(out) - len(kids):]
-        del out[len(out) - len(kids):]
-        out.append(_diff_combine(n, ds))
+        if len(args) != f.arity:
+            raise ExprError(f"cannot differentiate {f.name}() of {len(args)} arguments", n.span)  # type: ignore[attr-defined]
+        stack.append((n, f, args))
+        stack.extend((args[i], None, ()) for i in reversed(f.dargs))
     return out[0]
 
 
-def _row(e: Expr) -> Function | None:
-    """The row of :data:`TABLE` that gives the node ``e`` its meaning (None: an unknown name)."""
-    if isinstance(e, Call):
-        f = TABLE.get(e.fn)
-        return f if f is not None and f.kind == "function" else None
-    if isinstance(e, Bin):
-        f = TABLE.get(e.op)
-        return f if f is not None and f.kind == "operator" else None
-    if isinstance(e, Neg):
-        return TABLE["neg"]
-    return None
+def _unknown_function(e: Call) -> Function:
+    """A row for a function the table does not know: only a constant one of one operand has a
+    derivative (0)."""
+    if len(e.args) != 1:
+        raise ExprError(f"cannot differentiate {e.fn}()", e.span)
 
-
-def _operands(e: Expr) -> tuple[Expr, ...]:
-    if isinstance(e, Bin):
-        return (e.a, e.b)
-    if isinstance(e, Neg):
-        return (e.a,)
-    assert isinstance(e, Call)
-    return e.args
-
-
-def _diff_children(e: Expr) -> tuple[Expr, ...] | None:
-    """The sub-trees whose derivatives :func:`_diff_combine` needs; None for a constant result
-    (or a symbol, whose derivative is 1 or 0)."""
-    if isinstance(e, (Num, Sym)):
-        return None
-    if not isinstance(e, (Neg, Bin, Call)):
-        raise TypeError(e)
-    f = _row(e)
-    if f is None:
-        if isinstance(e, Bin):
-            raise ExprError(f"cannot differentiate the operator '{e.op}'", e.span)
-        if len(e.args) != 1:  # type: ignore[union-attr]
-            raise ExprError(f"cannot differentiate {e.fn}()", e.span)  # type: ignore[union-attr]
-        return e.args  # type: ignore[union-attr]
-    if f.dargs is None:
-        return None  # piecewise constant; der(): the solver substitutes it before differentiating
-    args = _operands(e)
-    if len(args) != f.arity:
-        raise ExprError(f"cannot differentiate {f.name}() of {len(args)} arguments", e.span)
-    return tuple(args[i] for i in f.dargs)
-
-
-def _diff_combine(e: Expr, ds: list[Expr]) -> Expr:
-    """The derivative of ``e`` from the derivatives ``ds`` of :func:`_diff_children` (e)."""
-    f = _row(e)
-    if f is None:  # an unknown function of one operand: only a constant one has a derivative
+    def rule(n: Expr, args: tuple[Expr, ...], ds: list[Expr]) -> Expr:
         if ds[0] == ZERO:
             return ZERO
-        raise ExprError(f"cannot differentiate {e.fn}()", e.span)  # type: ignore[union-attr]
-    assert f.rule is not None
-    return f.rule(e, _operands(e), ds)
+        raise ExprError(f"cannot differentiate {e.fn}()", e.span)
+    return Function(e.fn, 1, dargs=(0,), rule=rule)
 
 
 # ---------------------------------------------------------------------------------------------
