@@ -441,7 +441,9 @@ def _declare_event(ir: IR, scope: _Scope, stmt: S.Fire) -> None:
             ok = False
     if not ok:
         return
-    guard = _resolve(ir, scope, stmt.guard, f"guard of '.fire' in {_describe(path, comp)}")
+    what = f"guard of '.fire' in {_describe(path, comp)}"
+    _no_unit_words(ir, stmt.guard, what)  # 'when time > 1ms' would silently drop its unit
+    guard = _resolve(ir, scope, stmt.guard, what)
     ir.events.append(NetEvent(name, tuple(scope.places[m] for m in stmt.inputs),
                               tuple(scope.places[m] for m in stmt.outputs), guard,
                               ir.origin(stmt.span)))
