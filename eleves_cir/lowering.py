@@ -21,6 +21,7 @@ The list is SSA-like: operation ``i`` computes one value from the values of earl
 object or not, give one operation.  ``vn`` is that value number: two operations with the same
 ``vn`` compute the same value from the same inputs, bit for bit (same operations, same operands,
 same order: sharing never reassociates).  Constants are keyed by their bits (0.0 and -0.0 differ).
+The one rewrite is ``a ^ 2`` (the number 2): ``square(a)``, a*a, as both backends computed it.
 
 **Laziness.** The reference semantics evaluates only the taken branch of ``if(c, a, b)`` and the
 second operand of ``and``/``or`` only when the first does not decide (the ``lazy`` column of the
@@ -28,10 +29,13 @@ table): ``if(x > 0, sqrt(x), 0)`` must not take the root of a negative number in
 raises.  So a lazy operand is lowered inside a region (``when c`` ... ``end``), and an
 operation is shared only where it is available: computed before, in the same region or one that
 encloses it.  A sub-expression first met inside a branch and again after the ``if`` is computed
-twice (once in the branch, once after): never where the reference would not compute it.  A
-backend that cannot trap may flatten the regions and merge the operations of equal ``vn``
-(llvmgen computes both branches and selects, as IEEE arithmetic without traps allows: an unused
-branch's Inf or NaN is dropped); the Python backend prints the regions as ``if`` blocks.
+twice (once in the branch, once after): never where the reference would not compute it.  The
+Python backend prints the regions as ``if`` blocks.  A backend whose arithmetic cannot trap
+asks for ``lower(..., lazy=False)``: no regions, both branches computed and one selected (IEEE
+arithmetic drops an unused branch's Inf or NaN), every sub-expression once; llvmgen does, and
+its IR is the one it wrote from the trees before this module existed, byte for byte.  (It could
+also flatten a lazy list, merging the operations of equal ``vn``; the eager list avoids the
+lazy one's limit, see :func:`lower`.)
 
 A region holds at least one operation other than a leaf (an empty one is not written), and every
 operation but a ``store`` is used: by a later operation, a ``when`` or a ``store``.

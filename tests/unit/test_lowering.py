@@ -381,3 +381,19 @@ def test_random_trees_both_backends_compute_what_evaluate_computes(exprs, pts):
             assert _same(ref, float(ll[k]), floors[k]), (k, xv, t, ref, ll[k])
         # the Python function raises only where the reference raises for one of its outputs
         assert py is not None or failed, (xv, t)
+
+
+@pytest.mark.filterwarnings("ignore::hypothesis.errors.HypothesisWarning")
+@settings(max_examples=150, deadline=None, derandomize=True,
+          suppress_health_check=[HealthCheck.too_slow])
+@given(st.lists(trees, min_size=1, max_size=4))
+def test_value_numbers_flatten_a_lazy_list_into_the_eager_one(exprs):
+    """Operations of equal value number compute the same value: printed without its regions
+    (an operation per value number), the lazy list is the eager one, instruction for
+    instruction."""
+    assign = list(enumerate(exprs)) + [(len(exprs), E.Call("if", (A, exprs[-1], exprs[0])))]
+    texts = []
+    for lazy in (True, False):
+        prog = L.lower(assign, PLACES, TABLE_INDEX, lazy=lazy)
+        texts.append(llvmgen._function_ir(0, prog, len(TABLE_DATA), set(), set()))
+    assert texts[0] == texts[1]
