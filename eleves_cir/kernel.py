@@ -201,9 +201,9 @@ def _growth(LU, perm, rs, cs):
 
 
 @numba.njit(cache=True, error_model="numpy")
-def _equilibrated_order(J, Jc, perm, pv2, rs, cs):
-    """Row order of J by _pivot_rows, and whether it is the equilibrated one (J is destroyed;
-    Jc is work space). Returns (ok, scaled, growth).
+def _equilibrated_order(J, perm):
+    """Row order of J by _pivot_rows, and whether it is the equilibrated one (J is destroyed).
+    Returns (ok, scaled, growth).
 
     The order is first found as ever, on J itself. Only when that fails (a pivot lost against
     its column) or its factors grow beyond GROWTH_MAX on the equilibrated scale is it found
@@ -212,9 +212,12 @@ def _equilibrated_order(J, Jc, perm, pv2, rs, cs):
     with a 1), kept when it succeeds with less growth. Powers of two are exact: the factors of
     a given order are the same numbers, scaled or not; only the order can change."""
     n = J.shape[0]
-    for i in range(n):
-        for j in range(n):
-            Jc[i, j] = J[i, j]
+    # (work space of its own: allocated once per new row order, which is rare, rather than
+    # passed down through every refresh)
+    Jc = J.copy()
+    rs = np.zeros(n)
+    cs = np.zeros(n)
+    pv2 = np.zeros(n, np.int64)
     _equilibrate(Jc, rs, cs)
     ok = _pivot_rows(J, perm)
     g = _growth(J, perm, rs, cs) if ok else np.inf
@@ -240,13 +243,14 @@ def _equilibrated_order(J, Jc, perm, pv2, rs, cs):
 
 @numba.njit(cache=True, error_model="numpy")
 def _scaled_pivots_ok(slot, perm, act, alpha, mode_init, is_state, Gp, Gc, Gv, Dp, Dc, Dv, jp, jc,
-                      jbuf, w, colmax, rs, LUc, Lptr, dinv, small):
+                      jbuf, w, colmax, LUc, Lptr, dinv, small):
     """_refactor's pivot check on the row-equilibrated matrix (a slot in the equilibrated row
     order): each pivot of U, scaled by its row's power of two, against small times the largest
     scaled entry of its column. The factors are _refactor's; only the verdict differs."""
     n = perm.shape[0]
     c = LUc[slot]
     lp = Lptr[slot]
+    rs = np.zeros(n)
     for j in range(n):
         colmax[j] = 0.0
     for i in range(n):
@@ -526,8 +530,7 @@ def _jacobian(alpha, mode_init, is_state, Gp, Gc, Gv, Dp, Dc, Dv, act, actpos, j
 @numba.njit(cache=True, error_model="numpy")
 def _refresh(f_jac, z, x, t, alpha, kind, is_state, Gp, Gc, Gv, Dp, Dc, Dv, act, actpos, jr, jp, jc,
              jbuf, J, xx, slot, LUv, LUc, Lptr, Uptr, perm, dinv, slot_mark, slot_used, marking, stats,
-             info, w, colmax, pvec, repivot, f_fac, slot_gen, gen_perm, gen_here, slot_flag, Jc, pv2,
-             rs, cs):
+             info, w, colmax, pvec, repivot, f_fac, slot_gen, gen_perm, gen_here, slot_flag):
     """Jacobian at the current point, factorised into slot (recorded for this marking and step
     kind); False if it is singular or not finite (info then says where).
 
@@ -573,8 +576,8 @@ def _refresh(f_jac, z, x, t, alpha, kind, is_state, Gp, Gc, Gv, Dp, Dc, Dv, act,
             if (_refactor(slot, perm[slot], act, alpha, mode_init, is_state, Gp, Gc, Gv, Dp, Dc, Dv,
                           jp, jc, jbuf, w, colmax, LUv, LUc, Lptr, Uptr, dinv, 0.0)
                     and _scaled_pivots_ok(slot, perm[slot], act, alpha, mode_init, is_state, Gp, Gc,
-                                          Gv, Dp, Dc, Dv, jp, jc, jbuf, w, colmax, rs, LUc, Lptr,
-                                          dinv, 1e-9)):
+                                          Gv, Dp, Dc, Dv, jp, jc, jbuf, w, colmax, LUc, Lptr, dinv,
+                                          1e-9)):
                 return True
         elif _refactor(slot, perm[slot], act, alpha, mode_init, is_state, Gp, Gc, Gv, Dp, Dc, Dv, jp, jc,
                        jbuf, w, colmax, LUv, LUc, Lptr, Uptr, dinv, 1e-9):
@@ -585,7 +588,7 @@ def _refresh(f_jac, z, x, t, alpha, kind, is_state, Gp, Gc, Gv, Dp, Dc, Dv, act,
     if info[2] > 0.5:
         info[0] = t
         return False
-    ok, scaled, growth = _equilibrated_order(J, Jc, pvec, pv2, rs, cs)
+    ok, scaled, growth = _equilibrated_order(J, pvec)
     if not ok:
         info[0] = t
         return False
@@ -598,7 +601,7 @@ def _refresh(f_jac, z, x, t, alpha, kind, is_state, Gp, Gc, Gv, Dp, Dc, Dv, act,
         good = (_refactor(slot, pvec, act, alpha, mode_init, is_state, Gp, Gc, Gv, Dp, Dc, Dv, jp, jc,
                           jbuf, w, colmax, LUv, LUc, Lptr, Uptr, dinv, 0.0)
                 and _scaled_pivots_ok(slot, pvec, act, alpha, mode_init, is_state, Gp, Gc, Gv, Dp, Dc,
-                                      Dv, jp, jc, jbuf, w, colmax, rs, LUc, Lptr, dinv, 1e-13))
+                                      Dv, jp, jc, jbuf, w, colmax, LUc, Lptr, dinv, 1e-13))
     else:
         good = _refactor(slot, pvec, act, alpha, mode_init, is_state, Gp, Gc, Gv, Dp, Dc, Dv, jp, jc,
                          jbuf, w, colmax, LUv, LUc, Lptr, Uptr, dinv, 1e-13)
@@ -630,6 +633,58 @@ def _same_ints(a, b):
         if a[k] != b[k]:
             return False
     return True
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _refinement(z, x, F, t, alpha, mode_init, is_state, Gp, Gc, Gv, Dp, Dc, Dv, act, sbuf, hist, atol,
+                rtol, slot, LUv, LUc, Lptr, Uptr, perm, dinv, gen, bound, resv, tmp, last, vinfo):
+    """One check of iterative refinement: F holds the correction of the point z from its
+    residual (solved with the slot's factors). 0: the point stands as it is, to the bit (each
+    correction within its tolerance, or within the error that the rounding of the relations'
+    terms leaves in its place, |row j of J^-1|·(NOISE·terms), LAPACK's first-order bound, row j
+    from a transposed solve: as well as double precision can; the ground current, a micro-ampere
+    sum of kilo-ampere currents, is known to their rounding only); 1: the correction is applied
+    to z (to be checked again); 2: it does not settle (last: no more corrections allowed).
+    vinfo: the size of the correction in those units, and its place."""
+    n = z.shape[0]
+    size = 0.0
+    worst = 0
+    for j in range(n):
+        e = abs(F[j]) / (atol + rtol * abs(z[j]))
+        if not (e <= size):
+            size = e
+            worst = j
+    if size > 1.0:
+        _terms(z, x, alpha, mode_init, is_state, Gp, Gc, Gv, Dp, Dc, Dv, act, sbuf, hist, bound)
+        size = 0.0
+        for j in range(n):
+            tol = atol + rtol * abs(z[j])
+            if abs(F[j]) <= tol:
+                continue
+            for k in range(n):
+                resv[k] = 0.0
+            resv[j] = 1.0
+            _solve_slot_t(slot, LUv, LUc, Lptr, Uptr, perm, dinv, gen, resv, tmp)
+            floor = 0.0
+            for k in range(n):
+                floor += abs(resv[k]) * bound[k]
+            e = abs(F[j]) / max(tol, NOISE * floor)
+            if not (e <= size):
+                size = e
+                worst = j
+            if not (size <= 1.0):
+                break  # one place beyond is enough to refine
+    vinfo[0] = size
+    vinfo[1] = worst
+    if size <= 1.0:
+        return 0
+    if last or not np.isfinite(size):
+        return 2
+    # (a refinement is not a Newton iteration: the caller does not count it in stats[0], so that
+    # the counts of a linear net do not depend on the rounding of its factors)
+    for j in range(n):
+        z[j] += F[j]
+    return 1
 
 
 @numba.njit(cache=True, error_model="numpy")
@@ -785,12 +840,9 @@ def kernel(f_src, f_nl, f_jac, f_guard, f_res, f_fac, f_sol, gen_perm, gen_act, 
     slot_rate = slot_rates[0]
     slot_first = slot_rates[1]
     slot_flag = slot_rates[2]  # per slot: 0 as ever, 1 equilibrated row order, 2 grown (_refresh)
-    Jc = np.zeros((n, n))      # the equilibrated row order's work space
     bound = np.zeros(n)        # _residual_within's and the refinement's work space
     resv = np.zeros(n)         # the refinement's row of the inverse
-    pv2 = np.zeros(n, np.int64)
-    rs = np.zeros(n)
-    cs = np.zeros(n)
+    vinfo = np.zeros(2)        # the refinement's last correction: size, place
     cache_slot = kstate[KS_CACHE_SLOT:KS_CACHE_SLOT + 3]
     cache_ver = kstate[KS_CACHE_VER:KS_CACHE_VER + 3]
     last_slot = kstate[KS_LAST_SLOT:KS_LAST_SLOT + 3]
@@ -902,7 +954,7 @@ def kernel(f_src, f_nl, f_jac, f_guard, f_res, f_fac, f_sol, gen_perm, gen_act, 
             if not _refresh(f_jac, z, x, t, alpha, kind, is_state, Gp, Gc, Gv, Dp, Dc, Dv, act, actpos,
                             jr, jp, jc, jbuf, J, xx, slot, LUv, LUc, Lptr, Uptr, perm, dinv, slot_mark,
                             slot_used, marking, stats, info, work, colmax, pvec, repivot, f_fac, slot_gen,
-                            gen_perm, gen_here, slot_flag, Jc, pv2, rs, cs):
+                            gen_perm, gen_here, slot_flag):
                 if extrapolated:
                     # the extrapolated guess may leave the domain of the model (a current
                     # through zero into a log()): the step again from the last point
@@ -927,7 +979,6 @@ def kernel(f_src, f_nl, f_jac, f_guard, f_res, f_fac, f_sol, gen_perm, gen_act, 
         retry_plain = False
         verify = False  # the point is a linear solve's, under refinement (see VERIFY_SIZE)
         refine = 0
-        worst = 0
         while it < max_newton:
             it += 1
             if kind == 0:
@@ -947,52 +998,16 @@ def kernel(f_src, f_nl, f_jac, f_guard, f_res, f_fac, f_sol, gen_perm, gen_act, 
             else:
                 _solve_slot(slot, LUv, LUc, Lptr, Uptr, perm, dinv, F, tmp)
             if verify:
-                # iterative refinement of a linear solve: F is the correction of the point from
-                # its residual; within the tolerance the point stands as it is, to the bit
-                size = 0.0
-                worst = 0
-                for j in range(n):
-                    e = abs(F[j]) / (atol + rtol * abs(z[j]))
-                    if not (e <= size):
-                        size = e
-                        worst = j
-                if size <= 1.0:
+                # iterative refinement of a linear solve (_refinement)
+                code = _refinement(z, x, F, t, alpha, kind == 0, is_state, Gp, Gc, Gv, Dp, Dc, Dv, act,
+                                   sbuf, hist, atol, rtol, slot, LUv, LUc, Lptr, Uptr, perm, dinv,
+                                   slot_gen[slot], bound, resv, tmp, refine >= MAX_REFINE, vinfo)
+                if code == 0:
                     converged = True
                     break
-                # or each correction beyond its tolerance is within the error that the rounding
-                # of the relations' terms leaves in its place, |row j of J^-1|·(NOISE·terms) (the
-                # first-order bound of LAPACK's error estimate; row j from a transposed solve):
-                # as well as double precision can (the ground current, a micro-ampere sum of
-                # kilo-ampere currents, is known to their rounding only)
-                _terms(z, x, alpha, kind == 0, is_state, Gp, Gc, Gv, Dp, Dc, Dv, act, sbuf, hist, bound)
-                size = 0.0
-                for j in range(n):
-                    tol = atol + rtol * abs(z[j])
-                    if abs(F[j]) <= tol:
-                        continue
-                    for k in range(n):
-                        resv[k] = 0.0
-                    resv[j] = 1.0
-                    _solve_slot_t(slot, LUv, LUc, Lptr, Uptr, perm, dinv, slot_gen[slot], resv, tmp)
-                    floor = 0.0
-                    for k in range(n):
-                        floor += abs(resv[k]) * bound[k]
-                    e = abs(F[j]) / max(tol, NOISE * floor)
-                    if not (e <= size):
-                        size = e
-                        worst = j
-                    if not (size <= 1.0):
-                        break  # one place beyond is enough to refine
-                if size <= 1.0:
-                    converged = True
-                    break
-                if refine >= MAX_REFINE or not np.isfinite(size):
+                if code == 2:
                     break  # does not settle (below)
                 refine += 1
-                # (a refinement is not a Newton iteration: not counted in stats[0], so that the
-                # counts of a linear net do not depend on the rounding of its factors)
-                for j in range(n):
-                    z[j] += F[j]
                 continue
             size = 0.0
             ok = True
@@ -1030,31 +1045,26 @@ def kernel(f_src, f_nl, f_jac, f_guard, f_res, f_fac, f_sol, gen_perm, gen_act, 
                 rho = max(slot_rate[slot] * max(1.0, size / slot_first[slot]), RATE_FLOOR)
             else:
                 rho = -1.0
-            # the error left after this update, |error| <= rho / (1 - rho) * |update| (as in IDA
-            # and RADAU5), within the tolerance; or no more contraction this close (the rounding
-            # floor)
-            accept = (size <= 1.0
-                      or (0.0 <= rho < 0.9 and size <= SIZE_CAP and rho / (1.0 - rho) * size <= 1.0
-                          and not first_init)
-                      or (it > 1 and 0.5 <= size / prev <= 2.0 and size <= 10.0))
-            # factors borrowed from another marking judge the update by that marking's equations:
-            # an open switch's Roff·i row makes the update of a switch that just closed tiny
-            # however far the point is from this marking's solution. Their point is accepted
-            # only if its own residual is as small as a point within the tolerance leaves
-            mismatch = False
-            if accept and not exact:
-                mismatch = not _residual_within(z, x, t, alpha, kind == 0, is_state, Gp, Gc, Gv, Dp,
-                                                Dc, Dv, act, actpos, jr, jc, jbuf, f_nl, fbuf, sbuf,
-                                                hist, F, xx, atol, rtol, bound)
-            if accept and not mismatch:
+            if size <= 1.0:
                 converged = True
                 break
+            # the error left after this update, |error| <= rho / (1 - rho) * |update| (as in IDA
+            # and RADAU5), within the tolerance
+            if (0.0 <= rho < 0.9 and size <= SIZE_CAP and rho / (1.0 - rho) * size <= 1.0
+                    and not first_init):
+                converged = True
+                break
+            if it > 1:
+                ratio = size / prev
+                if 0.5 <= ratio <= 2.0 and size <= 10.0:
+                    converged = True  # no more contraction this close: the rounding floor
+                    break
             # stale factors that will need many more updates at their rate (a kink of clamp()
             # or if() crossed since they were taken): fresh ones converge in about two
             slow = (it > 1 and not fresh and rho > 0.0
                     and math.log(size) > SLOW_UPDATES * -math.log(rho))
-            if first_init or (it > 1 and size > 0.9 * prev) or it > 20 or slow or mismatch:
-                if (it > 1 and not first_init and not fresh and not mismatch
+            if first_init or (it > 1 and size > 0.9 * prev) or it > 20 or slow:
+                if (it > 1 and not first_init and not fresh
                         and (size > prev or (not exact and size * rtol > 0.5))):
                     # a stale Jacobian that diverges: start again from the step's first guess,
                     # with a Jacobian taken there (once: after that the Jacobian is fresh); with
@@ -1074,7 +1084,7 @@ def kernel(f_src, f_nl, f_jac, f_guard, f_res, f_fac, f_sol, gen_perm, gen_act, 
                 if not _refresh(f_jac, z, x, t, alpha, kind, is_state, Gp, Gc, Gv, Dp, Dc, Dv, act,
                                 actpos, jr, jp, jc, jbuf, J, xx, slot, LUv, LUc, Lptr, Uptr, perm, dinv,
                                 slot_mark, slot_used, marking, stats, info, work, colmax, pvec,
-                                never, f_fac, slot_gen, gen_perm, gen_here, slot_flag, Jc, pv2, rs, cs):
+                                never, f_fac, slot_gen, gen_perm, gen_here, slot_flag):
                     if extrapolated:
                         retry_plain = True
                         break
@@ -1096,12 +1106,25 @@ def kernel(f_src, f_nl, f_jac, f_guard, f_res, f_fac, f_sol, gen_perm, gen_act, 
                                 f_nl, fbuf, sbuf, hist, bound, xx, pvec)
                 info[0] = t
                 info[1] = act[pvec[0]]
-                info[2] = size
+                info[2] = vinfo[0]
                 info[3] = refine
-                info[4] = worst
+                info[4] = vinfo[1]
                 status = 6
         if status != 0:
             break
+        if converged and not exact and not _residual_within(
+                z, x, t, alpha, kind == 0, is_state, Gp, Gc, Gv, Dp, Dc, Dv, act, actpos, jr, jc, jbuf,
+                f_nl, fbuf, sbuf, hist, F, xx, atol, rtol, bound):
+            # factors borrowed from another marking judge the update by that marking's equations:
+            # an open switch's Roff·i row makes the update of a switch that just closed tiny
+            # however far the point is from this marking's solution (the samples at t = 0 and
+            # after each firing of a switched net were wrong). Their point stands only if its own
+            # residual is as small as a point within the tolerance leaves; else the step again,
+            # with fresh factors of this marking (outside Newton's loop, which stays as it was)
+            force_fresh = True
+            if phase != 0:
+                step -= 1
+            continue
         if not converged and extrapolated and (retry_plain or fresh):
             # a fresh Jacobian did not help from the extrapolated guess: from the last point
             plain_guess = True

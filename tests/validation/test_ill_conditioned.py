@@ -467,11 +467,10 @@ def test_equilibrated_order_only_where_the_order_grows():
     column, which it meets with 0.294, as a huge inertia's row does) takes the order of its
     row-equilibrated matrix, without growth."""
     n = 3
-    work = (np.zeros((n, n)), np.zeros(n, np.int64), np.zeros(n), np.zeros(n))
     ref, perm = np.zeros(n, np.int64), np.zeros(n, np.int64)
     J = np.array([[4.0, 1.0, 0.0], [1.0, 3.0, 1.0], [0.0, 1.0, 2.0]])
     assert K._pivot_rows(J.copy(), ref)
-    ok, scaled, growth = K._equilibrated_order(J.copy(), work[0], perm, *work[1:])
+    ok, scaled, growth = K._equilibrated_order(J.copy(), perm)
     assert ok and not scaled and np.array_equal(perm, ref) and growth < 10
     J = np.array([[2.6e-4, 0.0, 0.0], [0.294, 1e14, 0.0], [0.0, 1.0, 1.0]])
     LU = J.copy()
@@ -479,7 +478,7 @@ def test_equilibrated_order_only_where_the_order_grows():
     rs, cs = np.zeros(n), np.zeros(n)
     K._equilibrate(J, rs, cs)
     assert K._growth(LU, ref, rs, cs) > K.GROWTH_MAX
-    ok, scaled, growth = K._equilibrated_order(J.copy(), work[0], perm, *work[1:])
+    ok, scaled, growth = K._equilibrated_order(J.copy(), perm)
     assert ok and scaled and perm[0] == 0 and growth < 10
 
 
