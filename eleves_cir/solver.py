@@ -584,13 +584,19 @@ class _Factor:
     equilibrated scale (rows, then columns, scaled by powers of two to a largest entry in
     [1/2, 1)); then the row-equilibrated matrix is factorised (scaled partial pivoting: powers
     of two, so the factors of an order are the same numbers scaled). ``verify``: the solves of
-    a linear net are refined (:meth:`_Run._refine`), for a grown or re-ordered factorisation."""
+    a linear net are refined (:meth:`_Run._refine`), for a grown or re-ordered factorisation.
 
-    def __init__(self, A: np.ndarray):
+    ``growth=False`` (the factors of one Newton iteration of a nonlinear net, taken afresh at
+    every iteration) skips the growth: Newton's own updates judge such factors, and the
+    reference's nonlinear runs stay as fast as they were (the growth would add 15-60 µs to a
+    40 µs factorisation); a failed order still tries the equilibrated one."""
+
+    def __init__(self, A: np.ndarray, growth: bool = True):
         from .kernel import GROWTH_MAX, GROWTH_VERIFY
         self.dense = A.shape[0] <= DENSE_LIMIT
         self.rs = None   # the row scales of a row-equilibrated factorisation
         self.verify = False
+        want = growth
         with warnings.catch_warnings():
             warnings.simplefilter("error", sla.LinAlgWarning)
             if self.dense:
@@ -598,18 +604,31 @@ class _Factor:
                 if not A.size:
                     self.lu = lu
                     return
-                ok = self._pivots_ok(lu, A)
-                rs = _pow2_inverse(np.max(np.abs(A), axis=1))
-                cs = _pow2_inverse(np.max(np.abs(A) * rs[:, None], axis=0))
-                growth = self._growth(lu, rs, cs) if ok else np.inf
-                if ok and growth <= GROWTH_MAX:
+                absA = np.abs(A)
+                ok = self._pivots_ok(lu[0], absA)
+                if ok and not want:
                     self.lu = lu
-                    self.verify = bool(growth > GROWTH_VERIFY)
                     return
+                growth = np.inf
+                if ok:
+                    # the growth on the equilibrated scale: bounded first without the row order
+                    # (5 µs, where the exact figure costs 15 µs more), exactly only when that
+                    # bound is not small
+                    r = 1.0 / absA.max(axis=1)
+                    c = 1.0 / (absA * r[:, None]).max(axis=0)
+                    growth = float(np.abs(lu[0]).max() * r.max() * c.max())
+                    if growth > GROWTH_VERIFY:
+                        growth = self._growth(lu, r, c)
+                    if growth <= GROWTH_MAX:
+                        self.lu = lu
+                        self.verify = bool(growth > GROWTH_VERIFY)
+                        return
+                rs = _pow2_inverse(absA.max(axis=1))
                 As = A * rs[:, None]
                 lu2 = sla.lu_factor(As, check_finite=False)
-                if self._pivots_ok(lu2, As):
-                    growth2 = self._growth(lu2, np.ones(len(rs)), cs)
+                absAs = np.abs(As)
+                if self._pivots_ok(lu2[0], absAs):
+                    growth2 = self._growth(lu2, np.ones(len(rs)), 1.0 / absAs.max(axis=0))
                     if not ok or growth2 < growth:
                         self.lu, self.rs, self.verify = lu2, rs, True
                         return
@@ -621,23 +640,21 @@ class _Factor:
                 self.lu = spla.splu(sp.csc_matrix(A))
 
     @staticmethod
-    def _pivots_ok(lu, A: np.ndarray) -> bool:
+    def _pivots_ok(LU: np.ndarray, absA: np.ndarray) -> bool:
         """Every pivot non-zero, finite and above 1e-13 of its column's largest entry in A."""
-        if np.any(np.diag(lu[0]) == 0) or not np.all(np.isfinite(lu[0])):
+        if not np.all(np.isfinite(LU)):
             return False
-        piv = np.abs(np.diag(lu[0]))
-        colmax = np.max(np.abs(A), axis=0)
-        return not np.any((piv <= 1e-13 * colmax) | (piv == 0))
+        piv = np.abs(np.diag(LU))
+        return not np.any((piv <= 1e-13 * absA.max(axis=0)) | (piv == 0))
 
     @staticmethod
-    def _growth(lu, rs: np.ndarray, cs: np.ndarray) -> float:
-        """The largest entry of U on the equilibrated scale (rs of the row it came from)."""
-        n = len(rs)
-        perm = np.arange(n)
-        for i, p in enumerate(lu[1]):
+    def _growth(lu, r: np.ndarray, c: np.ndarray) -> float:
+        """The largest entry of U on the equilibrated scale: r of the row it came from, c of
+        its column."""
+        perm = list(range(len(r)))
+        for i, p in enumerate(lu[1].tolist()):
             perm[i], perm[p] = perm[p], perm[i]
-        U = np.triu(lu[0])
-        return float(np.max(np.abs(U) * rs[perm][:, None] * cs[None, :]))
+        return float(np.max(np.abs(np.triu(lu[0])) * r[perm][:, None] * c[None, :]))
 
     def solve(self, b: np.ndarray) -> np.ndarray:
         if self.dense:
@@ -743,7 +760,7 @@ class _Run:
         if fac is None:
             self.nfactor += 1
             try:
-                fac = _Factor(matrix())
+                fac = _Factor(matrix(), growth=key is not None)
             except (np.linalg.LinAlgError, RuntimeError, sla.LinAlgWarning):
                 raise self._singular(marking, t) from None
             if key is not None:
