@@ -24,6 +24,35 @@ that is a sparse row-by-row LU into that fixed pattern (about 2 µs for the pape
 The kernel is compiled once for all nets (numba's on-disk cache, explicit signature): the net's
 own functions (sources, nonlinear parts, their Jacobian, guards) come in as first-class function
 arguments, native code made by :mod:`eleves_cir.llvmgen` in milliseconds.
+
+Ill-conditioned nets (an open switch of 1e15 Ω beside milliohms; issue 13, part 3). What went
+wrong was not the conditioning of the step's matrix (equilibrated, the opening switch's is
+about 4) but three things around it, and each fix engages only where a test at hand says it
+must, so that a net that needs none steps as before, to the bit:
+
+- the first guess after a firing can be orders of magnitude from the solution (the inductor's
+  derivative is -Roff·10 A / 1 mH), and the one solve of a linear net, trusted as exact, kept
+  the rounding of the residual there (±4e21 A). The solve is now checked by refinement when it
+  moved the point by more than VERIFY_SIZE tolerances; the check applies a correction only
+  beyond the tolerance and the rounding floor, so a good point keeps its bits;
+- a chord iteration with factors borrowed from another marking stopped on a tiny update that
+  the other marking's Roff row made tiny; such a point is now checked against its own
+  residual after Newton's loop (inside the loop the check cost the paper EV 1.5-3 % of its
+  stepping, measured: 0.699 s against 0.682 s, the least of 8 processes);
+- partial pivoting on rows whose scales differ by 1e24 can take a row as pivot for a column
+  it meets with a 1 (growth 1e15 and more on the equilibrated scale); the order is found again
+  with rows scaled by powers of two (exact: an order's factors are the same numbers scaled),
+  only when its growth passes GROWTH_MAX. Equilibrating always would change the order of nets
+  that need no change: ev_udds's matrix grows to 6e8 on that scale and its results moved.
+
+Rejected: a condition estimate per factorisation (it flags the opening switch, whose answer is
+right, and costs solves at every refresh); a check of every accepted point's residual (one
+residual more per step: a third of the paper EV's Newton iterations); equilibration always.
+Measured on the paper EV (35 s, 1,174,030 Newton iterations, vx[-1] = 13.037502780197443 before
+and after): stepping 0.704 s against 0.700 s for the kernel before these changes (the least of
+40 runs each, interleaved in one process; a copy of the old kernel 0.709 s), i.e. within the
+noise; the 44 runs of every netlist in the repository (both backends, first 40,000 steps) give
+the same columns to the bit.
 """
 
 import math
