@@ -18,10 +18,8 @@ before the statement that holds it, as if that statement were blank (:func:`_par
 
 from __future__ import annotations
 
-import contextlib
 import functools
 import math
-import os
 import re
 from collections import deque
 from copy import copy
@@ -35,7 +33,7 @@ from . import expr as E  # noqa: N812
 from .ast_builder import GROUND_NODE
 from .errors import ModelError, SourceRegistry, Span
 from .includes import Program, default_search_path, display_path, load_program
-from .paths import cache_subdir, grammar_dir
+from .paths import cache_subdir, grammar_dir, write_cache_file
 from .syntax_errors import blank_statement, statement_start, syntax_error
 
 # names other modules import from here
@@ -98,24 +96,11 @@ def _store_parser(path: Path, key: str, parser: lark.Lark) -> None:
     cache cannot be written."""
     import hashlib
     import io
-    import tempfile
     buf = io.BytesIO()
     parser.save(buf)
     payload = buf.getvalue()
     blob = _CACHE_MAGIC + key.encode() + b"\n" + hashlib.sha256(payload).hexdigest().encode() + b"\n"
-    tmp = None
-    try:
-        fd, tmp = tempfile.mkstemp(prefix=".cir-parser.", dir=path.parent)
-        with os.fdopen(fd, "wb") as f:
-            f.write(blob + payload)
-        os.replace(tmp, path)
-        tmp = None
-    except OSError:
-        pass
-    finally:
-        if tmp is not None:
-            with contextlib.suppress(OSError):
-                os.unlink(tmp)
+    write_cache_file(path, blob + payload, ".cir-parser.")
 
 
 @functools.lru_cache(maxsize=1)

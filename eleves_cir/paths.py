@@ -50,3 +50,24 @@ def cache_subdir(name: str) -> Path | None:
     except (OSError, ValueError):  # ValueError: a NUL in ELEVES_CACHE
         return None
     return d if d.is_dir() else None
+
+
+def write_cache_file(path: Path, data: bytes, prefix: str) -> None:
+    """Write a cache file atomically (a temporary file in its folder, then a rename), quietly:
+    a cache that cannot be written is no error, the work is just done again next time."""
+    import contextlib
+    import os
+    import tempfile
+    tmp = None
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=prefix, dir=path.parent)
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+        os.replace(tmp, path)
+        tmp = None
+    except OSError:
+        pass
+    finally:
+        if tmp is not None:
+            with contextlib.suppress(OSError):
+                os.unlink(tmp)

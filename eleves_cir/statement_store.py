@@ -12,10 +12,9 @@ from __future__ import annotations
 
 import contextlib
 import functools
-import os
 from pathlib import Path
 
-from .paths import cache_subdir, library_dir
+from .paths import cache_subdir, library_dir, write_cache_file
 
 MAGIC = b"eleves-cir statements 1\n"
 MAX_FILES = 256
@@ -86,26 +85,16 @@ def store(path: Path, out: list) -> None:
     cache cannot be written."""
     import hashlib
     import pickle
-    import tempfile
     try:
         payload = pickle.dumps(out, protocol=pickle.HIGHEST_PROTOCOL)
     except (pickle.PicklingError, TypeError, RecursionError):
         return
     blob = MAGIC + hashlib.sha256(payload).hexdigest().encode() + b"\n" + payload
-    tmp = None
     try:
         old = sorted(path.parent.glob("*.pickle"), key=lambda p: p.stat().st_mtime)
-        for p in old[: max(0, len(old) - MAX_FILES + 1)]:  # the oldest go
-            with contextlib.suppress(OSError):
-                p.unlink()
-        fd, tmp = tempfile.mkstemp(prefix=".statements.", dir=path.parent)
-        with os.fdopen(fd, "wb") as f:
-            f.write(blob)
-        os.replace(tmp, path)
-        tmp = None
     except OSError:
-        pass
-    finally:
-        if tmp is not None:
-            with contextlib.suppress(OSError):
-                os.unlink(tmp)
+        old = []
+    for p in old[: max(0, len(old) - MAX_FILES + 1)]:  # the oldest go
+        with contextlib.suppress(OSError):
+            p.unlink()
+    write_cache_file(path, blob, ".statements.")
