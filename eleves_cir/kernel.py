@@ -51,8 +51,9 @@ residual more per step: a third of the paper EV's Newton iterations); equilibrat
 Measured on the paper EV (35 s, 1,174,030 Newton iterations, vx[-1] = 13.037502780197443 before
 and after): stepping 0.704 s against 0.700 s for the kernel before these changes (the least of
 40 runs each, interleaved in one process; a copy of the old kernel 0.709 s), i.e. within the
-noise; the 44 runs of every netlist in the repository (both backends, first 40,000 steps) give
-the same columns to the bit.
+noise of this shared machine; counted by cachegrind, the native code of a 10 s run executes
+4.63e9 instructions against 4.67e9 before; the 44 runs of every netlist in the repository
+(both backends, first 40,000 steps) give the same columns to the bit.
 """
 
 import math
