@@ -93,8 +93,8 @@ def cases(args) -> list[Case]:
 
 def worker(spec: dict) -> dict:
     t0 = time.perf_counter()
-    from eleves_cir.compiler import compile_file
-    from eleves_cir.solver import build_system, run_options, simulate
+    from eleves_cir.compiler.passes import compile_file
+    from eleves_cir.stepping.solver import build_system, run_options, simulate
     out: dict = {"import_s": time.perf_counter() - t0}
 
     t = time.perf_counter()
@@ -132,7 +132,7 @@ def worker(spec: dict) -> dict:
         for k in ("steps", "newton_iterations", "factorisations", "firings", "markings"):
             out[k] = m[k]
         if spec.get("summary"):
-            from eleves_cir.summary import summarize
+            from eleves_cir.results.summary import summarize
             out["wh_per_km"] = summarize(res).get("Wh_per_km")
         out["final"] = {nm: float(res[nm][-1]) for nm in res.names if nm != "time"}
         out["peak"] = {nm: float(abs(res[nm]).max()) for nm in res.names if nm != "time"}
@@ -143,7 +143,7 @@ def worker(spec: dict) -> dict:
 def _path(system) -> str:
     """Which stepping loop simulate() takes: the compiled kernel, or the Python reference loop
     (above solver.KERNEL_LIMIT places the numba backend falls back to it, with sparse LU)."""
-    from eleves_cir import solver
+    from eleves_cir.stepping import solver
     limit = getattr(solver, "KERNEL_LIMIT", None)
     if system.kernel is not None and system.n > 0 and (limit is None or system.n <= limit):
         return "kernel"
@@ -464,8 +464,8 @@ def _deviation(ours: dict, ref: dict) -> str:
 
 def scaling_worker(spec: dict) -> dict:
     """One generated net (written to spec['path']): compile, codegen + JIT, two run lengths."""
-    from eleves_cir.compiler import compile_file
-    from eleves_cir.solver import build_system, run_options, simulate
+    from eleves_cir.compiler.passes import compile_file
+    from eleves_cir.stepping.solver import build_system, run_options, simulate
     out: dict = {}
     t = time.perf_counter()
     compile_file(spec["warmup"])  # the grammar and the library files, loaded once per process
@@ -622,11 +622,11 @@ def bench_big(args) -> tuple[str, dict]:
 def big_worker(spec: dict) -> dict:
     import resource
 
-    from eleves_cir.compiler import compile_file
-    from eleves_cir.solver import build_system
+    from eleves_cir.compiler.passes import compile_file
+    from eleves_cir.stepping.solver import build_system
     out: dict = {"compiles": []}
     net = None
-    from eleves_cir import parser
+    from eleves_cir.language import parser
     for k, (cells, comps, path) in enumerate(spec["paths"]):
         if k == 0:
             t = time.perf_counter()
@@ -652,7 +652,7 @@ def big_worker(spec: dict) -> dict:
         out["places_solved"] = s.n
         out["maxrss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
         # beyond the kernel's limit: the reference loop with sparse matrices and LU
-        from eleves_cir.solver import run_options, simulate
+        from eleves_cir.stepping.solver import run_options, simulate
         o = run_options(net, backend="numpy")
         res = simulate(net, options=run_options(net, stop=o.start + 200 * o.step, backend="numpy"),
                        system=s)
@@ -704,7 +704,7 @@ STARTUP_REPEATS = 5
 def _elevesc() -> list[str]:
     """The console script installed beside this Python, else the module."""
     exe = Path(sys.executable).with_name("elevesc")
-    return [str(exe)] if exe.exists() else [sys.executable, "-m", "eleves_cir.cli"]
+    return [str(exe)] if exe.exists() else [sys.executable, "-m", "eleves_cir.cli.main"]
 
 
 def _wall(cmd: list[str], env: dict, cwd: str) -> tuple[float, subprocess.CompletedProcess]:

@@ -46,7 +46,7 @@ class SourceRegistry:
         text = cls._texts.get(name)
         if text is None:
             try:
-                from .sources import read_source
+                from .language.sources import read_source
                 text = read_source(name)
             except (OSError, ValueError):
                 return None

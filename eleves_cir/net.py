@@ -40,8 +40,8 @@ import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from . import expr as E
 from .errors import ModelError, Span
+from .language import expr as E
 
 FORMAT = "eleves-net"
 VERSION = 2  # 2: [analysis] lines carry their kind (tran, options); version 1 is still read
@@ -130,7 +130,8 @@ class Net:
     arcs: tuple[NetArc, ...] = ()
     events: tuple[NetEvent, ...] = ()
     outputs: tuple[NetOutput, ...] = ()
-    analysis: tuple[tuple[str, str, float], ...] = ()  # (kind, setting, value): eleves_cir/settings.py
+    # (kind, setting, value): eleves_cir/compiler/settings.py
+    analysis: tuple[tuple[str, str, float], ...] = ()
     source_name: str = field(default="", compare=False)
 
     def canonical(self) -> Net:
@@ -267,8 +268,8 @@ _FIELDS = {"params": 3, "tables": 3, "places": 4, "modes": 2, "transitions": 4, 
 def read_net(text: str, file: str = "<net>") -> Net:
     """Parse a ``.net``; errors are :class:`ModelError` at ``file:line:col``."""
     from .errors import SourceRegistry
-    from .parser import parse_expr
-    from .sources import normalize_source
+    from .language.parser import parse_expr
+    from .language.sources import normalize_source
 
     text = normalize_source(text)
     SourceRegistry.add(file, text)
@@ -367,7 +368,7 @@ def read_net(text: str, file: str = "<net>") -> Net:
             out_names.add(fields[0])
             data[section].append(NetOutput(fields[0], ex(1), origin))
         elif section == "analysis":
-            from .settings import BY_NAME, KINDS
+            from .compiler.settings import BY_NAME, KINDS
             kind, key = (None, fields[0]) if version == 1 else (fields[0], fields[1])
             setting = BY_NAME.get(key)
             if setting is None or (kind is not None and kind != setting.kind):
@@ -397,8 +398,8 @@ def read_net(text: str, file: str = "<net>") -> Net:
 
 
 def load_net(path: str | Path) -> Net:
-    from .parser import display_path
-    from .sources import NotUTF8, read_source
+    from .language.parser import display_path
+    from .language.sources import NotUTF8, read_source
     p = Path(path)
     try:
         text = read_source(p)

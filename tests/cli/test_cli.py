@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
-from eleves_cir.cli import main
-from eleves_cir.results import read_result
+from eleves_cir.cli.main import main
+from eleves_cir.results.formats import read_result
 
 from ..conftest import EXAMPLES
 

@@ -15,9 +15,9 @@ import tempfile
 import pytest
 from click.testing import CliRunner
 
-from eleves_cir import cli
+from eleves_cir.cli import main as cli
 from eleves_cir.errors import RunError, UsageError
-from eleves_cir.results import read_result
+from eleves_cir.results.formats import read_result
 
 from ..conftest import EXAMPLES, ROOT
 
@@ -52,9 +52,9 @@ def no_work(monkeypatch):
     """Compiling, loading or running fails the test: the command must stop before them."""
     def started(*a, **k):
         raise AssertionError("the work started before the arguments were checked")
-    for target in ("eleves_cir.compiler.compile_file", "eleves_cir.net.load_net",
-                   "eleves_cir.solver.simulate", "eleves_cir.solver.build_system",
-                   "eleves_cir.builder.build_netlist"):
+    for target in ("eleves_cir.compiler.passes.compile_file", "eleves_cir.net.load_net",
+                   "eleves_cir.stepping.solver.simulate", "eleves_cir.stepping.solver.build_system",
+                   "eleves_cir.compiler.builder.build_netlist"):
         monkeypatch.setattr(target, started)
 
 
@@ -133,7 +133,7 @@ def test_run_refuses_a_figure_folder_before_the_run(runner, tmp_path, no_work, k
 
 def _vanishing(monkeypatch, folder, fail: bool = False):
     """simulate() that removes ``folder`` when the run ends: the write fails after the run."""
-    from eleves_cir import solver
+    from eleves_cir.stepping import solver
     real = solver.simulate
 
     def simulate(*a, **k):
@@ -196,7 +196,7 @@ def test_when_nothing_can_be_written_it_says_so(runner, tmp_path, monkeypatch):
 # run: the size of the analysis, before allocating
 
 def test_a_run_too_large_for_memory_is_refused_with_its_numbers(runner, tmp_path, monkeypatch):
-    from eleves_cir import solver
+    from eleves_cir.stepping import solver
 
     def started(*a, **k):
         raise AssertionError("the net was built")
@@ -212,9 +212,9 @@ def test_a_run_too_large_for_memory_is_refused_with_its_numbers(runner, tmp_path
 def test_the_memory_limit_is_the_memory_available(runner, tmp_path, monkeypatch, via):
     """1001 samples fit in 1 MB, 10,001 do not: the threshold follows the memory available,
     on the command line and in the solver (for a library caller)."""
-    from eleves_cir import limits
-    from eleves_cir.compiler import compile_file
-    from eleves_cir.solver import run_options, simulate
+    from eleves_cir.compiler.passes import compile_file
+    from eleves_cir.stepping import limits
+    from eleves_cir.stepping.solver import run_options, simulate
     monkeypatch.setattr(limits, "available_memory", lambda: 1_000_000)
     if via == "cli":
         ok = runner.invoke(cli.main, ["run", str(RC), "-o", str(tmp_path / "a.csv"),
@@ -245,7 +245,7 @@ def test_the_memory_limit_is_the_memory_available(runner, tmp_path, monkeypatch,
     (["--set", "nosuch"], ["--set", "NAME=VALUE"]),
 ])
 def test_bad_analysis_options_are_usage_errors(runner, tmp_path, monkeypatch, args, words):
-    from eleves_cir import solver
+    from eleves_cir.stepping import solver
     monkeypatch.setattr(solver, "simulate", lambda *a, **k: pytest.fail("the run started"))
     r = runner.invoke(cli.main, ["run", str(RC), "-o", str(tmp_path / "r.csv"), *args])
     _error_line(r, 2, *words)
@@ -298,7 +298,7 @@ INPUTS = ["missing", "a folder", "not UTF-8", "binary", "empty", "NUL characters
 @pytest.mark.parametrize("kind", INPUTS)
 @pytest.mark.parametrize("command", ["run", "check", "compile"])
 def test_odd_inputs_give_one_line_errors(runner, tmp_path, monkeypatch, command, kind, suffix):
-    from eleves_cir import solver
+    from eleves_cir.stepping import solver
     monkeypatch.setattr(solver, "simulate", lambda *a, **k: pytest.fail("the run started"))
     if command == "compile" and suffix == ".net":
         suffix = ".cir"
@@ -395,7 +395,7 @@ def test_plot_of_a_folder_or_nothing(runner, tmp_path):
 
 @pytest.mark.parametrize("kind", ["missing folder", "inside a file", "unwritable folder"])
 def test_plot_refuses_a_destination_before_drawing(runner, tmp_path, monkeypatch, result_csv, kind):
-    from eleves_cir import plot
+    from eleves_cir.results import plot
     for name in ("plot_columns", "plot_result", "plot_stack"):
         monkeypatch.setattr(plot, name, lambda *a, **k: pytest.fail("drawing started"))
     out, words = _destination(tmp_path, kind, ".png")
@@ -421,7 +421,7 @@ def test_lib_of_an_odd_name(runner, name):
 @pytest.mark.parametrize("backend", ["numpy", "numba"])
 def test_an_unusable_cache_folder_does_not_stop_a_run(runner, tmp_path, monkeypatch, backend):
     """ELEVES_CACHE naming a file: the generated code and the parser go elsewhere (or nowhere)."""
-    from eleves_cir import parser
+    from eleves_cir.language import parser
     (tmp_path / "afile").write_text("")
     monkeypatch.setenv("ELEVES_CACHE", str(tmp_path / "afile"))
     parser._lark.cache_clear()
@@ -442,7 +442,7 @@ def test_an_unusable_cache_folder_does_not_stop_a_run(runner, tmp_path, monkeypa
     (RunError("a run error"), 1, ["a run error"]),
 ])
 def test_what_the_machine_does_is_one_line(runner, tmp_path, monkeypatch, exc, code, words):
-    from eleves_cir import solver
+    from eleves_cir.stepping import solver
 
     def simulate(*a, **k):
         raise exc
@@ -458,7 +458,7 @@ def test_what_the_machine_does_is_one_line(runner, tmp_path, monkeypatch, exc, c
 def _command(*args, cwd=None):
     import subprocess
     import sys
-    return subprocess.run([sys.executable, "-m", "eleves_cir.cli", *args], capture_output=True,
+    return subprocess.run([sys.executable, "-m", "eleves_cir.cli.main", *args], capture_output=True,
                           text=True, timeout=300, cwd=cwd)
 
 
@@ -483,7 +483,7 @@ def test_the_command_process_runs_its_exit_handlers(tmp_path):
     code = ("import atexit, sys\n"
             f"atexit.register(lambda: open({str(mark)!r}, 'w').write('ran'))\n"
             "sys.argv = ['elevesc', 'lib', 'nosuch']\n"
-            "from eleves_cir.cli import main\n"
+            "from eleves_cir.cli.main import main\n"
             "main()\n")
     p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
     assert p.returncode == 2 and "no component 'nosuch'" in p.stderr
@@ -498,7 +498,7 @@ def test_commands_that_need_no_kernel_do_not_import_it(tmp_path):
     import sys
     code = f"""
 import json, sys
-from eleves_cir.cli import main
+from eleves_cir.cli.main import main
 HEAVY = ("numpy", "scipy", "numba", "llvmlite", "matplotlib", "pyarrow")
 out = {{}}
 for args in (["--help"], ["lib"], ["lib", "inertia"], ["check", {str(RC)!r}],

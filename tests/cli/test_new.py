@@ -21,11 +21,11 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
-from eleves_cir.builder import BODIES, CONFIGS, MOTORS, SUPPLIES, all_combinations, build_netlist
-from eleves_cir.cli import main
-from eleves_cir.compiler import compile_file
-from eleves_cir.solver import run_options, simulate
-from eleves_cir.summary import summarize
+from eleves_cir.cli.main import main
+from eleves_cir.compiler.builder import BODIES, CONFIGS, MOTORS, SUPPLIES, all_combinations, build_netlist
+from eleves_cir.compiler.passes import compile_file
+from eleves_cir.results.summary import summarize
+from eleves_cir.stepping.solver import run_options, simulate
 
 from ..conftest import ROOT
 
@@ -146,6 +146,6 @@ def test_new_refuses_to_overwrite_and_bad_choices(tmp_path):
 
 def test_choices_match_the_cli():
     assert len(all_combinations()) == len(CONFIGS) * len(MOTORS) * len(SUPPLIES) * len(BODIES) == 72
-    from eleves_cir.cli import new_cmd
+    from eleves_cir.cli.main import new_cmd
     choices = {p.name: tuple(p.type.choices) for p in new_cmd.params if hasattr(p.type, "choices")}
     assert choices == {"config": CONFIGS, "motor": MOTORS, "supply": SUPPLIES, "body": BODIES}

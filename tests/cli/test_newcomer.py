@@ -12,10 +12,10 @@ import re
 import pytest
 from click.testing import CliRunner
 
-from eleves_cir import syntax as S
-from eleves_cir.cli import main
-from eleves_cir.library import describe, list_components
-from eleves_cir.parser import display_path
+from eleves_cir.cli.main import main
+from eleves_cir.compiler.library import describe, list_components
+from eleves_cir.language import syntax as S
+from eleves_cir.language.parser import display_path
 
 from ..conftest import EXAMPLES
 

@@ -9,7 +9,7 @@
   value, unit) in the metadata of every format, failed runs included;
 - ``run -o -`` writes the CSV table to standard output and its metadata to standard error;
 - the first run that compiles the stepping kernel says so before and after
-  (:mod:`eleves_cir.jitcache`, checked against a real numba cache).
+  (:mod:`eleves_cir.stepping.jitcache`, checked against a real numba cache).
 
 (The fuel-cell combinations of ``elevesc new`` are in test_new.py and
 tests/validation/test_lib_supplies.py.)
@@ -28,10 +28,10 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
-from eleves_cir import jitcache
-from eleves_cir.cli import main, parse_seconds
+from eleves_cir.cli.main import main, parse_seconds
 from eleves_cir.errors import UsageError
-from eleves_cir.results import read_result
+from eleves_cir.results.formats import read_result
+from eleves_cir.stepping import jitcache
 
 from ..conftest import EXAMPLES, ROOT
 

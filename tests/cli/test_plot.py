@@ -5,9 +5,9 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
-from eleves_cir.cli import main
-from eleves_cir.results import write_result
-from eleves_cir.solver import Result
+from eleves_cir.cli.main import main
+from eleves_cir.results.formats import write_result
+from eleves_cir.stepping.solver import Result
 
 FORMATS = (".csv", ".npz", ".mat", ".parquet")
 NETLIST = """* outputs in a chosen order
@@ -75,7 +75,7 @@ def test_plot_folder_in_another_format(results, tmp_path, fmt):
 
 
 def test_plot_one_file_without_y_stacks_every_column_in_order(results, tmp_path, monkeypatch):
-    import eleves_cir.plot as P
+    import eleves_cir.results.plot as P
     seen = []
     real = P._save
 

@@ -4,11 +4,11 @@ good step written (atomically, marked incomplete), exit status 1 — on both bac
 import pytest
 from click.testing import CliRunner
 
-from eleves_cir import cli
-from eleves_cir.compiler import compile_file
+from eleves_cir.cli import main as cli
+from eleves_cir.compiler.passes import compile_file
 from eleves_cir.errors import RunError
-from eleves_cir.results import read_result
-from eleves_cir.solver import run_options, simulate
+from eleves_cir.results.formats import read_result
+from eleves_cir.stepping.solver import run_options, simulate
 
 from ..conftest import EXAMPLES, ROOT
 

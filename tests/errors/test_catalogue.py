@@ -16,9 +16,9 @@ from pathlib import Path
 
 import pytest
 
-from eleves_cir.compiler import compile_file
+from eleves_cir.compiler.passes import compile_file
 from eleves_cir.errors import ModelError, SourceRegistry
-from eleves_cir.parser import display_path
+from eleves_cir.language.parser import display_path
 
 CASES = Path(__file__).resolve().parent / "cases"
 ALL = sorted(CASES.glob("[0-9][0-9][0-9]_*.cir"))

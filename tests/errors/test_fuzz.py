@@ -20,10 +20,10 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from eleves_cir.compiler import compile_program
+from eleves_cir.compiler.passes import compile_program
 from eleves_cir.errors import ModelError
+from eleves_cir.language.parser import load_program
 from eleves_cir.net import read_net, write_net
-from eleves_cir.parser import load_program
 
 ROOT = Path(__file__).resolve().parents[2]
 EXAMPLES = ROOT / "netlists" / "examples"

@@ -1,7 +1,7 @@
 """Hostile input: names and expressions crafted to inject code are rejected or inert, never run.
 
 Expressions are parsed into trees (never ``eval``-ed as text), and the generated code of the hot
-loop (:mod:`eleves_cir.codegen`) writes only indices and numbers (``x[3]``, ``2.5``): no name of
+loop (:mod:`eleves_cir.codegen.pysource`) writes only indices and numbers (``x[3]``, ``2.5``): no name of
 the netlist reaches it.  Each test compiles and runs such netlists on a tiny stop time and checks
 that a sentinel file the payloads would create never appears.
 """
@@ -13,12 +13,12 @@ from pathlib import Path
 
 import pytest
 
-from eleves_cir import codegen
-from eleves_cir.compiler import compile_program
+from eleves_cir.codegen import pysource as codegen
+from eleves_cir.compiler.passes import compile_program
 from eleves_cir.errors import ModelError
+from eleves_cir.language.parser import load_program
 from eleves_cir.net import read_net, write_net
-from eleves_cir.parser import load_program
-from eleves_cir.solver import build_system, simulate
+from eleves_cir.stepping.solver import build_system, simulate
 
 EXAMPLES = Path(__file__).resolve().parents[2] / "netlists" / "examples"
 

@@ -16,10 +16,10 @@ import sys
 from contextlib import contextmanager
 from pathlib import Path
 
-from eleves_cir import expr as E
-from eleves_cir.compiler import compile_program
+from eleves_cir.compiler.passes import compile_program
+from eleves_cir.language import expr as E
+from eleves_cir.language.parser import _lark, load_program
 from eleves_cir.net import read_net, write_net
-from eleves_cir.parser import _lark, load_program
 
 HERE = Path(__file__).resolve().parent
 
@@ -158,10 +158,10 @@ def test_long_netlist_compiles_in_linear_time():
 def test_a_3000_deep_relation_generates_code_and_runs_on_a_shallow_stack():
     """A nonlinear resistor whose law is 3000 levels deep (nested functions, products, sums):
     its relation, Jacobian and generated code (the Python reference and the LLVM IR) need no
-    frame per level; the lowering (eleves_cir/lowering.py) is iterative and its operations are
+    frame per level; the lowering (eleves_cir/codegen/lowering.py) is iterative and its operations are
     one line each. The Python reference once printed it by recursion (RecursionError)."""
-    from eleves_cir import llvmgen
-    from eleves_cir.solver import build_system, run_options, simulate
+    from eleves_cir.codegen import llvm as llvmgen
+    from eleves_cir.stepping.solver import build_system, run_options, simulate
     _lark()
     inner = "p.v"
     for k in range(1000):  # three levels each: atan, +, *

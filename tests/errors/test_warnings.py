@@ -20,9 +20,9 @@ from pathlib import Path
 
 import pytest
 
-from eleves_cir.compiler import compile_file
+from eleves_cir.compiler.passes import compile_file
 from eleves_cir.errors import SourceRegistry
-from eleves_cir.parser import display_path
+from eleves_cir.language.parser import display_path
 
 from ..conftest import NETLISTS
 

@@ -3,7 +3,7 @@ and compiling it gives that file byte for byte (regenerate with ``elevesc compil
 
 import pytest
 
-from eleves_cir.compiler import compile_file
+from eleves_cir.compiler.passes import compile_file
 from eleves_cir.net import read_net, write_net
 
 from ..conftest import NETLISTS

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from eleves_cir.net import load_net
-from eleves_cir.solver import run_options, simulate
+from eleves_cir.stepping.solver import run_options, simulate
 
 from ..conftest import EXAMPLES, NETLISTS
 
@@ -73,7 +73,7 @@ def test_chunks_do_not_change_the_steps(name, monkeypatch):
     """The compiled run is cut into chunks whose length depends on the machine's speed; the
     kernel's factorisations and choices are kept across them, so chunks of 37 steps give the
     same steps (Newton iterations, factorisations) and the same numbers to the bit as one call."""
-    from eleves_cir.solver import _CompiledRun
+    from eleves_cir.stepping.solver import _CompiledRun
     net = load_net(NETLISTS / name)
     step = net.analysis_dict["step"]
     opts = run_options(net, stop=3000 * step, backend="numba")
@@ -93,7 +93,7 @@ def test_generated_lu_gives_the_kernels_numbers_to_the_bit(monkeypatch):
     """The kernel switches to the generated sparse LU after a chunk, when the cost model says it
     pays (over the paper's 35 s it does; here it is made free, so that 1 s of the run uses it
     from step 2,000 on); with it made too dear to compile, the run is the same to the bit."""
-    from eleves_cir import solver
+    from eleves_cir.stepping import solver
     net = load_net(NETLISTS / "ev4wd_paper.net")
     opts = run_options(net, stop=1.0, backend="numba")
     monkeypatch.setattr(solver, "LU_COMPILE_BASE", 0.0)
@@ -115,7 +115,7 @@ def test_sparse_reference_agrees_with_the_kernel(name, monkeypatch):
     """Above solver.DENSE_LIMIT places the reference loop keeps its matrices sparse (the path of
     nets too large for the kernel); with the limit lowered, these nets take it: the nonlinear
     paper EV, its switched version (firings, re-initialisations) and the switched buck."""
-    from eleves_cir import solver
+    from eleves_cir.stepping import solver
     monkeypatch.setattr(solver, "DENSE_LIMIT", 4)
     net = load_net(NETLISTS / name)
     step = net.analysis_dict["step"]

@@ -2,7 +2,7 @@
 
 import difflib
 
-from eleves_cir.compiler import compile_file
+from eleves_cir.compiler.passes import compile_file
 from eleves_cir.net import read_net, write_net
 
 from ..conftest import EXAMPLES

@@ -2,9 +2,9 @@
 
 from __future__ import annotations
 
-from eleves_cir.compiler import compile_file
-from eleves_cir.plot import _label
-from eleves_cir.solver import run_options, simulate
+from eleves_cir.compiler.passes import compile_file
+from eleves_cir.results.plot import _label
+from eleves_cir.stepping.solver import run_options, simulate
 from tests.conftest import EXAMPLES
 
 

@@ -3,10 +3,10 @@
 import numpy as np
 import pytest
 
-from eleves_cir import expr as E
-from eleves_cir.compiler import compile_file
+from eleves_cir.compiler.passes import compile_file
+from eleves_cir.language import expr as E
 from eleves_cir.net import write_net
-from eleves_cir.solver import run_options, simulate
+from eleves_cir.stepping.solver import run_options, simulate
 
 HEADER = '.include "electrical.cir"\n'
 

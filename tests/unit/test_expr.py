@@ -4,8 +4,8 @@ import math
 
 import pytest
 
-from eleves_cir import expr as E
-from eleves_cir.parser import parse_expr
+from eleves_cir.language import expr as E
+from eleves_cir.language.parser import parse_expr
 
 FUNCS = ["sin(x)", "cos(x*y)", "tan(x/3)", "atan(x)", "atan2(y, x)", "exp(x)*y", "log(x + 3)",
          "sqrt(x*x + 1)", "abs(x - 0.1)", "min(x, y)", "max(x, y)", "tanh(2*x)", "x^3", "x^y",

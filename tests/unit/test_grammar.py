@@ -15,7 +15,7 @@ from pathlib import Path
 import lark
 import pytest
 
-from eleves_cir import parser as P
+from eleves_cir.language import parser as P
 
 from ..conftest import NETLISTS
 

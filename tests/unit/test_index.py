@@ -1,4 +1,4 @@
-"""eleves_cir/index.py: Pantelides, dummy derivatives, hidden constraints, tied initial values,
+"""eleves_cir/reduction/index.py: Pantelides, dummy derivatives, hidden constraints, tied initial values,
 the reduction per marking, and what stays singular.
 
 Tolerances: a reduced net and its hand-reduced twin solve the same discrete equations, so they
@@ -14,10 +14,10 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
-from eleves_cir.cli import main
-from eleves_cir.compiler import compile_file
+from eleves_cir.cli.main import main
+from eleves_cir.compiler.passes import compile_file
 from eleves_cir.errors import RunError
-from eleves_cir.solver import build_system, index_analysis, reachable_markings, run_options, simulate
+from eleves_cir.stepping.solver import build_system, index_analysis, reachable_markings, run_options, simulate
 from tests.conftest import NETLISTS
 
 HEAD = '.include "electrical.cir"\n.include "rotational.cir"\n.include "mechanics.cir"\n'

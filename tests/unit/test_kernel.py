@@ -1,4 +1,4 @@
-"""The kernel's sparse LU (eleves_cir/kernel.py) against numpy on random sparse matrices.
+"""The kernel's sparse LU (eleves_cir/stepping/kernel.py) against numpy on random sparse matrices.
 
 A dense LU with partial pivoting finds the row order, the pattern of the factors comes from the
 structure, and the numeric factorisation reuses that pattern; solves must match
@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 import scipy.sparse as sp
 
-from eleves_cir import kernel as K
+from eleves_cir.stepping import kernel as K
 
 
 def _system(n, density, seed):

@@ -13,11 +13,11 @@ import re
 
 import pytest
 
-from eleves_cir import expr as E
-from eleves_cir.compiler import DOMAINS, TABLE_SETTINGS, compile_file
+from eleves_cir.compiler.passes import DOMAINS, TABLE_SETTINGS, compile_file
+from eleves_cir.compiler.settings import SETTINGS
+from eleves_cir.language import expr as E
+from eleves_cir.language.units import PREFIXES, UNITS
 from eleves_cir.paths import grammar_dir
-from eleves_cir.settings import SETTINGS
-from eleves_cir.units import PREFIXES, UNITS
 
 from ..conftest import ROOT
 

@@ -20,10 +20,11 @@ from hypothesis import HealthCheck, given, reject, settings
 from hypothesis import strategies as st
 from numba import types
 
-from eleves_cir import codegen, llvmgen
-from eleves_cir import expr as E
+from eleves_cir.codegen import llvm as llvmgen
+from eleves_cir.codegen import pysource as codegen
+from eleves_cir.language import expr as E
 from eleves_cir.net import load_net
-from eleves_cir.solver import build_system
+from eleves_cir.stepping.solver import build_system
 
 from ..conftest import NETLISTS
 

@@ -1,4 +1,4 @@
-"""The lowering (eleves_cir/lowering.py) and the one table of the language's functions.
+"""The lowering (eleves_cir/codegen/lowering.py) and the one table of the language's functions.
 
 Trees are lowered once into a flat list of operations that both backends print: shared
 sub-expressions are computed once, the branches of ``if()`` (and the second operand of
@@ -18,11 +18,12 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from eleves_cir import codegen, llvmgen
-from eleves_cir import expr as E
-from eleves_cir import lowering as L
+from eleves_cir.codegen import llvm as llvmgen
+from eleves_cir.codegen import lowering as L
+from eleves_cir.codegen import pysource as codegen
 from eleves_cir.errors import ModelError
-from eleves_cir.parser import parse_expr
+from eleves_cir.language import expr as E
+from eleves_cir.language.parser import parse_expr
 
 from .test_llvmgen import TABLE_DATA, TABLE_INDEX, TABLES, points, trees
 

@@ -15,9 +15,9 @@ import numpy as np
 import pytest
 import scipy.sparse as sp
 
-from eleves_cir import kernel as K
-from eleves_cir import llvmgen
-from eleves_cir.codegen import CodegenError
+from eleves_cir.codegen import llvm as llvmgen
+from eleves_cir.codegen.pysource import CodegenError
+from eleves_cir.stepping import kernel as K
 
 NAN, INF = math.nan, math.inf
 SMALL = 1e-9  # the kernel's pivot threshold

@@ -19,9 +19,9 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from eleves_cir import parser as P
 from eleves_cir.errors import ModelError
-from eleves_cir.syntax_errors import blank_statement, syntax_error
+from eleves_cir.language import parser as P
+from eleves_cir.language.syntax_errors import blank_statement, syntax_error
 
 ROOT = Path(__file__).resolve().parents[2]
 CASES = ROOT / "tests" / "errors" / "cases"
@@ -135,7 +135,7 @@ def test_recovery_gives_the_errors_of_parsing_again(text):
 
 def test_the_modules_import_in_any_order():
     """includes imports the parser where it parses; the parser re-exports the loader's names."""
-    code = ("import eleves_cir.includes as I, eleves_cir.parser as P; "
+    code = ("import eleves_cir.language.includes as I, eleves_cir.language.parser as P; "
             "assert P.load_program is I.load_program and P.Program is I.Program; "
-            "from eleves_cir.parser import GROUND_NODE, display_path, default_search_path")
+            "from eleves_cir.language.parser import GROUND_NODE, display_path, default_search_path")
     subprocess.run([sys.executable, "-c", code], check=True, cwd=ROOT)

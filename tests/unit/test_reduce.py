@@ -1,4 +1,4 @@
-"""Explicit elimination (eleves_cir/reduce.py) and the order of the solved places (solver).
+"""Explicit elimination (eleves_cir/reduction/elimination.py) and the order of the solved places (solver).
 
 A chain of explicit definitions, each using the next place, must not grow along the chain: every
 eliminated place's expression stays within GROWN_SIZE times the size bound.  The solved places
@@ -6,10 +6,10 @@ of a chain of cells come out banded."""
 
 import numpy as np
 
-from eleves_cir import expr as E
-from eleves_cir import reduce as R
-from eleves_cir.compiler import compile_file
-from eleves_cir.solver import band_order, build_system
+from eleves_cir.compiler.passes import compile_file
+from eleves_cir.language import expr as E
+from eleves_cir.reduction import elimination as R
+from eleves_cir.stepping.solver import band_order, build_system
 
 
 def _chain_rows(n):

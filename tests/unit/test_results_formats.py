@@ -12,12 +12,12 @@ import pyarrow.parquet as pq
 import pytest
 import scipy.io
 
-from eleves_cir import results as R
-from eleves_cir.compiler import compile_file
+from eleves_cir.compiler.passes import compile_file
 from eleves_cir.errors import ModelError, UsageError
 from eleves_cir.net import read_net, write_net
-from eleves_cir.results import read_result, sidecar, write_result
-from eleves_cir.solver import Result, run_options, simulate
+from eleves_cir.results import formats as R
+from eleves_cir.results.formats import read_result, sidecar, write_result
+from eleves_cir.stepping.solver import Result, run_options, simulate
 
 FORMATS = (".csv", ".npz", ".mat", ".parquet")
 

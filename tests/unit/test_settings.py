@@ -1,4 +1,4 @@
-"""eleves_cir/settings.py: one table of the analysis settings.
+"""eleves_cir/compiler/settings.py: one table of the analysis settings.
 
 Every row reaches the solver (its RunOptions field, read by the run loops) or the netlist is
 refused at the setting's position; the .net carries each setting with its kind (format 2) and a
@@ -12,12 +12,12 @@ import inspect
 
 import pytest
 
-from eleves_cir import solver
-from eleves_cir.compiler import compile_file
+from eleves_cir.compiler.passes import compile_file
+from eleves_cir.compiler.settings import BY_NAME, SETTINGS
 from eleves_cir.errors import ModelError
 from eleves_cir.net import read_net, write_net
-from eleves_cir.settings import BY_NAME, SETTINGS
-from eleves_cir.solver import RunOptions, run_options
+from eleves_cir.stepping import solver
+from eleves_cir.stepping.solver import RunOptions, run_options
 
 NET = """.include "electrical.cir"
 V1 a gnd vstep V1=1

@@ -4,11 +4,11 @@ included file, a .net and a table's CSV; error positions stay right with them.""
 import pytest
 from click.testing import CliRunner
 
-from eleves_cir.cli import main
-from eleves_cir.compiler import compile_file
+from eleves_cir.cli.main import main
+from eleves_cir.compiler.passes import compile_file
 from eleves_cir.errors import ModelError
+from eleves_cir.language.sources import NotUTF8, normalize_source, read_source
 from eleves_cir.net import load_net, write_net
-from eleves_cir.sources import NotUTF8, normalize_source, read_source
 
 from ..conftest import EXAMPLES
 

@@ -14,10 +14,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from eleves_cir.compiler import compile_file
+from eleves_cir.compiler.passes import compile_file
 from eleves_cir.errors import ModelError
 from eleves_cir.net import read_net, write_net
-from eleves_cir.solver import run_options, simulate
+from eleves_cir.stepping.solver import run_options, simulate
 
 HEADER = '.include "electrical.cir"\n'
 

@@ -2,8 +2,8 @@
 
 import pytest
 
-from eleves_cir.parser import parse_expr
-from eleves_cir.units import UnitError, convert, parse_unit, split_suffix
+from eleves_cir.language.parser import parse_expr
+from eleves_cir.language.units import UnitError, convert, parse_unit, split_suffix
 
 
 @pytest.mark.parametrize("text,value", [("1f", 1e-15), ("2p", 2e-12), ("3n", 3e-9), ("4u", 4e-6),

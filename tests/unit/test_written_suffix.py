@@ -5,10 +5,10 @@ from __future__ import annotations
 
 import pytest
 
-from eleves_cir import parser as P
-from eleves_cir.ast_builder import written_suffix
-from eleves_cir.compiler import compile_program
+from eleves_cir.compiler.passes import compile_program
 from eleves_cir.errors import ModelError, SourceRegistry
+from eleves_cir.language import parser as P
+from eleves_cir.language.ast_builder import written_suffix
 
 
 def test_a_number_keeps_the_suffix_written(tmp_path):

@@ -12,7 +12,7 @@ import time
 import numpy as np
 
 from eleves_cir.net import load_net
-from eleves_cir.solver import run_options, simulate
+from eleves_cir.stepping.solver import run_options, simulate
 
 from ..conftest import NETLISTS
 from .ev4wd_reference import fit_circle

@@ -9,7 +9,7 @@ import math
 import numpy as np
 import pytest
 
-from eleves_cir.compiler import compile_file
+from eleves_cir.compiler.passes import compile_file
 
 from ..conftest import NETLISTS
 

@@ -2,7 +2,7 @@
 the switched buck and its averaged twin, hysteresis current control, a fault on a DC motor with the
 damped steps after a firing, chattering, and the factorisation cache.
 
-Semantics used throughout (eleves_cir/solver.py): the guards are evaluated on the point of each
+Semantics used throughout (eleves_cir/stepping/solver.py): the guards are evaluated on the point of each
 accepted step, the enabled transitions fire, the algebraic places are re-solved with the states
 held, and the recorded sample at that time holds the values after the firings; the new marking
 holds from the next step.  So for a purely algebraic circuit the recorded sample n is the circuit
@@ -16,9 +16,9 @@ import math
 import numpy as np
 import pytest
 
-from eleves_cir.compiler import compile_file
+from eleves_cir.compiler.passes import compile_file
 from eleves_cir.errors import RunError
-from eleves_cir.solver import build_system, run_options, simulate
+from eleves_cir.stepping.solver import build_system, run_options, simulate
 
 from ..conftest import EXAMPLES, ROOT
 

@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from eleves_cir.net import load_net
-from eleves_cir.solver import run_options, simulate
+from eleves_cir.stepping.solver import run_options, simulate
 
 from ..conftest import NETLISTS
 from .ev4wd_reference import fit_circle

@@ -29,8 +29,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from eleves_cir.compiler import compile_file
-from eleves_cir.solver import run_options, simulate
+from eleves_cir.compiler.passes import compile_file
+from eleves_cir.stepping.solver import run_options, simulate
 
 NETLISTS = Path(__file__).resolve().parents[2] / "netlists"
 STOP = 35.0

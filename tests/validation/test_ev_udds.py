@@ -24,11 +24,11 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
-from eleves_cir.cli import main
-from eleves_cir.compiler import compile_file
-from eleves_cir.results import read_result
-from eleves_cir.solver import Result, param_values, run_options, simulate
-from eleves_cir.summary import format_summary, summarize
+from eleves_cir.cli.main import main
+from eleves_cir.compiler.passes import compile_file
+from eleves_cir.results.formats import read_result
+from eleves_cir.results.summary import format_summary, summarize
+from eleves_cir.stepping.solver import Result, param_values, run_options, simulate
 
 from ..conftest import NETLISTS
 

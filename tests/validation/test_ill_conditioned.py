@@ -2,7 +2,7 @@
 
 Each net here is either right within the stated tolerance, against its analytic answer, or
 stopped with a clear error that keeps the partial result; never complete and wrong. What makes
-them hard (eleves_cir/kernel.py, the notes above GROWTH_MAX):
+them hard (eleves_cir/stepping/kernel.py, the notes above GROWTH_MAX):
 
 - an ideal switch that opens the only path of a 1 mH inductor carrying 10 A: the initialisation
   after the firing holds the current, so the switch's voltage is Roff·10 A (1e16 V at
@@ -31,10 +31,10 @@ from fractions import Fraction
 import numpy as np
 import pytest
 
-from eleves_cir import kernel as K
-from eleves_cir.compiler import compile_file
+from eleves_cir.compiler.passes import compile_file
 from eleves_cir.errors import RunError
-from eleves_cir.solver import build_system, run_options, simulate
+from eleves_cir.stepping import kernel as K
+from eleves_cir.stepping.solver import build_system, run_options, simulate
 
 BACKENDS = ("numpy", "numba")
 HEAD = """.include "electrical.cir"

@@ -68,10 +68,10 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from eleves_cir.compiler import compile_program
+from eleves_cir.compiler.passes import compile_program
 from eleves_cir.errors import ModelError
-from eleves_cir.parser import load_program
-from eleves_cir.solver import build_system, run_options, simulate
+from eleves_cir.language.parser import load_program
+from eleves_cir.stepping.solver import build_system, run_options, simulate
 
 HERE = Path(__file__).resolve().parent
 STEPS = 400

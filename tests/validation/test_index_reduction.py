@@ -64,8 +64,8 @@ import math
 import numpy as np
 import pytest
 
-from eleves_cir.compiler import compile_file
-from eleves_cir.solver import build_system, run_options, simulate
+from eleves_cir.compiler.passes import compile_file
+from eleves_cir.stepping.solver import build_system, run_options, simulate
 
 ROUND = 1e-9  # same equations, rounding only (of the peak)
 FLOOR = 1e-12  # absolute floor for a column that is zero

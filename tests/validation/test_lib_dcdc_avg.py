@@ -13,8 +13,8 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from eleves_cir.compiler import compile_file
-from eleves_cir.solver import run_options, simulate
+from eleves_cir.compiler.passes import compile_file
+from eleves_cir.stepping.solver import run_options, simulate
 
 V1, L, RL, C, R = 48.0, 100e-6, 10e-3, 100e-6, 1.0
 

@@ -14,8 +14,8 @@ import math
 import numpy as np
 import pytest
 
-from eleves_cir.compiler import compile_file
-from eleves_cir.solver import run_options, simulate
+from eleves_cir.compiler.passes import compile_file
+from eleves_cir.stepping.solver import run_options, simulate
 
 RS, RR, LLS, LLR, LM, P = 0.435, 0.816, 2e-3, 2e-3, 69.31e-3, 2
 V, F = 179.63, 60.0

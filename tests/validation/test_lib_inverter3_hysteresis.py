@@ -15,8 +15,8 @@ The test prints both levels' mean torques at 0, 0.5, 2, 5, 10 and 15 rad/s (pyte
 import numpy as np
 import pytest
 
-from eleves_cir.compiler import compile_file
-from eleves_cir.solver import run_options, simulate
+from eleves_cir.compiler.passes import compile_file
+from eleves_cir.stepping.solver import run_options, simulate
 
 from ..conftest import EXAMPLES
 

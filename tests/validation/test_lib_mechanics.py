@@ -15,8 +15,8 @@ force_source, force_signal, velocity_source, mass.
 import numpy as np
 import pytest
 
-from eleves_cir.compiler import compile_file
-from eleves_cir.solver import run_options, simulate
+from eleves_cir.compiler.passes import compile_file
+from eleves_cir.stepping.solver import run_options, simulate
 
 
 def run(tmp_path, text, **opts):

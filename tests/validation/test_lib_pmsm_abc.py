@@ -16,8 +16,8 @@ import math
 import numpy as np
 import pytest
 
-from eleves_cir.compiler import compile_file
-from eleves_cir.solver import run_options, simulate
+from eleves_cir.compiler.passes import compile_file
+from eleves_cir.stepping.solver import run_options, simulate
 
 from ..conftest import EXAMPLES
 

@@ -22,8 +22,8 @@ import pytest
 from scipy.integrate import solve_ivp
 from scipy.optimize import brentq
 
-from eleves_cir.compiler import compile_file
-from eleves_cir.solver import run_options, simulate
+from eleves_cir.compiler.passes import compile_file
+from eleves_cir.stepping.solver import run_options, simulate
 
 
 def run(tmp_path, text, name="sys.cir", overrides=None, **opts):

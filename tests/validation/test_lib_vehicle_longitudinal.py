@@ -13,8 +13,8 @@ import math
 import numpy as np
 from scipy.integrate import solve_ivp
 
-from eleves_cir.compiler import compile_file
-from eleves_cir.solver import run_options, simulate
+from eleves_cir.compiler.passes import compile_file
+from eleves_cir.stepping.solver import run_options, simulate
 
 M, CD, A, RHO, CRR, G = 1562.0, 0.25, 2.04, 1.2, 0.01, 9.81
 AERO = 0.5 * RHO * CD * A

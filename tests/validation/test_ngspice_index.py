@@ -62,8 +62,8 @@ import numpy as np
 import pytest
 import scipy.linalg as sl
 
-from eleves_cir.compiler import compile_file
-from eleves_cir.solver import param_values, run_options, simulate
+from eleves_cir.compiler.passes import compile_file
+from eleves_cir.stepping.solver import param_values, run_options, simulate
 
 from . import ngspice
 

@@ -1,0 +1,1320 @@
+"""The compiled stepping kernel (``--backend numba``): the whole time loop in one numba function.
+
+It implements what :class:`eleves_cir.stepping.solver._Run` does in Python (the reference), with the
+same discrete solution and a cheaper way to reach it:
+
+- trapezoidal steps, with backward Euler for ``damp_steps`` steps after a firing;
+- a first guess extrapolated from the last points (quadratic, linear, or one Euler step with
+  the consistent derivatives right after an initialisation);
+- chord (modified) Newton. The factors of the Jacobian of a (marking, step kind) pair are kept
+  in a slot and reused while Newton contracts fast; they are taken afresh at the current
+  point when the contraction rate predicts many more updates, or stalls, or at the start of
+  a step when the last use contracted slowly. Newton stops on an update within the tolerance,
+  or on an error estimated from the contraction rate (rho / (1 - rho) · |update|, as in IDA
+  and RADAU5) once the update is within SIZE_CAP tolerances;
+- the discrete part: guards after each step, firings in name order, and a consistent re-solve
+  of the algebraic places with the states held.
+
+Linear algebra: a new slot (or a row order that no longer gives good pivots) takes a dense LU
+with partial pivoting, for its row order only; the pattern of the factors in that order is then
+found from the structural pattern of the Jacobian, and every factorisation of the slot after
+that is a sparse row-by-row LU into that fixed pattern (about 2 µs for the paper's EV, against
+20 µs dense), the solves O(non-zeros).
+
+The kernel is compiled once for all nets (numba's on-disk cache, explicit signature): the net's
+own functions (sources, nonlinear parts, their Jacobian, guards) come in as first-class function
+arguments, native code made by :mod:`eleves_cir.codegen.llvm` in milliseconds.
+
+Ill-conditioned nets (an open switch of 1e15 Ω beside milliohms; issue 13, part 3). What went
+wrong was not the conditioning of the step's matrix (equilibrated, the opening switch's is
+about 4) but three things around it, and each fix engages only where a test at hand says it
+must, so that a net that needs none steps as before, to the bit:
+
+- the first guess after a firing can be orders of magnitude from the solution (the inductor's
+  derivative is -Roff·10 A / 1 mH), and the one solve of a linear net, trusted as exact, kept
+  the rounding of the residual there (±4e21 A). The solve is now checked by refinement when it
+  moved the point by more than VERIFY_SIZE tolerances; the check applies a correction only
+  beyond the tolerance and the rounding floor, so a good point keeps its bits;
+- a chord iteration with factors borrowed from another marking stopped on a tiny update that
+  the other marking's Roff row made tiny; such a point is now checked against its own
+  residual after Newton's loop (inside the loop the check cost the paper EV 1.5-3 % of its
+  stepping, measured: 0.699 s against 0.682 s, the least of 8 processes);
+- partial pivoting on rows whose scales differ by 1e24 can take a row as pivot for a column
+  it meets with a 1 (growth 1e15 and more on the equilibrated scale); the order is found again
+  with rows scaled by powers of two (exact: an order's factors are the same numbers scaled),
+  only when its growth passes GROWTH_MAX. Equilibrating always would change the order of nets
+  that need no change: ev_udds's matrix grows to 6e8 on that scale and its results moved.
+
+Rejected: a condition estimate per factorisation (it flags the opening switch, whose answer is
+right, and costs solves at every refresh); a check of every accepted point's residual (one
+residual more per step: a third of the paper EV's Newton iterations); equilibration always.
+Measured on the paper EV (35 s, 1,174,030 Newton iterations, vx[-1] = 13.037502780197443 before
+and after): stepping 0.704 s against 0.700 s for the kernel before these changes (the least of
+40 runs each, interleaved in one process; a copy of the old kernel 0.709 s), i.e. within the
+noise of this shared machine; counted by cachegrind, the native code of a 10 s run executes
+4.63e9 instructions against 4.67e9 before; the 44 runs of every netlist in the repository
+(both backends, first 40,000 steps) give the same columns to the bit.
+"""
+
+import math
+import warnings
+
+import numba
+import numpy as np
+from numba import types
+from numba.core.errors import NumbaExperimentalFeatureWarning
+
+from ..codegen.llvm import NATIVE_FUNCTION_TYPE
+
+# Newton's stopping rule (see the kernel): besides an update within the tolerance, an update
+# whose estimated remaining error rho / (1 - rho) * |update| is within it, when the update is
+# already at most SIZE_CAP tolerances (the estimate is trusted only that close: from farther
+# away, a kink of clamp() or if() met on the way spoils it); RATE_FLOOR is the smallest
+# contraction rate believed at a step's first update
+# (measured: a cap of 1000 saves 2 % of the paper's Newton iterations but lets the switched buck
+# converter, with a chord Jacobian borrowed from another marking, drift 1 % from the reference)
+RATE_FLOOR = 1e-4
+SIZE_CAP = 100.0
+# a step starts with fresh factors when the chord iteration contracted slower than this at the
+# factors' last use
+REFRESH_RATE = 0.1
+# stale factors are refreshed when their rate predicts more than this many further updates
+SLOW_UPDATES = 4
+
+# Accuracy on ill-conditioned nets (see _equilibrated_order and the kernel's refinement):
+# - the growth of a row order's factors is measured on the equilibrated matrix (rows, then
+#   columns, scaled by powers of two to a largest entry in [1/2, 1)): the rounding of the
+#   factors is then about 1.1e-16 times the growth, relative to the entries. A row order that
+#   fails, or grows beyond GROWTH_MAX, is found again on the row-equilibrated matrix (scaled
+#   partial pivoting); a slot that keeps that order has its pivots judged on the equilibrated
+#   matrix, never uses the generated LU, and has every solve of a linear net refined. Below
+#   GROWTH_MAX, Newton's iteration (and the refinement below) corrects factors that are only
+#   approximate, so the order stays as ever (measured: ev_udds's trapezoidal matrix grows to
+#   6e8 there, its battery's charge row being the pivot of the current; a wheel of inertia
+#   1e12 kg·m² to 1.8e12; a switch's Roff·i row that pivots a voltage to about Roff);
+# - the one solve of a linear net is checked by iterative refinement (the residual of the
+#   solved point in the unscaled equations, solved with the same factors) when it moved the
+#   point by more than VERIFY_SIZE tolerances (the rounding of the residual at a far first
+#   guess is then amplified), or when its factors grew beyond GROWTH_VERIFY; a correction
+#   within the tolerance leaves the point as it is (to the bit), a larger one is applied and
+#   checked again, at most MAX_REFINE times, after which the run stops with the relation and
+#   the place that do not settle. A correction below the rounding of the relations its place
+#   takes part in (NOISE) leaves the point as it is too: double precision gives no better one.
+GROWTH_MAX = 1e13
+GROWTH_VERIFY = 1e6
+VERIFY_SIZE = 1e4
+MAX_REFINE = 8
+# the rounding of a relation's terms, relative to their size (about 90 roundings of 1.1e-16):
+# a correction within what that much of each relation (_terms) leaves in its place is rounding
+NOISE = 1e-14
+
+# the layout of the kernel's kstate (see workspace()): marking version, next slot to fill, the
+# retry flags, then per step kind (3) the cached slot, the version it was found at, the last slot
+KS_MVER, KS_NEXT_SLOT, KS_FRESH, KS_PLAIN = 0, 1, 2, 3
+KS_CACHE_SLOT, KS_CACHE_VER, KS_LAST_SLOT = 4, 7, 10
+KS_LEN = 13
+
+# first-class function arguments are what let one compiled kernel serve every net
+warnings.filterwarnings("ignore", category=NumbaExperimentalFeatureWarning)
+
+_f64 = types.float64
+_i64 = types.int64
+_v = _f64[::1]
+_iv = _i64[::1]
+_bv = types.boolean[::1]
+# the net's generated functions, native code from eleves_cir.codegen.llvm: f(x address, t, out
+# address) computes out[k] = expr_k(x, t)
+_fn = NATIVE_FUNCTION_TYPE
+KERNEL_SIGNATURE = types.UniTuple(_i64, 3)(
+    _fn, _fn, _fn, _fn, _fn,                     # f_src, f_nl, f_jac, f_guard, f_res
+    _fn, _fn, _iv, _iv,                          # f_fac, f_sol, gen_perm, gen_act
+    _v, _v, _iv, _bv,                            # x, xd, marking, is_state
+    _iv, _iv, _v, _iv, _iv, _v,                  # G and D, row-compressed
+    _iv, _iv, _bv, _iv, _iv, _iv,                # row modes, has_nl, jacobian rows, row ptr, columns
+    _iv, _iv, _iv, _iv,                          # event inputs and outputs
+    _f64, _f64, _i64, _i64, _i64, types.boolean, _i64, _i64,  # h .. every, damp_steps
+    _f64, _f64, _i64, _i64,                      # rtol, atol, max_newton, max_firings
+    _f64[:, ::1], _i64[:, ::1], _i64[:, ::1], _i64[:, ::1],  # the slots (see workspace())
+    _i64[:, ::1], _f64[:, ::1], _i64[:, ::1], _bv, _f64[:, ::1], _iv, _bv,
+    _v, _f64[:, ::1], _i64,                      # records
+    _v, _v, _iv, types.boolean, _v)              # stats, info, fired_log, predict, xprev
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _pivot_rows(J, perm):
+    """Dense LU of J (destroyed) with partial pivoting, for its row order only: perm[i] is the
+    row of J that becomes row i of P·J. False if J is singular.
+
+    Singularity is judged per column (a pivot lost to cancellation against its own column's
+    size), so variables of very different units do not hide or fake a singular matrix."""
+    n = J.shape[0]
+    colmax = np.zeros(n)
+    for i in range(n):
+        perm[i] = i
+        for j in range(n):
+            a = abs(J[i, j])
+            if a > colmax[j]:
+                colmax[j] = a
+    for k in range(n):
+        p = k
+        big = abs(J[k, k])
+        for i in range(k + 1, n):
+            v = abs(J[i, k])
+            if v > big:
+                big = v
+                p = i
+        if big <= 1e-13 * colmax[k] or big == 0.0:
+            return False
+        if p != k:
+            for j in range(n):
+                tmp = J[k, j]
+                J[k, j] = J[p, j]
+                J[p, j] = tmp
+            tmp2 = perm[k]
+            perm[k] = perm[p]
+            perm[p] = tmp2
+        inv = 1.0 / J[k, k]
+        for i in range(k + 1, n):
+            l = J[i, k]
+            if l != 0.0:
+                l = l * inv
+                J[i, k] = l
+                for j in range(k + 1, n):
+                    J[i, j] -= l * J[k, j]
+    return True
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _pow2_inverse(a):
+    """The power of two p with p·a in [1/2, 1) (1.0 for 0, inf or NaN): an exact scale."""
+    if not (a > 0.0) or not np.isfinite(a):
+        return 1.0
+    _, e = math.frexp(a)
+    return math.ldexp(1.0, -e)
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _equilibrate(J, rs, cs):
+    """Row scales rs, then column scales cs of the row-scaled J, powers of two that bring each
+    row's, then each column's, largest entry into [1/2, 1) (J itself is left as it is)."""
+    n = J.shape[0]
+    for i in range(n):
+        big = 0.0
+        for j in range(n):
+            a = abs(J[i, j])
+            if a > big:
+                big = a
+        rs[i] = _pow2_inverse(big)
+    for j in range(n):
+        big = 0.0
+        for i in range(n):
+            a = abs(J[i, j]) * rs[i]
+            if a > big:
+                big = a
+        cs[j] = _pow2_inverse(big)
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _growth(LU, perm, rs, cs):
+    """The largest entry of the factor U of P·J (in LU, as _pivot_rows leaves it) on the
+    equilibrated scale: rs of the row it came from (perm), cs of its column. The equilibrated J
+    has entries of at most 1: this is the growth factor of the factorisation on that scale."""
+    n = LU.shape[0]
+    g = 0.0
+    for i in range(n):
+        r = rs[perm[i]]
+        for j in range(i, n):
+            a = abs(LU[i, j]) * r * cs[j]
+            if a > g:
+                g = a
+    return g
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _equilibrated_order(J, perm):
+    """Row order of J by _pivot_rows, and whether it is the equilibrated one (J is destroyed).
+    Returns (ok, scaled, growth).
+
+    The order is first found as ever, on J itself. Only when that fails (a pivot lost against
+    its column) or its factors grow beyond GROWTH_MAX on the equilibrated scale is it found
+    again on J with each row scaled by a power of two (scaled partial pivoting: a switch's row
+    Roff·i - v = 0, with Roff = 1e15, no longer becomes the pivot of the voltage it only meets
+    with a 1), kept when it succeeds with less growth. Powers of two are exact: the factors of
+    a given order are the same numbers, scaled or not; only the order can change."""
+    n = J.shape[0]
+    # (work space of its own: allocated once per new row order, which is rare, rather than
+    # passed down through every refresh)
+    Jc = J.copy()
+    rs = np.zeros(n)
+    cs = np.zeros(n)
+    pv2 = np.zeros(n, np.int64)
+    _equilibrate(Jc, rs, cs)
+    ok = _pivot_rows(J, perm)
+    g = _growth(J, perm, rs, cs) if ok else np.inf
+    if ok and g <= GROWTH_MAX:
+        return True, False, g
+    for i in range(n):
+        for j in range(n):
+            Jc[i, j] *= rs[i]
+    ok2 = _pivot_rows(Jc, pv2)
+    if ok2:
+        g2 = 0.0
+        for i in range(n):
+            for j in range(i, n):
+                a = abs(Jc[i, j]) * cs[j]
+                if a > g2:
+                    g2 = a
+        if not ok or g2 < g:
+            for i in range(n):
+                perm[i] = pv2[i]
+            return True, True, g2
+    return ok, False, g
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _scaled_pivots_ok(slot, perm, act, alpha, mode_init, is_state, Gp, Gc, Gv, Dp, Dc, Dv, jp, jc,
+                      jbuf, w, colmax, LUc, Lptr, dinv, small):
+    """_refactor's pivot check on the row-equilibrated matrix (a slot in the equilibrated row
+    order): each pivot of U, scaled by its row's power of two, against small times the largest
+    scaled entry of its column. The factors are _refactor's; only the verdict differs."""
+    n = perm.shape[0]
+    c = LUc[slot]
+    lp = Lptr[slot]
+    rs = np.zeros(n)
+    for j in range(n):
+        colmax[j] = 0.0
+    for i in range(n):
+        _scatter_row(act[perm[i]], w, alpha, mode_init, is_state, Gp, Gc, Gv, Dp, Dc, Dv, jp, jc,
+                     jbuf, False)
+        big = abs(w[i])
+        for p in range(lp[i], lp[i + 1]):
+            a = abs(w[c[p]])
+            if a > big:
+                big = a
+        r = _pow2_inverse(big)
+        rs[i] = r
+        a = abs(w[i]) * r
+        if a > colmax[i]:
+            colmax[i] = a
+        w[i] = 0.0
+        for p in range(lp[i], lp[i + 1]):
+            cc = c[p]
+            a = abs(w[cc]) * r
+            if a > colmax[cc]:
+                colmax[cc] = a
+            w[cc] = 0.0
+    d = dinv[slot]
+    for i in range(n):
+        if not (rs[i] > small * colmax[i] * abs(d[i])):
+            return False
+    return True
+
+
+@numba.njit(cache=True, error_model="numpy", inline="always")
+def _scatter_row(r, w, alpha, mode_init, is_state, Gp, Gc, Gv, Dp, Dc, Dv, jp, jc, jbuf, pattern):
+    """Add row r of the Jacobian into the dense work row w (pattern: 1.0 at each structural entry,
+    whatever its value, for the symbolic factorisation)."""
+    for q in range(Gp[r], Gp[r + 1]):
+        c = Gc[q]
+        if not (mode_init and is_state[c]):
+            w[c] += 1.0 if pattern else Gv[q]
+    for q in range(Dp[r], Dp[r + 1]):
+        w[Dc[q]] += 1.0 if pattern else (Dv[q] if mode_init else alpha * Dv[q])
+    for q in range(jp[r], jp[r + 1]):
+        c = jc[q]
+        if not (mode_init and is_state[c]):
+            w[c] += 1.0 if pattern else jbuf[q]
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _symbolic(slot, perm, act, alpha, mode_init, is_state, Gp, Gc, Gv, Dp, Dc, Dv, jp, jc, jbuf,
+              w, LUc, Lptr, Uptr):
+    """The non-zero pattern of the L and U factors of P·J without further pivoting, from the
+    structural pattern of J (every entry that can be non-zero: a clamp() whose slope is 0 now may
+    not be later). Row-compressed per row i: L columns ascending, then U columns ascending."""
+    n = perm.shape[0]
+    q = 0
+    for i in range(n):
+        for j in range(n):
+            w[j] = 0.0
+        _scatter_row(act[perm[i]], w, alpha, mode_init, is_state, Gp, Gc, Gv, Dp, Dc, Dv, jp, jc,
+                     jbuf, True)
+        w[i] = 1.0
+        Lptr[slot, i] = q  # (also the end of row i - 1, read below)
+        # fill: row k < i of U (already final) adds its columns to row i where L(i, k) != 0;
+        # ascending k reaches the fill-in created on the way
+        for k in range(i):
+            if w[k] != 0.0:
+                for p in range(Uptr[slot, k], Lptr[slot, k + 1]):
+                    w[LUc[slot, p]] = 1.0
+        for j in range(i):
+            if w[j] != 0.0:
+                LUc[slot, q] = j
+                q += 1
+        Uptr[slot, i] = q
+        for j in range(i + 1, n):
+            if w[j] != 0.0:
+                LUc[slot, q] = j
+                q += 1
+    Lptr[slot, n] = q
+    for j in range(n):
+        w[j] = 0.0
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _refactor(slot, perm, act, alpha, mode_init, is_state, Gp, Gc, Gv, Dp, Dc, Dv, jp, jc, jbuf, w,
+              colmax, LUv, LUc, Lptr, Uptr, dinv, small):
+    """Numeric LU of P·J into the slot's fixed pattern (row by row, no pivoting): O(flops of the
+    sparse factors), not O(n³); the diagonal of U is kept inverted (dinv). False if a pivot is
+    below ``small`` times its column's largest entry: the row order found for an earlier
+    Jacobian no longer suits this one, and the caller pivots anew."""
+    n = perm.shape[0]
+    v = LUv[slot]
+    c = LUc[slot]
+    lp = Lptr[slot]
+    up = Uptr[slot]
+    di = dinv[slot]
+    for j in range(n):
+        colmax[j] = 0.0
+    ok = True
+    for i in range(n):
+        _scatter_row(act[perm[i]], w, alpha, mode_init, is_state, Gp, Gc, Gv, Dp, Dc, Dv, jp, jc,
+                     jbuf, False)
+        a = abs(w[i])
+        if a > colmax[i]:
+            colmax[i] = a
+        for p in range(lp[i], lp[i + 1]):
+            cc = c[p]
+            a = abs(w[cc])
+            if a > colmax[cc]:
+                colmax[cc] = a
+        for p in range(lp[i], up[i]):
+            k = c[p]
+            lv = w[k] * di[k]
+            v[p] = lv
+            w[k] = 0.0
+            if lv != 0.0:
+                for p2 in range(up[k], lp[k + 1]):
+                    w[c[p2]] -= lv * v[p2]
+        for p in range(up[i], lp[i + 1]):
+            cc = c[p]
+            v[p] = w[cc]
+            w[cc] = 0.0
+        d = w[i]
+        w[i] = 0.0
+        if d == 0.0 or not np.isfinite(d):
+            ok = False
+            d = 1.0
+        di[i] = 1.0 / d
+    if not ok:
+        return False
+    for i in range(n):
+        if not (1.0 > small * colmax[i] * abs(di[i])):
+            return False
+    return True
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _singular_info(J, act, info):
+    """After a failed factorisation: name a non-finite entry of J (row, column) if there is one."""
+    n = J.shape[0]
+    info[2] = 0.0
+    for i in range(n):
+        for j in range(n):
+            if not np.isfinite(J[i, j]):
+                info[1] = act[i]
+                info[4] = j
+                info[2] = 1.0
+                return
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _solve_slot(slot, LUv, LUc, Lptr, Uptr, perm, dinv, b, tmp):
+    """Solve with the factors of slot, in place on b (tmp: a work vector; d holds 1 / U's
+    diagonal)."""
+    n = b.shape[0]
+    v = LUv[slot]
+    c = LUc[slot]
+    lp = Lptr[slot]
+    up = Uptr[slot]
+    d = dinv[slot]
+    pr = perm[slot]
+    for i in range(n):
+        tmp[i] = b[pr[i]]
+    for i in range(n):
+        s = tmp[i]
+        for q in range(lp[i], up[i]):
+            s -= v[q] * tmp[c[q]]
+        tmp[i] = s
+    for i in range(n - 1, -1, -1):
+        s = tmp[i]
+        for q in range(up[i], lp[i + 1]):
+            s -= v[q] * tmp[c[q]]
+        tmp[i] = s * d[i]
+    for i in range(n):
+        b[i] = tmp[i]
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _solve_slot_t(slot, LUv, LUc, Lptr, Uptr, perm, dinv, gen, b, tmp):
+    """Solve J^T·y = b with the factors of slot (P·J = L·U), in place on b: b indexed by place,
+    y by active relation (b = e_j gives row j of J^-1). gen: the slot's factors are the generated
+    code's, which keeps 1 / U's diagonal after the values."""
+    n = b.shape[0]
+    v = LUv[slot]
+    c = LUc[slot]
+    lp = Lptr[slot]
+    up = Uptr[slot]
+    pr = perm[slot]
+    nnz = lp[n]
+    for i in range(n):
+        tmp[i] = b[i]
+    for i in range(n):  # U^T·w = b, U's rows scattered
+        w = tmp[i] * (v[nnz + i] if gen else dinv[slot, i])
+        tmp[i] = w
+        for q in range(up[i], lp[i + 1]):
+            tmp[c[q]] -= v[q] * w
+    for i in range(n - 1, -1, -1):  # L^T·u = w, unit diagonal
+        u = tmp[i]
+        for q in range(lp[i], up[i]):
+            tmp[c[q]] -= v[q] * u
+    for i in range(n):
+        b[pr[i]] = tmp[i]
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _select(marking, row_mode_ptr, row_mode_idx, act, actpos):
+    """Active rows of a marking into act (positions in actpos); returns their count."""
+    m = actpos.shape[0]
+    k = 0
+    for r in range(m):
+        a0 = row_mode_ptr[r]
+        a1 = row_mode_ptr[r + 1]
+        on = a0 == a1
+        for q in range(a0, a1):
+            if marking[row_mode_idx[q]] > 0:
+                on = True
+        if on:
+            if k < act.shape[0]:
+                act[k] = r
+            actpos[r] = k
+            k += 1
+        else:
+            actpos[r] = -1
+    return k
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _point(z, x, mode_init, is_state, xx):
+    """The full point: z itself for a step; for the initialisation, the held states of x with
+    the algebraic places of z (z's state entries are then the states' derivatives)."""
+    for j in range(z.shape[0]):
+        xx[j] = x[j] if (mode_init and is_state[j]) else z[j]
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _residual(f_nl, z, xx, t, alpha, mode_init, Gp, Gc, Gv, Dp, Dc, Dv, act, fbuf, sbuf, hist, F):
+    """Minus the residual over the active rows, F = -(G·xx + D·z' + f(xx, t) - s(t)), with
+    z' = z (init: derivatives) or alpha·z - hist (a step). fbuf's rows without a nonlinear part
+    stay zero: f_nl writes the same rows at every call."""
+    n = act.shape[0]
+    f_nl(xx.ctypes.data, t, fbuf.ctypes.data)
+    for k in range(n):
+        r = act[k]
+        acc = 0.0
+        for q in range(Gp[r], Gp[r + 1]):
+            acc += Gv[q] * xx[Gc[q]]
+        dd = 0.0
+        for q in range(Dp[r], Dp[r + 1]):
+            dd += Dv[q] * z[Dc[q]]
+        if mode_init:
+            acc += dd
+        else:
+            acc += alpha * dd - hist[k]
+        F[k] = sbuf[r] - acc - fbuf[r]
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _jacobian(alpha, mode_init, is_state, Gp, Gc, Gv, Dp, Dc, Dv, act, actpos, jr, jc, jbuf, J):
+    """d F / d z, dense, from the values jbuf of the nonlinear parts' derivatives (initialisation:
+    state columns are the derivatives' D)."""
+    n = act.shape[0]
+    J[:, :] = 0.0
+    for k in range(n):
+        r = act[k]
+        for q in range(Gp[r], Gp[r + 1]):
+            c = Gc[q]
+            if not (mode_init and is_state[c]):
+                J[k, c] += Gv[q]
+        for q in range(Dp[r], Dp[r + 1]):
+            J[k, Dc[q]] += Dv[q] if mode_init else alpha * Dv[q]
+    if jr.shape[0] > 0:
+        for q in range(jr.shape[0]):
+            k = actpos[jr[q]]
+            if k >= 0:
+                c = jc[q]
+                if not (mode_init and is_state[c]):
+                    J[k, c] += jbuf[q]
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _refresh(f_jac, z, x, t, alpha, kind, is_state, Gp, Gc, Gv, Dp, Dc, Dv, act, actpos, jr, jp, jc,
+             jbuf, J, xx, slot, LUv, LUc, Lptr, Uptr, perm, dinv, slot_mark, slot_used, marking, stats,
+             info, w, colmax, pvec, repivot, f_fac, slot_gen, gen_perm, gen_here, slot_flag):
+    """Jacobian at the current point, factorised into slot (recorded for this marking and step
+    kind); False if it is singular or not finite (info then says where).
+
+    A slot that already holds this marking and step kind keeps its row order and the pattern
+    of its factors: only the numbers are factorised again (sparse, cheap), by the generated
+    code of that pattern when the slot has it (slot_gen). A new slot, a row order that no
+    longer gives good pivots, or ``repivot`` take a dense LU with partial pivoting for a new row
+    order, then the pattern of the factors in that order; when that order is the generated
+    code's (gen_perm, for the active rows of this marking: gen_here), the slot takes the
+    generated code from then on. The generated code does the same operations in the same order
+    as :func:`_refactor`: the numbers do not depend on which of the two ran.
+
+    The row order is found by :func:`_equilibrated_order`: as ever, unless that order's factors
+    grow too much on the equilibrated scale; slot_flag records per slot 0.0 (as ever), 1.0 (the
+    equilibrated order: its pivots are judged by :func:`_scaled_pivots_ok`, never by generated
+    code, and its solves are refined) or 2.0 (the order as ever, grown beyond GROWTH_VERIFY: the
+    solves of a linear net refined)."""
+    mode_init = kind == 0
+    _point(z, x, mode_init, is_state, xx)
+    if jr.shape[0] > 0:
+        f_jac(xx.ctypes.data, t, jbuf.ctypes.data)
+    stats[1] += 1
+    nm = marking.shape[0]
+    same = slot_used[slot] and slot_mark[slot, nm] == kind
+    if same:
+        for i in range(nm):
+            if slot_mark[slot, i] != marking[i]:
+                same = False
+                break
+    finite = True
+    for q in range(jbuf.shape[0]):
+        if not np.isfinite(jbuf[q]):
+            finite = False
+    scaled = same and slot_flag[slot] == 1.0
+    if same and finite and not repivot:
+        if slot_gen[slot] and not scaled:
+            # out: the factors' values, then 1 / U's diagonal, then 1.0 if the pivots are good
+            f_fac(jbuf.ctypes.data, alpha, LUv[slot].ctypes.data)
+            if LUv[slot, Lptr[slot, perm.shape[1]] + perm.shape[1]] == 1.0:
+                return True
+        elif scaled:
+            slot_gen[slot] = False
+            if (_refactor(slot, perm[slot], act, alpha, mode_init, is_state, Gp, Gc, Gv, Dp, Dc, Dv,
+                          jp, jc, jbuf, w, colmax, LUv, LUc, Lptr, Uptr, dinv, 0.0)
+                    and _scaled_pivots_ok(slot, perm[slot], act, alpha, mode_init, is_state, Gp, Gc,
+                                          Gv, Dp, Dc, Dv, jp, jc, jbuf, w, colmax, LUc, Lptr, dinv,
+                                          1e-9)):
+                return True
+        elif _refactor(slot, perm[slot], act, alpha, mode_init, is_state, Gp, Gc, Gv, Dp, Dc, Dv, jp, jc,
+                       jbuf, w, colmax, LUv, LUc, Lptr, Uptr, dinv, 1e-9):
+            return True
+    slot_gen[slot] = False
+    _jacobian(alpha, mode_init, is_state, Gp, Gc, Gv, Dp, Dc, Dv, act, actpos, jr, jc, jbuf, J)
+    _singular_info(J, act, info)
+    if info[2] > 0.5:
+        info[0] = t
+        return False
+    ok, scaled, growth = _equilibrated_order(J, pvec)
+    if not ok:
+        info[0] = t
+        return False
+    for i in range(pvec.shape[0]):
+        perm[slot, i] = pvec[i]
+    _symbolic(slot, pvec, act, alpha, mode_init, is_state, Gp, Gc, Gv, Dp, Dc, Dv, jp, jc, jbuf, w, LUc,
+              Lptr, Uptr)
+    # the pivots of the dense LU of this same matrix: only rounding tells the two apart
+    if scaled:
+        good = (_refactor(slot, pvec, act, alpha, mode_init, is_state, Gp, Gc, Gv, Dp, Dc, Dv, jp, jc,
+                          jbuf, w, colmax, LUv, LUc, Lptr, Uptr, dinv, 0.0)
+                and _scaled_pivots_ok(slot, pvec, act, alpha, mode_init, is_state, Gp, Gc, Gv, Dp, Dc,
+                                      Dv, jp, jc, jbuf, w, colmax, LUc, Lptr, dinv, 1e-13))
+    else:
+        good = _refactor(slot, pvec, act, alpha, mode_init, is_state, Gp, Gc, Gv, Dp, Dc, Dv, jp, jc,
+                         jbuf, w, colmax, LUv, LUc, Lptr, Uptr, dinv, 1e-13)
+    if not good:
+        info[0] = t
+        return False
+    slot_flag[slot] = 1.0 if scaled else (2.0 if growth > GROWTH_VERIFY else 0.0)
+    for i in range(nm):
+        slot_mark[slot, i] = marking[i]
+    slot_mark[slot, nm] = kind
+    slot_used[slot] = True
+    n = pvec.shape[0]
+    if gen_here and not mode_init and not scaled and _same_ints(pvec, gen_perm):
+        # the generated solve reads 1 / U's diagonal after the factors' values
+        nnz = Lptr[slot, n]
+        for i in range(n):
+            LUv[slot, nnz + i] = dinv[slot, i]
+        slot_gen[slot] = True
+    return True
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _same_ints(a, b):
+    """Whether two integer arrays are equal (the generated LU applies to a slot whose active
+    rows and row order are its own; an empty gen_act is no generated LU)."""
+    if a.shape[0] != b.shape[0]:
+        return False
+    for k in range(a.shape[0]):
+        if a[k] != b[k]:
+            return False
+    return True
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _refinement(z, x, F, t, alpha, mode_init, is_state, Gp, Gc, Gv, Dp, Dc, Dv, act, sbuf, hist, atol,
+                rtol, slot, LUv, LUc, Lptr, Uptr, perm, dinv, gen, bound, resv, tmp, last, vinfo):
+    """One check of iterative refinement: F holds the correction of the point z from its
+    residual (solved with the slot's factors). 0: the point stands as it is, to the bit (each
+    correction within its tolerance, or within the error that the rounding of the relations'
+    terms leaves in its place, |row j of J^-1|·(NOISE·terms), LAPACK's first-order bound, row j
+    from a transposed solve: as well as double precision can; the ground current, a micro-ampere
+    sum of kilo-ampere currents, is known to their rounding only); 1: the correction is applied
+    to z (to be checked again); 2: it does not settle (last: no more corrections allowed).
+    vinfo: the size of the correction in those units, and its place."""
+    n = z.shape[0]
+    size = 0.0
+    worst = 0
+    for j in range(n):
+        e = abs(F[j]) / (atol + rtol * abs(z[j]))
+        if not (e <= size):
+            size = e
+            worst = j
+    if size > 1.0:
+        _terms(z, x, alpha, mode_init, is_state, Gp, Gc, Gv, Dp, Dc, Dv, act, sbuf, hist, bound)
+        size = 0.0
+        for j in range(n):
+            tol = atol + rtol * abs(z[j])
+            if abs(F[j]) <= tol:
+                continue
+            for k in range(n):
+                resv[k] = 0.0
+            resv[j] = 1.0
+            _solve_slot_t(slot, LUv, LUc, Lptr, Uptr, perm, dinv, gen, resv, tmp)
+            floor = 0.0
+            for k in range(n):
+                floor += abs(resv[k]) * bound[k]
+            e = abs(F[j]) / max(tol, NOISE * floor)
+            if not (e <= size):
+                size = e
+                worst = j
+            if not (size <= 1.0):
+                break  # one place beyond is enough to refine
+    vinfo[0] = size
+    vinfo[1] = worst
+    if size <= 1.0:
+        return 0
+    if last or not np.isfinite(size):
+        return 2
+    # (a refinement is not a Newton iteration: the caller does not count it in stats[0], so that
+    # the counts of a linear net do not depend on the rounding of its factors)
+    for j in range(n):
+        z[j] += F[j]
+    return 1
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _terms(z, x, alpha, mode_init, is_state, Gp, Gc, Gv, Dp, Dc, Dv, act, sbuf, hist, out):
+    """Per active linear relation k, the size of its terms at z: |G|·|x| + |D|·|x'| + |s| +
+    |history| (a step, x = z and x' = alpha·z - history; an initialisation, the held states of x
+    and the derivatives z). Their rounding is what no solve can remove."""
+    for k in range(act.shape[0]):
+        r = act[k]
+        terms = abs(sbuf[r])
+        if not mode_init:
+            terms += abs(hist[k])
+        for q in range(Gp[r], Gp[r + 1]):
+            c = Gc[q]
+            terms += abs(Gv[q] * (x[c] if (mode_init and is_state[c]) else z[c]))
+        for q in range(Dp[r], Dp[r + 1]):
+            terms += abs(Dv[q] * z[Dc[q]]) * (1.0 if mode_init else alpha)
+        out[k] = terms
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _backward_error(z, x, t, alpha, mode_init, is_state, Gp, Gc, Gv, Dp, Dc, Dv, act, f_nl, fbuf, sbuf,
+                    hist, F, xx, where):
+    """The componentwise backward error of z: the largest residual of a relation relative to the
+    size of its terms (|G|·|x| + |D|·|x'| + |f| + |s| + |history|), and in where[0] the position
+    (in act) of that relation. F is work space (the residual)."""
+    _point(z, x, mode_init, is_state, xx)
+    _residual(f_nl, z, xx, t, alpha, mode_init, Gp, Gc, Gv, Dp, Dc, Dv, act, fbuf, sbuf, hist, F)
+    worst = 0
+    big = -1.0
+    for k in range(act.shape[0]):
+        r = act[k]
+        sc = abs(sbuf[r]) + abs(fbuf[r])
+        if not mode_init:
+            sc += abs(hist[k])
+        for q in range(Gp[r], Gp[r + 1]):
+            sc += abs(Gv[q] * xx[Gc[q]])
+        for q in range(Dp[r], Dp[r + 1]):
+            sc += abs(Dv[q] * z[Dc[q]]) * (1.0 if mode_init else alpha)
+        e = abs(F[k]) / sc if sc > 0.0 else abs(F[k])
+        if not (e <= big):
+            big = e
+            worst = k
+    where[0] = worst
+    return big
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _residual_within(z, x, t, alpha, mode_init, is_state, Gp, Gc, Gv, Dp, Dc, Dv, act, actpos, jr, jc,
+                     jbuf, f_nl, fbuf, sbuf, hist, F, xx, atol, rtol, bound):
+    """Whether the residual at z is, relation by relation, within what a point within the
+    tolerance of the solution leaves: |F_k| <= sum_j |dF_k/dz_j|·tol_j plus the rounding of the
+    relation's terms (the derivatives of the nonlinear parts as last evaluated, in jbuf).
+    Overwrites F."""
+    n = act.shape[0]
+    _point(z, x, mode_init, is_state, xx)
+    _residual(f_nl, z, xx, t, alpha, mode_init, Gp, Gc, Gv, Dp, Dc, Dv, act, fbuf, sbuf, hist, F)
+    for k in range(n):
+        r = act[k]
+        b = 0.0
+        terms = abs(sbuf[r]) + abs(fbuf[r])
+        if not mode_init:
+            terms += abs(hist[k])
+        for q in range(Gp[r], Gp[r + 1]):
+            c = Gc[q]
+            terms += abs(Gv[q] * xx[c])
+            if not (mode_init and is_state[c]):
+                b += abs(Gv[q]) * (atol + rtol * abs(z[c]))
+        for q in range(Dp[r], Dp[r + 1]):
+            c = Dc[q]
+            coef = Dv[q] if mode_init else alpha * Dv[q]
+            terms += abs(coef * z[c])
+            b += abs(coef) * (atol + rtol * abs(z[c]))
+        bound[k] = b + 1e-15 * terms
+    for q in range(jr.shape[0]):
+        k = actpos[jr[q]]
+        if k >= 0:
+            c = jc[q]
+            if not (mode_init and is_state[c]):
+                bound[k] += abs(jbuf[q]) * (atol + rtol * abs(z[c]))
+    for k in range(n):
+        if not (abs(F[k]) <= bound[k]):
+            return False
+    return True
+
+
+@numba.njit(cache=True, error_model="numpy", inline="always")
+def _cache_refreshed(cache_slot, cache_ver, slot, kind, mver):
+    """After slot was factorised for the current marking and kind: what pointed at it for
+    another kind is stale, and it is the current slot of this kind."""
+    for k in range(3):
+        if cache_slot[k] == slot:
+            cache_ver[k] = -1
+    cache_slot[kind] = slot
+    cache_ver[kind] = mver
+
+
+@numba.njit(KERNEL_SIGNATURE, cache=True, error_model="numpy")
+def kernel(f_src, f_nl, f_jac, f_guard, f_res, f_fac, f_sol, gen_perm, gen_act, x, xd, marking,
+           is_state, Gp, Gc, Gv, Dp, Dc, Dv, row_mode_ptr, row_mode_idx, has_nl,
+           jr, jp, jc, ev_in_ptr, ev_in_idx, ev_out_ptr, ev_out_idx, h, tstart, step0, nsteps, nsteps_total,
+           do_init, every, damp_steps, rtol, atol, max_newton, max_firings,
+           LUv, LUc, Lptr, Uptr, perm, dinv, slot_mark, slot_used, slot_rates, kstate, slot_gen,
+           rec_t, rec_x, krec0, stats, info, fired_log, predict, xprev_in):
+    """Run steps step0+1 .. step0+nsteps (after a consistent initialisation if do_init).
+
+    Returns (status, last global step done, records written).  info[6] carries the number of
+    damped steps still due from one call to the next; the slots and kstate (see
+    :func:`workspace`) carry the factorisations and the choices made with them, so that a run
+    cut into chunks takes the same steps as one made in a single call.
+
+    f_fac and f_sol are the generated sparse LU and solve (:func:`eleves_cir.codegen.llvm.compile_lu`)
+    for the row order gen_perm of the active rows gen_act, in a trapezoidal or Euler step; a
+    slot whose row order is that one uses them (empty gen_act: none; f_fac and f_sol are then
+    never called).
+
+    status: 0 ok, 1 Newton failed, 2 singular matrix, 3 non-finite value, 4 chattering,
+    5 wrong number of active relations, 6 a linear solve that refinement does not settle (accuracy
+    lost: info[2] the correction left in tolerances, info[3] the refinements, info[4] the place
+    of that correction, info[1] the relation of the largest scaled residual).  info holds
+    [t, row, residual norm, iterations, place].
+    stats: [newton iterations, factorisations, firings, jacobian refreshes].
+    """
+    n = x.shape[0]
+    m = Gp.shape[0] - 1
+    nm = marking.shape[0]
+    ne = ev_in_ptr.shape[0] - 1
+    act = np.zeros(n, np.int64)
+    actpos = np.zeros(m, np.int64)
+    fbuf = np.zeros(m)
+    sbuf = np.zeros(m)
+    rbuf = np.zeros(2 * m)  # f_res: per row, G·z + f(z, t), then D·z
+    jbuf = np.zeros(jr.shape[0])
+    gbuf = np.zeros(ne)
+    J = np.zeros((n, n))
+    F = np.zeros(n)
+    hist = np.zeros(n)
+    z = np.zeros(n)
+    z0 = np.zeros(n)
+    xprev = np.zeros(n)   # the point one step back
+    xprev2 = np.zeros(n)  # two steps back
+    have_prev = 0         # how many of them belong to the current stretch (no firing since)
+    xx = np.zeros(n)
+    xnew = np.zeros(n)
+    nslots = LUv.shape[0]
+    # False, but not a literal: numba compiles a second copy of a helper called with a literal
+    # where another call passes a variable (4.5 s of the kernel's 12 s compile were such copies)
+    never = nslots < 0
+    pvec = np.zeros(n, np.int64)
+    work = np.zeros(n)  # the factorisation's dense row (kept zero between uses)
+    tmp = np.zeros(n)
+    colmax = np.zeros(n)
+    slot_rate = slot_rates[0]
+    slot_first = slot_rates[1]
+    slot_flag = slot_rates[2]  # per slot: 0 as ever, 1 equilibrated row order, 2 grown (_refresh)
+    bound = np.zeros(n)        # _residual_within's and the refinement's work space
+    resv = np.zeros(n)         # the refinement's row of the inverse
+    vinfo = np.zeros(2)        # the refinement's last correction: size, place
+    cache_slot = kstate[KS_CACHE_SLOT:KS_CACHE_SLOT + 3]
+    cache_ver = kstate[KS_CACHE_VER:KS_CACHE_VER + 3]
+    last_slot = kstate[KS_LAST_SLOT:KS_LAST_SLOT + 3]
+    mver = kstate[KS_MVER]
+    next_slot = kstate[KS_NEXT_SLOT]
+    force_fresh = kstate[KS_FRESH] != 0
+    plain_guess = kstate[KS_PLAIN] != 0  # this step again from the last point, not extrapolated
+    k_act = _select(marking, row_mode_ptr, row_mode_idx, act, actpos)
+    if k_act != n:
+        info[0] = tstart
+        info[1] = k_act
+        return 5, 0, 0
+    gen_here = _same_ints(act, gen_act)
+    nl_active = False
+    for k in range(n):
+        if has_nl[act[k]]:
+            nl_active = True
+    krec = krec0
+    damp = int(info[6])
+    if not do_init and predict:
+        have_prev = int(info[7])
+        for j in range(n):
+            xprev[j] = xprev_in[j]
+            xprev2[j] = xprev_in[n + j]
+    status = 0
+    step = step0
+    t = tstart + step0 * h
+    phase = 0 if do_init else 1  # 0: consistent initialisation at t, then steps
+    last = step0 + nsteps
+    while True:
+        if phase == 0:
+            # consistent initialisation at t with the states held (x holds them)
+            kind = 0
+        else:
+            step += 1
+            if step > last:
+                break
+            t = tstart + step * h
+            kind = 2 if damp > 0 else 1
+        alpha = 0.0
+        beta = 0.0
+        if kind == 1:
+            alpha = 2.0 / h
+            beta = 1.0
+        elif kind == 2:
+            alpha = 1.0 / h
+        for r in range(m):
+            sbuf[r] = 0.0
+        f_src(x.ctypes.data, t, sbuf.ctypes.data)
+        # unknowns z: the new point (steps) or [state derivatives | algebraic places] (init)
+        extrapolated = kind != 0 and predict and not plain_guess
+        for j in range(n):
+            if kind == 0:
+                z[j] = 0.0 if is_state[j] else x[j]
+            elif not extrapolated:
+                z[j] = x[j]
+            elif have_prev >= 2:
+                # quadratic extrapolation through the last three points: the first guess one
+                # step ahead, off by O(h³) on a smooth stretch
+                z[j] = 3.0 * (x[j] - xprev[j]) + xprev2[j]
+            elif have_prev == 1:
+                z[j] = 2.0 * x[j] - xprev[j]  # linear extrapolation
+            elif is_state[j]:
+                # just after a consistent initialisation (t = 0 or a firing): one Euler step with
+                # the derivatives it solved; the algebraic places start where they are
+                z[j] = x[j] + h * xd[j]
+            else:
+                z[j] = x[j]
+        if kind != 0:
+            for k in range(n):
+                r = act[k]
+                acc = 0.0
+                for q in range(Dp[r], Dp[r + 1]):
+                    c = Dc[q]
+                    acc += Dv[q] * (alpha * x[c] + beta * xd[c])
+                hist[k] = acc
+        # the factorisation slot of this marking and step kind; without one, borrow the last
+        # slot of this step kind as a chord approximation (a marking change often leaves the
+        # matrix nearly the same), and factorise anew only if Newton then contracts slowly
+        slot = -1
+        if cache_ver[kind] == mver:
+            slot = cache_slot[kind]  # the marking has not changed since this slot was found
+        else:
+            for s in range(nslots):
+                if slot_used[s] and slot_mark[s, nm] == kind:
+                    same = True
+                    for i in range(nm):
+                        if slot_mark[s, i] != marking[i]:
+                            same = False
+                            break
+                    if same:
+                        slot = s
+                        cache_slot[kind] = s
+                        cache_ver[kind] = mver
+                        break
+        exact = slot >= 0
+        if slot < 0 and not force_fresh and last_slot[kind] >= 0 and slot_used[last_slot[kind]]:
+            slot = last_slot[kind]
+        fresh = False
+        first_init = kind == 0 and step == 0
+        repivot = force_fresh  # a retry after a failed step also looks for a new row order
+        # factors that contracted slowly at their last use are taken afresh at the first guess
+        stale = exact and nl_active and kind != 0 and slot_rate[slot] > REFRESH_RATE
+        if slot < 0 or force_fresh or (first_init and nl_active) or stale:
+            if not exact:
+                slot = next_slot
+                next_slot = (next_slot + 1) % nslots
+                slot_rate[slot] = -1.0  # a rate seen in another marking says nothing here
+            if not _refresh(f_jac, z, x, t, alpha, kind, is_state, Gp, Gc, Gv, Dp, Dc, Dv, act, actpos,
+                            jr, jp, jc, jbuf, J, xx, slot, LUv, LUc, Lptr, Uptr, perm, dinv, slot_mark,
+                            slot_used, marking, stats, info, work, colmax, pvec, repivot, f_fac, slot_gen,
+                            gen_perm, gen_here, slot_flag):
+                if extrapolated:
+                    # the extrapolated guess may leave the domain of the model (a current
+                    # through zero into a log()): the step again from the last point
+                    plain_guess = True
+                    force_fresh = True
+                    if phase != 0:
+                        step -= 1
+                    continue
+                status = 2
+                break
+            fresh = True
+            exact = True
+            _cache_refreshed(cache_slot, cache_ver, slot, kind, mver)
+        force_fresh = False
+        last_slot[kind] = slot
+        converged = False
+        it = 0
+        prev = 0.0
+        for j in range(n):
+            z0[j] = z[j]
+        it_fresh = 0  # the iteration after which the factors were last refreshed
+        retry_plain = False
+        verify = False  # the point is a linear solve's, under refinement (see VERIFY_SIZE)
+        refine = 0
+        while it < max_newton:
+            it += 1
+            if kind == 0:
+                # (kind == 0 rather than the literal True: numba would compile a second copy of
+                # each helper for a literal argument)
+                _point(z, x, kind == 0, is_state, xx)
+                _residual(f_nl, z, xx, t, alpha, kind == 0, Gp, Gc, Gv, Dp, Dc, Dv, act, fbuf, sbuf, hist,
+                          F)
+            else:
+                # the step's residual from the generated code (the matrices' numbers inlined)
+                f_res(z.ctypes.data, t, rbuf.ctypes.data)
+                for k in range(n):
+                    r = act[k]
+                    F[k] = sbuf[r] + hist[k] - rbuf[r] - alpha * rbuf[m + r]
+            if slot_gen[slot]:
+                f_sol(F.ctypes.data, 0.0, LUv[slot].ctypes.data)
+            else:
+                _solve_slot(slot, LUv, LUc, Lptr, Uptr, perm, dinv, F, tmp)
+            if verify:
+                # iterative refinement of a linear solve (_refinement)
+                code = _refinement(z, x, F, t, alpha, kind == 0, is_state, Gp, Gc, Gv, Dp, Dc, Dv, act,
+                                   sbuf, hist, atol, rtol, slot, LUv, LUc, Lptr, Uptr, perm, dinv,
+                                   slot_gen[slot], bound, resv, tmp, refine >= MAX_REFINE, vinfo)
+                if code == 0:
+                    converged = True
+                    break
+                if code == 2:
+                    break  # does not settle (below)
+                refine += 1
+                continue
+            size = 0.0
+            ok = True
+            for j in range(n):
+                z[j] += F[j]
+                if not np.isfinite(z[j]):
+                    ok = False
+                tol = atol + rtol * abs(z[j])
+                e = abs(F[j]) / tol
+                if e > size:
+                    size = e
+            stats[0] += 1
+            if not ok:
+                break
+            if not nl_active and exact:
+                # a linear net with its own factorisation: one solve is exact, up to the rounding
+                # of the residual at the first guess; checked when that may matter (VERIFY_SIZE)
+                if size <= VERIFY_SIZE and slot_flag[slot] == 0.0:
+                    converged = True
+                    break
+                verify = True
+                continue
+            # the contraction rate rho of the chord iteration: this step's own, measured over two
+            # updates with the same factors, or at the first update the rate the slot showed when
+            # it was last used (with a floor: a rate measured on a near-linear stretch must not
+            # let a first update through on its own)
+            if it > 1 and it - 1 > it_fresh:
+                rho = size / prev
+                if it == 2:
+                    slot_rate[slot] = rho
+                    slot_first[slot] = prev
+            elif it == 1 and exact and slot_rate[slot] >= 0.0:
+                # Newton's contraction grows with the size of the first update (quadratic
+                # convergence): scaled up by it when it is larger than the one the rate was seen at
+                rho = max(slot_rate[slot] * max(1.0, size / slot_first[slot]), RATE_FLOOR)
+            else:
+                rho = -1.0
+            if size <= 1.0:
+                converged = True
+                break
+            # the error left after this update, |error| <= rho / (1 - rho) * |update| (as in IDA
+            # and RADAU5), within the tolerance
+            if (0.0 <= rho < 0.9 and size <= SIZE_CAP and rho / (1.0 - rho) * size <= 1.0
+                    and not first_init):
+                converged = True
+                break
+            if it > 1:
+                ratio = size / prev
+                if 0.5 <= ratio <= 2.0 and size <= 10.0:
+                    converged = True  # no more contraction this close: the rounding floor
+                    break
+            # stale factors that will need many more updates at their rate (a kink of clamp()
+            # or if() crossed since they were taken): fresh ones converge in about two
+            slow = (it > 1 and not fresh and rho > 0.0
+                    and math.log(size) > SLOW_UPDATES * -math.log(rho))
+            if first_init or (it > 1 and size > 0.9 * prev) or it > 20 or slow:
+                if (it > 1 and not first_init and not fresh
+                        and (size > prev or (not exact and size * rtol > 0.5))):
+                    # a stale Jacobian that diverges: start again from the step's first guess,
+                    # with a Jacobian taken there (once: after that the Jacobian is fresh); with
+                    # factors borrowed from another marking, updates as large as the values
+                    # themselves are divergence too, however their sizes compare (relative to
+                    # the values they blew up, they stay near 1 / rtol)
+                    for j in range(n):
+                        z[j] = z0[j]
+                # the initialisation at t0 takes full Newton steps (its first guess may be poor); a
+                # step's chord iteration that stalls refreshes the Jacobian at the current point,
+                # in this marking's own slot
+                if not exact:
+                    slot = next_slot
+                    next_slot = (next_slot + 1) % nslots
+                    slot_rate[slot] = -1.0
+                stats[3] += 1
+                if not _refresh(f_jac, z, x, t, alpha, kind, is_state, Gp, Gc, Gv, Dp, Dc, Dv, act,
+                                actpos, jr, jp, jc, jbuf, J, xx, slot, LUv, LUc, Lptr, Uptr, perm, dinv,
+                                slot_mark, slot_used, marking, stats, info, work, colmax, pvec,
+                                never, f_fac, slot_gen, gen_perm, gen_here, slot_flag):
+                    if extrapolated:
+                        retry_plain = True
+                        break
+                    status = 2
+                    break
+                last_slot[kind] = slot
+                fresh = True
+                exact = True
+                it_fresh = it
+                _cache_refreshed(cache_slot, cache_ver, slot, kind, mver)
+            prev = size
+        if verify and not converged and status == 0:
+            # refinement that does not settle in MAX_REFINE corrections (or in the iterations
+            # max_newton leaves): from the last point, with fresh factors, once; then an error
+            if extrapolated:
+                retry_plain = True
+            else:
+                _backward_error(z, x, t, alpha, kind == 0, is_state, Gp, Gc, Gv, Dp, Dc, Dv, act,
+                                f_nl, fbuf, sbuf, hist, bound, xx, pvec)
+                info[0] = t
+                info[1] = act[pvec[0]]
+                info[2] = vinfo[0]
+                info[3] = refine
+                info[4] = vinfo[1]
+                status = 6
+        if status != 0:
+            break
+        if converged and not exact and not _residual_within(
+                z, x, t, alpha, kind == 0, is_state, Gp, Gc, Gv, Dp, Dc, Dv, act, actpos, jr, jc, jbuf,
+                f_nl, fbuf, sbuf, hist, F, xx, atol, rtol, bound):
+            # factors borrowed from another marking judge the update by that marking's equations:
+            # an open switch's Roff·i row makes the update of a switch that just closed tiny
+            # however far the point is from this marking's solution (the samples at t = 0 and
+            # after each firing of a switched net were wrong). Their point stands only if its own
+            # residual is as small as a point within the tolerance leaves; else the step again,
+            # with fresh factors of this marking (outside Newton's loop, which stays as it was)
+            force_fresh = True
+            if phase != 0:
+                step -= 1
+            continue
+        if not converged and extrapolated and (retry_plain or fresh):
+            # a fresh Jacobian did not help from the extrapolated guess: from the last point
+            plain_guess = True
+            force_fresh = True
+            if phase != 0:
+                step -= 1
+            continue
+        if not converged:
+            if not fresh:
+                # one retry from the start of the step with a fresh Jacobian
+                force_fresh = True
+                if phase != 0:
+                    step -= 1
+                continue
+            _point(z, x, kind == 0, is_state, xx)
+            _residual(f_nl, z, xx, t, alpha, kind == 0, Gp, Gc, Gv, Dp, Dc, Dv, act, fbuf, sbuf, hist, F)
+            worst = 0
+            norm = 0.0
+            for k in range(n):
+                norm += F[k] * F[k]
+                if abs(F[k]) > abs(F[worst]) or not np.isfinite(F[k]):
+                    worst = k
+            info[0] = t
+            info[1] = act[worst]
+            info[2] = np.sqrt(norm)
+            info[3] = it
+            status = 1
+            break
+        # accept
+        if kind == 0:
+            have_prev = 0
+            for j in range(n):
+                if is_state[j]:
+                    xd[j] = z[j]
+                else:
+                    x[j] = z[j]
+        else:
+            bad = -1
+            for j in range(n):
+                xnew[j] = z[j]
+                if not np.isfinite(z[j]):
+                    bad = j
+                    break
+            if bad >= 0:
+                info[0] = t
+                info[4] = bad
+                status = 3
+                break
+            for j in range(n):
+                xd[j] = alpha * (xnew[j] - x[j]) - beta * xd[j]
+                xprev2[j] = xprev[j]
+                xprev[j] = x[j]
+                x[j] = xnew[j]
+            if predict:
+                have_prev = min(have_prev + 1, 2)
+            plain_guess = False
+            if damp > 0:
+                damp -= 1
+        # discrete part: fire enabled events, then re-solve with the states held
+        if ne > 0:
+            f_guard(x.ctypes.data, t, gbuf.ctypes.data)
+            fired = 0
+            for e in range(ne):
+                if gbuf[e] == 0.0:
+                    continue
+                en = True
+                for q in range(ev_in_ptr[e], ev_in_ptr[e + 1]):
+                    if marking[ev_in_idx[q]] <= 0:
+                        en = False
+                if en:
+                    for q in range(ev_in_ptr[e], ev_in_ptr[e + 1]):
+                        marking[ev_in_idx[q]] -= 1
+                    for q in range(ev_out_ptr[e], ev_out_ptr[e + 1]):
+                        marking[ev_out_idx[q]] += 1
+                    fired_log[int(stats[2]) % fired_log.shape[0]] = e
+                    stats[2] += 1
+                    fired += 1
+            if fired > 0:
+                info[5] += fired
+                if info[5] > max_firings:
+                    info[0] = t
+                    status = 4
+                    break
+                mver += 1
+                k_act = _select(marking, row_mode_ptr, row_mode_idx, act, actpos)
+                if k_act != n:
+                    info[0] = t
+                    info[1] = k_act
+                    status = 5
+                    break
+                gen_here = _same_ints(act, gen_act)
+                nl_active = False
+                for k in range(n):
+                    if has_nl[act[k]]:
+                        nl_active = True
+                damp = damp_steps
+                phase = 0  # re-solve at the same t with the states held, then go on
+                continue
+        info[5] = 0.0
+        if phase == 0:
+            phase = 1
+            if step == 0:
+                rec_t[krec] = t
+                for j in range(n):
+                    rec_x[krec, j] = x[j]
+                krec += 1
+            else:
+                if step % every == 0 or step == nsteps_total:
+                    rec_t[krec] = t
+                    for j in range(n):
+                        rec_x[krec, j] = x[j]
+                    krec += 1
+            continue
+        if step % every == 0 or step == nsteps_total:
+            rec_t[krec] = t
+            for j in range(n):
+                rec_x[krec, j] = x[j]
+            krec += 1
+    info[6] = damp
+    info[7] = have_prev
+    kstate[KS_MVER] = mver
+    kstate[KS_NEXT_SLOT] = next_slot
+    kstate[KS_FRESH] = 1 if force_fresh else 0
+    kstate[KS_PLAIN] = 1 if plain_guess else 0
+    for j in range(n):
+        xprev_in[j] = xprev[j]
+        xprev_in[n + j] = xprev2[j]
+    return status, min(step, last), krec
+
+
+def workspace(n: int, n_modes: int, nslots: int) -> tuple:
+    """The kernel's factorisation slots and the state of its choices, kept from one call to the
+    next: (LUv, LUc, Lptr, Uptr, perm, dinv, slot_mark, slot_used, slot_rates, kstate, slot_gen).
+
+    A slot holds the sparse LU of one (marking, step kind) Jacobian (step kinds: 0 the
+    initialisation, 1 trapezoidal, 2 backward Euler): values and columns of L and U (row i's L
+    columns at Lptr[i]..Uptr[i], its U columns to Lptr[i + 1]), its row order, the inverted
+    diagonal of U, and the marking and kind it was taken for. slot_rates holds per slot the
+    contraction rate of the chord iteration last seen with it (-1: not known), the size of
+    the first update it was measured after, and the flag of its row order (0 as ever, 1 the
+    equilibrated order, 2 a grown order; see _refresh). kstate: the marking version (one more at each
+    change of marking), the next slot to fill, the retry flags (fresh factors, a plain first
+    guess), then per step kind the cached slot of the current marking, the marking version it
+    was found at, and the last slot used (indices KS_*). slot_gen: whether a slot's factors are those of the
+    generated code (values, then 1 / U's diagonal, then the pivot check, in LUv)."""
+    cap = n * n + 1
+    rates = np.ones((3, nslots))
+    rates[0] = -1.0
+    rates[2] = 0.0
+    kstate = np.full(KS_LEN, -1, np.int64)
+    kstate[:KS_CACHE_SLOT] = 0
+    return (np.zeros((nslots, cap)), np.zeros((nslots, cap), np.int64),
+            np.zeros((nslots, n + 1), np.int64), np.zeros((nslots, n + 1), np.int64),
+            np.zeros((nslots, n), np.int64), np.zeros((nslots, n)),
+            np.full((nslots, n_modes + 1), -1, np.int64), np.zeros(nslots, np.bool_), rates, kstate,
+            np.zeros(nslots, np.bool_))
+
+
+@numba.njit(types.void(_fn, _f64[:, ::1], _v, _f64[:, ::1]), cache=True, error_model="numpy")
+def apply_rows(f, xs, ts, out):
+    """out[k] = f(xs[k], ts[k]) for each recorded sample k (outputs, the full state)."""
+    for k in range(xs.shape[0]):
+        f(xs[k].ctypes.data, ts[k], out[k].ctypes.data)

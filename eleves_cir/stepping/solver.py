@@ -1,0 +1,1601 @@
+"""Stage 4: the solver.  Reads only a :class:`~eleves_cir.net.Net` and integrates it.
+
+Per transition i of the net (paper: G·I = H·S):
+    Σj G_ij·I_j + Σj D_ij·I_j' + f_i(I, t) = s_i(t)
+
+Fixed-step trapezoidal rule (the paper's algorithm), with I' at the new point written as
+``I'(n+1) = α·(I(n+1) - I(n)) - β·I'(n)``, α = 2/h, β = 1; each step solves
+    (G + α·D)·I(n+1) + f(I(n+1)) = s(t(n+1)) + D·(α·I(n) + β·I'(n))
+by Newton's method with the symbolic Jacobian (one LU factorisation reused per marking for a
+linear net).
+
+Damped steps after a firing (option ``damp_steps``, default 2; 0 turns them off): the
+``damp_steps`` steps that follow a step with a firing (a firing at t = 0 included) use backward
+Euler, α = 1/h, β = 0, as SPICE does after a breakpoint.  Why: a firing changes the topology and
+can leave a fast mode (time constant τ) far from its new equilibrium, the states being held.  Per
+step the trapezoidal rule multiplies that mode's deviation by (1 - h/2τ)/(1 + h/2τ), which tends to
+-1 for h >> τ (the deviation alternates in sign from step to step and barely decays), backward
+Euler by 1/(1 + h/τ), which tends to 0.  After a backward-Euler step the derivative kept for the
+history is (x(n+1) - x(n))/h, which satisfies the relations at the new point, so the trapezoidal
+steps that follow start from a consistent derivative.  The backward-Euler matrix G + D/h is
+factorised once per marking, like the trapezoidal one.  What is left of the deviation after the
+damped steps, a fraction (1 + h/τ)^-damp_steps, then decays under the trapezoidal rule.
+
+Initialisation at t = 0 (and after each firing) is consistent: the states keep their values and
+the algebraic places and the state derivatives are solved from all active relations at once.
+
+Discrete part: after each accepted step the guards are evaluated on the new point; every enabled
+event (inputs marked, guard true) fires, in the order of its name, skipping one whose input tokens
+an earlier firing of the same round took; then the algebraic places are re-solved with the new
+marking (states unchanged) and the guards are evaluated again, up to ``max_firings`` firings a step
+(more is reported as chattering, naming the events).  The new marking holds from the next step.
+A recorded sample at a firing time holds the values after the firings (the right limit).
+A firing loses nothing: the states (inductor currents, capacitor voltages) keep their values to
+the bit.  ``simulate(..., on_fire=f)`` calls ``f(t, names, x_before, x_after)`` after the firings
+of a step (``names`` in firing order, ``x`` indexed like ``System.names``).
+Factorisations are cached by (kind, marking): ``Result.meta['factorisations']`` is bounded by three
+per marking met (consistent initialisation, trapezoidal step, backward-Euler step) whatever the
+number of steps; ``meta['markings']`` counts the distinct markings met.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time as _time
+import warnings
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+
+import numpy as np
+import scipy.linalg as sla
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+from scipy.sparse.csgraph import maximum_bipartite_matching
+
+from ..codegen import pysource as codegen
+from ..errors import RunError, UsageError, did_you_mean
+from ..language import expr as E
+from ..net import Net
+from ..reduction.index import IndexReduction
+
+LAST_STEP_MERGE = 1e-3  # a remainder below this fraction of a step lengthens the step before it
+DENSE_LIMIT = 300  # below this many places dense LU is faster than sparse
+KERNEL_LIMIT = 1000  # the kernel finds a row order by a dense LU (once a marking) and keeps n² per slot
+
+
+@dataclass(frozen=True)
+class RunOptions:
+    """How to integrate: step and stop time [s], output interval [s], Newton and event limits."""
+
+    step: float
+    stop: float
+    interval: float | None = None
+    start: float = 0.0
+    damp_steps: int = 2
+    rtol: float = 1e-8
+    atol: float = 1e-8
+    max_newton: int = 50
+    max_firings: int = 50
+    backend: str = "numpy"
+    predictor: bool = True  # linear extrapolation as the first Newton guess (numba backend)
+
+
+@dataclass(frozen=True)
+class Result:
+    """Named columns sampled at the output times, plus metadata (``complete`` is False on failure)."""
+
+    columns: dict[str, np.ndarray]
+    meta: dict = field(default_factory=dict)
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        return self.columns[name]
+
+    @property
+    def names(self) -> list[str]:
+        return list(self.columns)
+
+
+# ---------------------------------------------------------------------------------------------
+# parameters
+
+def param_values(net: Net, overrides: Mapping[str, float] | None = None) -> dict[str, float]:
+    """Evaluate the net's parameters (in dependency order) after ``--set`` overrides."""
+    exprs = {p.name: p.expr for p in net.params}
+    overrides = dict(overrides or {})
+    for k in overrides:
+        if k not in exprs:
+            raise UsageError(f"--set {k}: the net has no parameter '{k}'",
+                             hint=did_you_mean(k, exprs))
+    values: dict[str, float] = {}
+    visiting: set[str] = set()
+
+    def value(name: str) -> float:
+        if name in values:
+            return values[name]
+        if name in overrides:
+            values[name] = float(overrides[name])
+            return values[name]
+        if name in visiting:
+            raise RunError(f"parameter '{name}' depends on itself")
+        visiting.add(name)
+        env = {s: value(s) for s in E.symbols(exprs[name]) if s in exprs}
+        try:
+            v = E.evaluate(exprs[name], env)
+        except (E.ExprError, ArithmeticError, ValueError) as exc:
+            raise RunError(f"parameter '{name}': {exc}") from None
+        if not math.isfinite(v):
+            raise RunError(f"parameter '{name}' evaluates to {v}")
+        values[name] = v
+        return v
+
+    for name in exprs:
+        value(name)
+    return values
+
+
+# ---------------------------------------------------------------------------------------------
+# the numeric system
+
+@dataclass
+class System:
+    """The net with numbers in: matrices G and D, generated f, ∂f/∂I, sources, guards, outputs."""
+
+    net: Net
+    names: list[str]
+    index: dict[str, int]
+    is_state: np.ndarray
+    G: np.ndarray
+    D: np.ndarray
+    row_modes: list[tuple[int, ...]]      # per row: mode indices (empty: always active)
+    nl_rows: np.ndarray                  # rows with a nonlinear part
+    jac_rows: np.ndarray
+    jac_cols: np.ndarray
+    mode_names: list[str]
+    marking0: np.ndarray
+    event_names: list[str]
+    event_in: list[tuple[int, ...]]
+    event_out: list[tuple[int, ...]]
+    event_origin: list[str | None]
+    output_names: list[str]
+    init: np.ndarray
+    f_src: Callable
+    f_nl: Callable
+    f_jac: Callable
+    f_guard: Callable
+    f_out: Callable
+    transition_names: list[str]
+    transition_origins: list[str | None]
+    nl_exprs: list                       # (row, expression) of the nonlinear parts
+    src_exprs: list                      # (row, expression) of the sources
+    all_names: list[str]                 # every place of the net, eliminated ones included
+    elim_exprs: dict                     # eliminated place -> expression of the kept ones
+    f_all: Callable                      # all places from the kept ones
+    backend: str = "numpy"
+    kernel: Callable | None = None
+    f_res: Callable | None = None        # numba: the linear and nonlinear parts of a step's rows
+    index_reduction: IndexReduction = IndexReduction()  # what the index reduction did
+    warnings: tuple[str, ...] = ()       # said to the user before the run (tied initial values)
+    # the solved places' starting point from the values of places (by name), projected onto the
+    # constraints that tie states: a restart where a firing changed the structure
+    start_from: Callable[[Mapping[str, float]], np.ndarray] | None = None
+    reduced_for: tuple[int, ...] = ()    # the marking the index reduction was made for
+
+    def index1(self, marking: np.ndarray) -> bool:
+        """Whether the active rows of ``marking`` determine the algebraic places and the state
+        derivatives with the states held (square, and a perfect matching of the pattern)."""
+        key = tuple(int(v) for v in marking)
+        memo = self.__dict__.setdefault("_index1", {})
+        if key not in memo:
+            act = self.active(marking)
+            rows = np.flatnonzero(act)
+            ok = len(rows) == self.n
+            if ok and self.n:
+                st = self.is_state
+                pat = (np.abs(self.G[rows]) > 0) & ~st[None, :] | (np.abs(self.D[rows]) > 0) & st[None, :]
+                if len(self.jac_rows):
+                    pos = {int(r): k for k, r in enumerate(rows)}
+                    for r, c in zip(self.jac_rows, self.jac_cols):
+                        if int(r) in pos and not st[c]:
+                            pat[pos[int(r)], c] = True
+                match = maximum_bipartite_matching(sp.csr_matrix(pat.astype(float)),
+                                                   perm_type="column")
+                ok = bool(np.all(np.asarray(match) >= 0))
+            memo[key] = ok
+        return memo[key]
+
+    def init_matrix(self, marking: np.ndarray, x: np.ndarray, t: float) -> tuple[np.ndarray, np.ndarray]:
+        """The consistent initialisation's matrix at x (dense; the active rows of ``marking``):
+        ∂/∂p of the algebraic places, ∂/∂p' of the states; and the active rows."""
+        act = np.flatnonzero(self.active(marking))
+        J = self.G[act].copy()
+        J[:, self.is_state] = self.D[act][:, self.is_state]
+        if len(self.jac_rows):
+            try:
+                vals = self.f_jac(np.asarray(x, float), t, np.zeros(len(self.jac_rows)))
+            except (ArithmeticError, ValueError):
+                vals = np.full(len(self.jac_rows), np.nan)
+            pos = {int(r): k for k, r in enumerate(act)}
+            for r, c, v in zip(self.jac_rows, self.jac_cols, vals):
+                if int(r) in pos and not self.is_state[c]:
+                    J[pos[int(r)], c] += v
+        return J, act
+
+    @property
+    def n(self) -> int:
+        return len(self.names)
+
+    def active(self, marking: np.ndarray) -> np.ndarray:
+        return np.array([not m or any(marking[k] > 0 for k in m) for m in self.row_modes], bool)
+
+
+def _numeric_rows(net: Net, overrides: Mapping[str, float] | None):
+    """The net's relations with the parameter values in, as rows (Σ lin·p + Σ der·p' + f = s),
+    with the states, the declared states and every place's initial value."""
+    from ..reduction.elimination import Row
+    pv = param_values(net, overrides)
+    pnum = {k: E.Num(v) for k, v in pv.items()}
+
+    def num(e: E.Expr) -> E.Expr:
+        return E.substitute(e, lambda s: pnum.get(s.name))
+
+    all_names = [p.name for p in net.places]
+    states = {p.name for p in net.places if p.kind == "state"}
+    rows_by_name: dict[str, Row] = {}
+    rows: list[Row] = []
+    for t in net.transitions:
+        row = Row(t.name, t.modes, {}, {}, num(t.nonlinear), num(t.source), t.origin)
+        rows_by_name[t.name] = row
+        rows.append(row)
+    for a in net.arcs:
+        if a.kind == "nl":
+            continue
+        w = E.evaluate(num(a.weight), {}) if a.weight is not None else 0.0
+        bucket = rows_by_name[a.transition].lin if a.kind == "lin" else rows_by_name[a.transition].der
+        bucket[a.place] = bucket.get(a.place, 0.0) + w
+    # a derivative of weight zero (a rotor inertia Jm = 0) is no derivative: the place is a
+    # state only where some relation keeps a non-zero weight on its derivative
+    for row in rows:
+        if any(w == 0 for w in row.der.values()):
+            row.der = {p: w for p, w in row.der.items() if w != 0}
+    declared = states
+    states = {p for row in rows for p in row.der}
+    start = {p.name: E.evaluate(num(p.init), {}) for p in net.places}
+    return num, all_names, rows, states, declared, start
+
+
+def index_analysis(net: Net, overrides: Mapping[str, float] | None = None,
+                   markings: list[Mapping[str, int]] | None = None,
+                   numeric: bool = True) -> list[tuple[IndexReduction, list[str]]]:
+    """What the index reduction does in each of ``markings`` (the initial one by default), and
+    the warnings on tied initial values, without generating code (``elevesc check`` and
+    ``elevesc compile --explain``).  ``numeric``: also the numeric checks (hidden constraints,
+    singular starts) for the first marking; the others get the structural analysis.  Raises
+    :class:`RunError` for a singular net."""
+    from ..reduction.elimination import eliminate_aliases
+    _, all_names, rows, states, declared, start = _numeric_rows(net, overrides)
+    red = eliminate_aliases(rows, all_names, states, frozenset(declared - states))
+    if markings is None:
+        markings = [{md.name: md.tokens for md in net.modes}]
+    out = []
+    for k, mk in enumerate(markings):
+        res = _reduce_index(net, red.rows, red.kept, states, declared, start, mk,
+                            numeric and k == 0)
+        out.append((res[3], res[4]))
+    return out
+
+
+def reachable_markings(net: Net, limit: int = 64) -> tuple[list[dict[str, int]], bool]:
+    """The markings reachable from the initial one by firing events (guards taken as true),
+    breadth first, at most ``limit``; and whether there are more."""
+    first = {md.name: md.tokens for md in net.modes}
+    seen = {tuple(sorted(first.items()))}
+    out, queue = [first], [first]
+    while queue:
+        mk = queue.pop(0)
+        for ev in net.events:
+            if all(mk.get(m, 0) > 0 for m in ev.inputs):
+                nxt = dict(mk)
+                for m in ev.inputs:
+                    nxt[m] -= 1
+                for m in ev.outputs:
+                    nxt[m] = nxt.get(m, 0) + 1
+                key = tuple(sorted(nxt.items()))
+                if key not in seen:
+                    if len(out) >= limit:
+                        return out, True
+                    seen.add(key)
+                    out.append(nxt)
+                    queue.append(nxt)
+    return out, False
+
+
+def build_system(net: Net, overrides: Mapping[str, float] | None = None,
+                 backend: str = "numpy", reduce: bool = True, explicit: bool = True,
+                 marking: Mapping[str, int] | None = None, numeric: bool = False) -> System:
+    """Substitute parameter values, reduce (alias elimination, index reduction for ``marking``,
+    the initial one by default), build matrices, generate code.
+
+    The initialisation's matrix of the result is checked at its starting point (one dense LU
+    of the solved places); only when it is singular does the build run again with the numeric
+    part of the index reduction (``numeric=True``: hidden constraints, or the named error)."""
+    from ..reduction.elimination import Reduction, eliminate_aliases, eliminate_explicit, eliminate_terminal
+    num, all_names, rows, states, declared, start = _numeric_rows(net, overrides)
+    if reduce:
+        red = eliminate_aliases(rows, all_names, states, frozenset(declared - states))
+        rows, names = red.rows, red.kept
+    else:
+        names = all_names
+    if marking is None:
+        marking = {md.name: md.tokens for md in net.modes}
+    rows, names, states, index_report, warnings, start, restart = _reduce_index(
+        net, rows, names, states, declared, start, marking, numeric)
+    if reduce:
+        if index_report.changed:
+            # the states made algebraic are often aliases now (C2.v = C1.v): a second pass
+            red2 = eliminate_aliases(rows, names, states)
+            first = red.eliminated
+            composed = {p: E.substitute(e, lambda s: red2.eliminated.get(s.name))
+                        for p, e in first.items()}
+            composed.update(red2.eliminated)
+            red = Reduction(red2.rows, red2.kept, composed, red.removed_rows + red2.removed_rows)
+        else:
+            red = Reduction(rows, names, red.eliminated, red.removed_rows)
+        if explicit:
+            red = eliminate_explicit(red, states)
+            red = eliminate_terminal(red, states)
+        rows, names, elim = red.rows, red.kept, red.eliminated
+    else:
+        elim = {}
+
+    def kept(e: E.Expr) -> E.Expr:
+        return E.substitute(num(e), lambda s: elim.get(s.name)) if elim else num(e)
+
+    names = band_order(rows, names)
+    index = {n: j for j, n in enumerate(names)}
+    tables = {t.name: k for k, t in enumerate(net.tables)}
+    n = len(names)
+    m = len(rows)
+    G = np.zeros((m, n))
+    D = np.zeros((m, n))
+    for i, row in enumerate(rows):
+        for p, w in row.lin.items():
+            G[i, index[p]] += w
+        for p, w in row.der.items():
+            D[i, index[p]] += w
+    mode_names = [md.name for md in net.modes]
+    mindex = {nm: k for k, nm in enumerate(mode_names)}
+    row_modes = [tuple(mindex[x] for x in row.modes) for row in rows]
+    src_assign, nl_assign, jac_assign = [], [], []
+    jr, jc = [], []
+    nl_rows = []
+    for i, row in enumerate(rows):
+        if row.source != E.ZERO:
+            src_assign.append((i, row.source))
+        f = row.nonlinear
+        if f != E.ZERO:
+            nl_rows.append(i)
+            nl_assign.append((i, f))
+            for pname in sorted(E.symbols(f) & index.keys()):
+                d = E.diff(f, pname)
+                if d != E.ZERO:
+                    jac_assign.append((len(jr), d))
+                    jr.append(i)
+                    jc.append(index[pname])
+    guards = [(k, kept(ev.guard)) for k, ev in enumerate(net.events)]
+    outs = [(k, kept(o.expr)) for k, o in enumerate(net.outputs)]
+    places_all = [(k, kept(E.Sym(nm))) for k, nm in enumerate(all_names)]
+    init = np.array([start.get(nm, 0.0) for nm in names]) if n else np.zeros(0)
+    model = (("f_src", src_assign), ("f_nl", nl_assign), ("f_jac", jac_assign), ("f_guard", guards),
+             ("f_out", outs), ("f_all", places_all))
+    if backend == "numpy":
+        # the reference: plain Python source, lazy if()
+        src = codegen.HELPERS + codegen.table_source([(t.xs, t.ys) for t in net.tables])
+        for fname, assign in model:
+            src += "\n" + codegen.function_source(fname, assign, index, tables)
+        mod = codegen.load_module(src, "py")
+        funcs = {fname: getattr(mod, fname) for fname, _ in model}
+    elif backend == "numba":
+        # native code straight from the trees (LLVM, milliseconds): the kernel's functions, and
+        # the outputs and full state evaluated on the samples after the run
+        from ..codegen.llvm import compile_native
+        model += (("f_res", _residual_assign(G, D, names, nl_assign)),)
+        funcs = compile_native(model, index, [(t.xs, t.ys) for t in net.tables], tables,
+                               cold=("f_out", "f_all"))
+    else:
+        raise UsageError(f"unknown backend '{backend}'", hint="use numpy or numba")
+    system = System(
+        net, names, index, np.array([nm in states for nm in names], bool), G, D,
+        row_modes, np.array(nl_rows, int), np.array(jr, int), np.array(jc, int), mode_names,
+        np.array([md.tokens for md in net.modes], int),
+        [ev.name for ev in net.events], [tuple(mindex[x] for x in ev.inputs) for ev in net.events],
+        [tuple(mindex[x] for x in ev.outputs) for ev in net.events],
+        [ev.origin for ev in net.events], [o.name for o in net.outputs], init,
+        funcs["f_src"], funcs["f_nl"], funcs["f_jac"], funcs["f_guard"], funcs["f_out"],
+        [row.name for row in rows], [row.origin for row in rows], nl_assign, src_assign, all_names,
+        {k: kept(E.Sym(k)) for k in elim}, funcs["f_all"],
+        backend,
+        _kernel() if backend == "numba" else None,
+        funcs.get("f_res"), index_report, tuple(warnings),
+        lambda values: np.array([restart(values).get(nm, 0.0) for nm in names]),
+        tuple(int(marking.get(md.name, 0)) for md in net.modes))
+    if not numeric and n <= 1000:
+        from ..reduction.index import singular_matrix
+        t0 = float(net.analysis_dict.get("start", 0.0))
+        # with no place left to solve, every place was computed explicitly: a singular net
+        # would have been divided by a rounding residue, so the numeric checks run on the rows
+        if n == 0 or singular_matrix(system.init_matrix(np.array(system.reduced_for, int),
+                                                        system.init, t0)[0]):
+            # a constraint that structure does not show, or a net that is singular: the
+            # numeric part of the index reduction finds the first or names the second
+            return build_system(net, overrides, backend, reduce, explicit, marking, numeric=True)
+    return system
+
+
+def _reduce_index(net: Net, rows: list, places: list[str], states: set[str], declared: set[str],
+                  start: dict[str, float], marking: Mapping[str, int], numeric: bool = True):
+    """Index reduction for ``marking`` (eleves_cir/reduction/index.py): the rows, places and states of the
+    index-1 system, its account, the warnings on tied initial values, the initial values (the
+    declared ones projected onto the constraints that tie states), and the function that does
+    that projection again from other values (a restart after a firing changed the structure)."""
+    from ..reduction.index import consistent_start, reduce_index
+    marking0 = {m for m, k in marking.items() if k > 0}
+    weights: dict[str, float] = {}
+    for row in rows:
+        for p, w in row.der.items():
+            weights[p] = weights.get(p, 0.0) + abs(w)
+    tables = {t.name: (t.xs, t.ys) for t in net.tables}
+    t0 = float(net.analysis_dict.get("start", 0.0))
+    try:
+        red = reduce_index(rows, places, states, marking0, start, weights, t0, tables,
+                           tuple(sorted(marking0)) if net.modes else (), numeric)
+    except E.ExprError as exc:
+        raise RunError(f"index reduction: {exc}") from None
+    if not red.report.changed:
+        return rows, places, states, red.report, [], start, lambda values: values
+    # the states named in the account carry their declaration's line too
+    report = dataclasses.replace(red.report, origins=red.report.origins + tuple(
+        (p.name, p.origin) for p in net.places if p.origin and p.kind == "state"))
+    # a state's initial value is named where it was given: the line of the parameter its
+    # initial value reads (an instance's v0=5), else the state's own declaration
+    params = {q.name: q for q in net.params}
+    origin_of = {}
+    for p in net.places:
+        src = params.get(p.init.name) if isinstance(p.init, E.Sym) else None
+        if src is not None and src.origin:
+            origin_of[p.name] = f"{src.name}, {src.origin}"
+        elif p.origin:
+            origin_of[p.name] = p.origin
+
+    def project(values: Mapping[str, float], t: float = t0) -> tuple[dict[str, float], list[str]]:
+        out = {p: float(values.get(p, 0.0)) for p in red.places}
+        moved, warnings = consistent_start(red, out, weights, declared, t, tables, origin_of)
+        out.update(moved)
+        return out, warnings
+
+    new_start, warnings = project(start)
+    return (red.rows, red.places, red.states, report, warnings, new_start,
+            lambda values: project(values)[0])
+
+
+def _residual_assign(G: np.ndarray, D: np.ndarray, names: list[str],
+                     nl_assign: list) -> list[tuple[int, E.Expr]]:
+    """The assignments of the kernel's residual function for a step (paper: G·I + H'·dI/dt
+    terms of the global net): ``out[r] = Σ G[r, c]·x_c + f_r(x, t)`` and
+    ``out[m + r] = Σ D[r, c]·x_c`` for each of the m rows. With the matrices' numbers in the
+    code, a Newton iteration of the paper's EV evaluates its residual about four times faster
+    than through the row-compressed loops (which the initialisation still uses)."""
+    m = G.shape[0]
+    nl = dict(nl_assign)
+    out: list[tuple[int, E.Expr]] = []
+
+    def dot(row: np.ndarray) -> E.Expr | None:
+        acc: E.Expr | None = None
+        for c in np.flatnonzero(row):
+            term = E.binop("*", E.Num(float(row[c])), E.Sym(names[c]))
+            acc = term if acc is None else E.binop("+", acc, term)
+        return acc
+
+    for r in range(m):
+        lin = dot(G[r])
+        f = nl.get(r)
+        e = lin if f is None else (f if lin is None else E.binop("+", lin, f))
+        if e is not None:
+            out.append((r, e))
+        d = dot(D[r])
+        if d is not None:
+            out.append((m + r, d))
+    return out
+
+
+def band_order(rows, names: list[str]) -> list[str]:
+    """The solved places in reverse Cuthill-McKee order of their coupling (two places are
+    coupled when a relation uses both), so that the Jacobian is banded: a chain of N cells
+    then factorises in O(N), where the alphabetical order of the names (``C1``, ``C10``,
+    ``C100``, ...) filled the factors of a 256-cell chain with 4.5 times more non-zeros."""
+    from scipy.sparse.csgraph import reverse_cuthill_mckee
+    if len(names) < 3:
+        return list(names)
+    col = {nm: j for j, nm in enumerate(names)}
+    ri: list[int] = []
+    ci: list[int] = []
+    for i, row in enumerate(rows):
+        for p in sorted((set(row.lin) | set(row.der) | E.symbols(row.nonlinear)) & col.keys()):
+            ri.append(i)
+            ci.append(col[p])
+    S = sp.csr_matrix((np.ones(len(ri)), (ri, ci)), shape=(len(rows), len(names)))
+    perm = reverse_cuthill_mckee((S.T @ S).tocsr(), symmetric_mode=True)
+    return [names[k] for k in perm]
+
+
+def _nan_error(name: str, origin: str | None, t: float, step: int) -> RunError:
+    """The error for a relation whose residual is not a number."""
+    return RunError(f"the residual of relation '{name}'" + (f" ({origin})" if origin else "")
+                    + f" is not a number at t = {t:.9g} s (step {step}): a division by zero, or a "
+                    "function outside its domain (sqrt or log of a negative value)",
+                    hint="guard the expression with if() or max()")
+
+
+def _accuracy_error(name: str, origin: str | None, place: str, t: float, step: int, size: float,
+                    refinements: int) -> RunError:
+    """The error for a linear solve that iterative refinement does not settle: the place whose
+    correction stays beyond its tolerance and the rounding of its relations, and the relation
+    whose residual is the largest for the size of its terms (both backends)."""
+    times = f"{refinements} refinement" + ("" if refinements == 1 else "s")
+    return RunError(
+        f"accuracy lost at t = {t:.9g} s (step {step}): after {times} of the step's linear solve, "
+        f"place '{place}' still moves by {size:.3g} times its tolerance; relation '{name}'"
+        + (f" ({origin})" if origin else "") + " has the largest residual for the size of its "
+        "terms", hint="values of very different magnitudes meet in these relations (an off "
+        "resistance of 1e18 ohm beside milliohms, a huge voltage across an open switch) and double "
+        "precision does not resolve them together: bring the extremes closer (Roff = 1e12 ohm is as "
+        "open as a switch needs to be), loosen atol and rtol, or allow more iterations (max_newton)")
+
+
+def codegen_eval(e: E.Expr, x: np.ndarray, t: float, system: System) -> float:
+    """Evaluate one expression of the system at the point x (slow path, for diagnostics)."""
+    env = {nm: float(x[j]) for j, nm in enumerate(system.names)}
+    env[E.TIME] = t
+    tables = {tb.name: (tb.xs, tb.ys) for tb in system.net.tables}
+    return E.evaluate(e, env, tables)
+
+
+def _kernel():
+    """The compiled stepping kernel (compiled once per machine, then loaded from numba's cache)."""
+    from .kernel import kernel
+    return kernel
+
+
+# ---------------------------------------------------------------------------------------------
+# linear algebra
+
+def _pow2_inverse(a: np.ndarray) -> np.ndarray:
+    """Powers of two p with p·a in [1/2, 1) (1 where a is 0 or not finite): exact scales."""
+    a = np.asarray(a, float)
+    good = (a > 0) & np.isfinite(a)
+    _, e = np.frexp(np.where(good, a, 1.0))
+    return np.where(good, np.ldexp(1.0, -e), 1.0)
+
+
+class _Factor:
+    """LU factors of a step's or an initialisation's matrix, the kernel's way (kernel.py,
+    _equilibrated_order): the row order of partial pivoting on the matrix as it is, unless that
+    fails (a pivot lost against its column) or its factors grow beyond GROWTH_MAX on the
+    equilibrated scale (rows, then columns, scaled by powers of two to a largest entry in
+    [1/2, 1)); then the row-equilibrated matrix is factorised (scaled partial pivoting: powers
+    of two, so the factors of an order are the same numbers scaled). ``verify``: the solves of
+    a linear net are refined (:meth:`_Run._refine`), for a grown or re-ordered factorisation.
+
+    ``growth=False`` (the factors of one Newton iteration of a nonlinear net, taken afresh at
+    every iteration) skips the growth: Newton's own updates judge such factors, and the
+    reference's nonlinear runs stay as fast as they were (the growth would add 15-60 µs to a
+    40 µs factorisation); a failed order still tries the equilibrated one."""
+
+    def __init__(self, A: np.ndarray, growth: bool = True):
+        from .kernel import GROWTH_MAX, GROWTH_VERIFY
+        self.dense = A.shape[0] <= DENSE_LIMIT
+        self.rs = None   # the row scales of a row-equilibrated factorisation
+        self.verify = False
+        want = growth
+        with warnings.catch_warnings():
+            warnings.simplefilter("error", sla.LinAlgWarning)
+            if self.dense:
+                lu = sla.lu_factor(A, check_finite=False)
+                if not A.size:
+                    self.lu = lu
+                    return
+                absA = np.abs(A)
+                ok = self._pivots_ok(lu[0], absA)
+                if ok and not want:
+                    self.lu = lu
+                    return
+                growth = np.inf
+                if ok:
+                    # the growth on the equilibrated scale: bounded first without the row order
+                    # (5 µs, where the exact figure costs 15 µs more), exactly only when that
+                    # bound is not small
+                    r = 1.0 / absA.max(axis=1)
+                    c = 1.0 / (absA * r[:, None]).max(axis=0)
+                    growth = float(np.abs(lu[0]).max() * r.max() * c.max())
+                    if growth > GROWTH_VERIFY:
+                        growth = self._growth(lu, r, c)
+                    if growth <= GROWTH_MAX:
+                        self.lu = lu
+                        self.verify = bool(growth > GROWTH_VERIFY)
+                        return
+                rs = _pow2_inverse(absA.max(axis=1))
+                As = A * rs[:, None]
+                lu2 = sla.lu_factor(As, check_finite=False)
+                absAs = np.abs(As)
+                if self._pivots_ok(lu2[0], absAs):
+                    growth2 = self._growth(lu2, np.ones(len(rs)), 1.0 / absAs.max(axis=0))
+                    if not ok or growth2 < growth:
+                        self.lu, self.rs, self.verify = lu2, rs, True
+                        return
+                if not ok:
+                    raise np.linalg.LinAlgError("singular")
+                self.lu = lu
+                self.verify = True
+            else:
+                self.lu = spla.splu(sp.csc_matrix(A))
+
+    @staticmethod
+    def _pivots_ok(LU: np.ndarray, absA: np.ndarray) -> bool:
+        """Every pivot non-zero, finite and above 1e-13 of its column's largest entry in A."""
+        if not np.all(np.isfinite(LU)):
+            return False
+        piv = np.abs(np.diag(LU))
+        return not np.any((piv <= 1e-13 * absA.max(axis=0)) | (piv == 0))
+
+    @staticmethod
+    def _growth(lu, r: np.ndarray, c: np.ndarray) -> float:
+        """The largest entry of U on the equilibrated scale: r of the row it came from, c of
+        its column."""
+        perm = list(range(len(r)))
+        for i, p in enumerate(lu[1].tolist()):
+            perm[i], perm[p] = perm[p], perm[i]
+        return float(np.max(np.abs(np.triu(lu[0])) * r[perm][:, None] * c[None, :]))
+
+    def solve(self, b: np.ndarray) -> np.ndarray:
+        if self.dense:
+            if self.rs is not None:
+                return sla.lu_solve(self.lu, self.rs * b, check_finite=False)
+            return sla.lu_solve(self.lu, b, check_finite=False)
+        return self.lu.solve(b)
+
+    def solve_t(self, b: np.ndarray) -> np.ndarray:
+        """Solve A^T·y = b (b a vector or columns): b = e_j gives row j of A^-1."""
+        if self.dense:
+            y = sla.lu_solve(self.lu, b, trans=1, check_finite=False)
+            if self.rs is not None:
+                y = y * (self.rs if y.ndim == 1 else self.rs[:, None])
+            return y
+        if b.ndim == 1:
+            return self.lu.solve(b, trans="T")
+        return np.column_stack([self.lu.solve(np.ascontiguousarray(b[:, k]), trans="T")
+                                for k in range(b.shape[1])])
+
+
+# ---------------------------------------------------------------------------------------------
+# the run
+
+class _Run:
+    STEPPING = "python loop, scipy LU"
+    def __init__(self, system: System, opts: RunOptions, progress: Callable[[float], None] | None,
+                 on_fire: Callable | None = None):
+        self.s = system
+        self.o = opts
+        self.progress = progress
+        self.on_fire = on_fire
+        self.markings: set[tuple] = set()
+        n, m = system.n, len(system.transition_names)
+        self.m = m
+        self.fbuf = np.zeros(m)
+        self.sbuf = np.zeros(m)
+        self.jbuf = np.zeros(len(system.jac_rows))
+        self.gbuf = np.zeros(len(system.event_names))
+        self.obuf = np.zeros(len(system.output_names))
+        self.factors: dict[tuple, _Factor] = {}
+        self.has_nl = len(system.nl_rows) > 0
+        self.n = n
+        self.newton_iters = 0
+        self.firings = 0
+        self.nfactor = 0
+        self.generated_lu_from: int | None = None  # compiled run: the step the generated LU began
+        self.G_sparse = self.D_sparse = None  # above DENSE_LIMIT: G and D as CSR, made once
+
+    # residual pieces ------------------------------------------------------------------------
+    def f(self, x, t):
+        self.fbuf[:] = 0.0
+        try:
+            return self.s.f_nl(x, t, self.fbuf)
+        except (ArithmeticError, ValueError):
+            # as numba's error model does: a domain error or a division by zero is a NaN/Inf,
+            # which the Newton loop then reports with the relation that produced it
+            return self._nan_rows(x, t)
+
+    def _nan_rows(self, x, t):
+        out = np.zeros(self.m)
+        for k, e in self.s.nl_exprs:
+            try:
+                out[k] = codegen_eval(e, x, t, self.s)
+            except (ArithmeticError, ValueError):
+                out[k] = np.nan
+        self.fbuf[:] = out
+        return self.fbuf
+
+    def src(self, t):
+        self.sbuf[:] = 0.0
+        try:
+            return self.s.f_src(self.fbuf, t, self.sbuf)
+        except (ArithmeticError, ValueError):
+            for k, e in self.s.src_exprs:
+                try:
+                    self.sbuf[k] = codegen_eval(e, self.fbuf, t, self.s)
+                except (ArithmeticError, ValueError):
+                    self.sbuf[k] = np.nan
+            bad = int(np.flatnonzero(~np.isfinite(self.sbuf))[0])
+            name, origin = self.s.transition_names[bad], self.s.transition_origins[bad]
+            raise _nan_error(name, origin, t, self.step_no) from None
+
+    def jac(self, x, t, base, rows_active: np.ndarray):
+        """base plus the derivatives of the nonlinear parts at x (dense, or sparse as base)."""
+        J = base.copy()
+        if len(self.jbuf):
+            try:
+                vals = self.s.f_jac(x, t, self.jbuf)
+            except (ArithmeticError, ValueError):
+                vals = np.full(len(self.jbuf), np.nan)
+            if sp.issparse(base):
+                full = sp.csr_matrix((vals, (self.s.jac_rows, self.s.jac_cols)), shape=(self.m, self.n))
+                return (J + full[rows_active]).tocsr()
+            full = np.zeros((self.m, self.n))
+            np.add.at(full, (self.s.jac_rows, self.s.jac_cols), vals)
+            J += full[rows_active]
+        return J
+
+    def factor(self, key, matrix: Callable[[], np.ndarray], marking, t) -> _Factor:
+        """The factors kept for key, or those of matrix() (kept for key unless it is None)."""
+        fac = self.factors.get(key) if key is not None else None
+        if fac is None:
+            self.nfactor += 1
+            try:
+                fac = _Factor(matrix(), growth=key is not None)
+            except (np.linalg.LinAlgError, RuntimeError, sla.LinAlgWarning):
+                raise self._singular(marking, t) from None
+            if key is not None:
+                self.factors[key] = fac
+        return fac
+
+    def _singular(self, marking, t) -> RunError:
+        from ..reduction.structure import structural_problems
+        mk = {nm: int(marking[k]) for k, nm in enumerate(self.s.mode_names)}
+        notes = []
+        for msg, ns in structural_problems(self.s.net, mk):
+            notes.append(msg)
+            notes.extend(ns)
+        msg = f"singular system at t = {t:.9g} s"
+        if self.s.mode_names:
+            marked = [nm for k, nm in enumerate(self.s.mode_names) if marking[k] > 0]
+            msg += " in the marking " + ", ".join(marked)
+        if not notes:
+            # regular structure: name the dependent relations and the places they leave free,
+            # from the initialisation's matrix at the start of this marking
+            from ..reduction.index import SINGULAR_WHY, singular_notes
+            s = self.s
+            if s.n <= 1000:
+                J, act = s.init_matrix(marking, s.init, t)
+                rel = [(s.transition_names[r], s.transition_origins[r]) for r in act]
+                notes = [SINGULAR_WHY + ":"] + singular_notes(J, rel, s.names, set(
+                    np.asarray(s.names)[s.is_state]))
+            else:
+                notes = [SINGULAR_WHY]
+        err = RunError(msg + ":\n  " + "\n  ".join(notes))
+        return err
+
+    # Newton ---------------------------------------------------------------------------------
+    def newton(self, residual, jacobian, z, t, marking, key):
+        """Solve residual(z) = 0; ``key`` caches the factorisation of a constant Jacobian."""
+        o = self.o
+        it = 0
+        prev = 0.0
+        while it < o.max_newton:
+            it += 1
+            F = residual(z)
+            if not self.has_nl_active:
+                # the Jacobian only when the factors of this key are not kept yet (of a large
+                # linear net, a dense copy of n² entries each step)
+                fac = self.factor(key, lambda: jacobian(z), marking, t)
+                dz = fac.solve(-F)
+                z = z + dz
+                self.newton_iters += 1
+                # one solve is exact, up to the rounding of the residual at the first guess:
+                # checked by refinement when that may matter (kernel.VERIFY_SIZE), or always
+                # with grown or re-ordered factors
+                from .kernel import VERIFY_SIZE
+                if len(z) and (fac.verify or float(np.max(
+                        np.abs(dz) / (o.atol + o.rtol * np.abs(z)))) > VERIFY_SIZE):
+                    z = self._refine(residual, jacobian, fac, z, t)
+                return z
+            fac = self.factor(None, lambda: jacobian(z), marking, t)
+            dz = fac.solve(-F)
+            z = z + dz
+            self.newton_iters += 1
+            if not np.all(np.isfinite(z)):
+                break
+            size = float(np.max(np.abs(dz) / (o.atol + o.rtol * np.abs(z)))) if len(z) else 0.0
+            if size <= 1.0:
+                return z
+            if it > 1:
+                rho = size / prev
+                if 0.5 <= rho <= 2.0 and size <= 10.0:
+                    return z  # no more contraction this close: the rounding floor
+            prev = size
+        F = residual(z)
+        self._newton_failed(F, t, it)
+
+    def _refine(self, residual, jacobian, fac: _Factor, z: np.ndarray, t: float) -> np.ndarray:
+        """Iterative refinement of a linear solve (as the kernel does): the correction from the
+        residual of z, with the same factors. A correction within the tolerance, or within the
+        error that the rounding of the relations' terms leaves in its place (|row of A^-1|·
+        kernel.NOISE·terms, LAPACK's first-order bound), leaves z as it
+        is, to the bit; a larger one is applied and checked again, at most kernel.MAX_REFINE
+        times, after which the run stops (accuracy lost), naming the place that does not settle
+        and the relation of the largest residual for the size of its terms."""
+        from .kernel import MAX_REFINE, NOISE
+        o = self.o
+        A = jacobian(z)
+        absA = abs(A) if sp.issparse(A) else np.abs(A)
+        refinements = 0
+        checks = max(0, o.max_newton - 1)  # the solves that max_newton leaves
+        while True:
+            F = residual(z)
+            c = fac.solve(-F)
+            # the size of each relation's terms: |A|·|z| and the right-hand side, A·z - F; the
+            # error their rounding leaves in a place j beyond its tolerance, |row j of A^-1|·
+            # (NOISE·terms), rows of the inverse from transposed solves
+            terms = NOISE * (absA @ np.abs(z) + np.abs(A @ z - F))
+            tol = o.atol + o.rtol * np.abs(z)
+            floor = np.zeros(len(z))
+            beyond = np.flatnonzero(~(np.abs(c) <= tol))
+            if len(beyond):
+                E = np.zeros((len(z), len(beyond)))
+                E[beyond, np.arange(len(beyond))] = 1.0
+                floor[beyond] = np.abs(fac.solve_t(E)).T @ terms
+            size = np.abs(c) / np.maximum(tol, floor)
+            worst = int(np.nanargmax(np.where(np.isfinite(size), size, np.inf))) if len(z) else 0
+            if np.all(size <= 1.0):
+                return z
+            checks -= 1
+            if refinements >= MAX_REFINE or checks <= 0 or not np.all(np.isfinite(c)):
+                with np.errstate(divide="ignore", invalid="ignore"):
+                    back = np.where(terms > 0, NOISE * np.abs(F) / terms, np.abs(F))
+                k = int(np.nanargmax(np.where(np.isfinite(back), back, np.inf)))
+                row = np.flatnonzero(self.act)[k]
+                raise _accuracy_error(self.s.transition_names[row], self.s.transition_origins[row],
+                                      self.s.names[worst], t, self.step_no, float(size[worst]),
+                                      refinements + (checks <= 0))
+            refinements += 1
+            z = z + c  # (not counted as a Newton iteration, as in the kernel)
+
+    def _newton_failed(self, F, t, iters):
+        act = np.flatnonzero(self.act)
+        k = int(np.nanargmax(np.abs(np.where(np.isfinite(F), F, np.inf)))) if len(F) else 0
+        row = act[k] if len(act) else 0
+        name = self.s.transition_names[row]
+        origin = self.s.transition_origins[row]
+        if not np.isfinite(F[k]):
+            raise _nan_error(name, origin, t, self.step_no)
+        raise RunError(
+            f"Newton did not converge at t = {t:.9g} s (step {self.step_no}, {iters} iterations, "
+            f"residual norm {np.linalg.norm(F):.3g}); largest residual {abs(F[k]):.3g} in relation "
+            f"'{name}'" + (f" ({origin})" if origin else ""),
+            hint="try a smaller step, or check that relation for a discontinuity")
+
+    # marking-dependent pieces ---------------------------------------------------------------
+    def set_marking(self, marking):
+        self.marking = marking.copy()
+        self.mkey = tuple(int(v) for v in marking)
+        self.markings.add(self.mkey)
+        self.act = self.s.active(marking)
+        n_act = int(self.act.sum())
+        if n_act != self.n:
+            raise self._singular(marking, self.t)
+        if self.n > DENSE_LIMIT:
+            # a large net: sparse rows, and sparse LU (dense n x n copies each step cost more
+            # than the solve: 0.25 s a step at 6,500 places, 0.6 ms now)
+            if self.G_sparse is None:
+                self.G_sparse, self.D_sparse = sp.csr_matrix(self.s.G), sp.csr_matrix(self.s.D)
+            rows = np.flatnonzero(self.act)
+            self.Ga, self.Da = self.G_sparse[rows], self.D_sparse[rows]
+        else:
+            self.Ga = self.s.G[self.act]
+            self.Da = self.s.D[self.act]
+        self.step_matrix: dict[float, object] = {}  # G + alpha·D of this marking, per alpha
+        self.has_nl_active = bool(self.has_nl and np.any(self.act[self.s.nl_rows]))
+
+    def consistent(self, x, t):
+        """Solve algebraic places and state derivatives at t with the states held."""
+        st = self.s.is_state
+        Ga, Da, act = self.Ga, self.Da, self.act
+        if sp.issparse(Ga):
+            keep, take = sp.diags((~st).astype(float)), sp.diags(st.astype(float))
+            base = (Ga @ keep + Da @ take).tocsr()
+        else:
+            base = Ga.copy()
+            base[:, st] = Da[:, st]
+        s_t = self.src(t)[act]
+        z0 = x.copy()
+        z0[st] = 0.0
+
+        def unpack(z):
+            xx = x.copy()
+            xx[~st] = z[~st]
+            xd = np.zeros_like(x)
+            xd[st] = z[st]
+            return xx, xd
+
+        def residual(z):
+            xx, xd = unpack(z)
+            return Ga @ xx + Da @ xd + self.f(xx, t)[act] - s_t
+
+        def jacobian(z):
+            xx, _ = unpack(z)
+            J = self.jac(xx, t, base, act)
+            if self.has_nl_active:
+                if sp.issparse(J):
+                    return (J @ keep + Da @ take).tocsr()
+                J[:, st] = Da[:, st]
+            return J
+
+        z = self.newton(residual, jacobian, z0, t, self.marking, ("init",) + self.mkey)
+        xx, xd = unpack(z)
+        return xx, xd
+
+    def step(self, x, xd, t1, h, damped):
+        alpha, beta = (1.0 / h, 0.0) if damped else (2.0 / h, 1.0)
+        act = self.act
+        Ga, Da = self.Ga, self.Da
+        A = self.step_matrix.get(alpha)
+        if A is None:
+            A = self.step_matrix[alpha] = Ga + alpha * Da
+        hist = Da @ (alpha * x + beta * xd)
+        s_t = self.src(t1)[act]
+
+        def residual(z):
+            return A @ z - hist + self.f(z, t1)[act] - s_t
+
+        def jacobian(z):
+            return self.jac(z, t1, A, act)
+
+        x1 = self.newton(residual, jacobian, x.copy(), t1, self.marking,
+                         ("step", alpha) + self.mkey)
+        xd1 = alpha * (x1 - x) - beta * xd
+        return x1, xd1
+
+    def fire(self, x, t):
+        """Fire enabled events until none is enabled; return the number fired."""
+        s = self.s
+        if not s.event_names:
+            return 0
+        fired_names: list[str] = []
+        before = x.copy() if self.on_fire is not None else None
+        while True:
+            g = s.f_guard(x, t, self.gbuf)
+            marking = self.marking.copy()
+            fired = False
+            for k in range(len(s.event_names)):
+                if g[k] == 0.0:
+                    continue
+                if all(marking[i] > 0 for i in s.event_in[k]):
+                    for i in s.event_in[k]:
+                        marking[i] -= 1
+                    for i in s.event_out[k]:
+                        marking[i] += 1
+                    fired = True
+                    fired_names.append(s.event_names[k])
+            if not fired:
+                if fired_names and self.on_fire is not None:
+                    self.on_fire(t, tuple(fired_names), before, x.copy())
+                return len(fired_names)
+            if len(fired_names) > self.o.max_firings:
+                names = sorted(set(fired_names[-2 * len(s.event_names):]))
+                desc = ", ".join(f"{nm} ({s.event_origin[s.event_names.index(nm)]})" for nm in names)
+                raise RunError(f"the discrete net keeps firing at t = {t:.9g} s (chattering): more "
+                               f"than {self.o.max_firings} firings in one step, among: {desc}",
+                               hint="the guards of these transitions re-enable each other; add "
+                               "hysteresis or make them exclusive")
+            if not s.index1(marking):
+                self.firings += len(fired_names)
+                raise _Restructure(marking)
+            self.set_marking(marking)
+            x[:], self.xd = self.consistent(x, t)
+
+    # main loop ------------------------------------------------------------------------------
+    def _grid(self) -> tuple[int, int, int]:
+        """Number of steps, steps per output sample, and number of samples.
+
+        Sets ``self.h_last``, the length of the last step, and ``self.grid_notes``, what was
+        done when the analysis is not a whole number of steps (warnings, also in the metadata):
+        a stop time that is not ends on a shorter last step, so that the run ends at the stop
+        time exactly (the trapezoidal rule takes any step; a remainder below
+        ``LAST_STEP_MERGE`` of a step lengthens the step before it instead, by at most that
+        fraction); an output interval that is not is rounded to the nearest whole number of
+        steps."""
+        o = self.o
+        h = o.step
+        from .limits import check_analysis, check_resolution, check_run_size
+        check_analysis(h, o.stop, o.start, o.interval)
+        span = o.stop - o.start
+        self.h_last = h
+        self.grid_notes: list[str] = []
+        nsteps = int(round(span / h))
+        if nsteps < 1 or abs(nsteps * h - span) > 1e-9 * max(o.stop, h):
+            whole = int(math.floor(span / h))
+            rest = span - whole * h
+            if whole >= 1 and rest < LAST_STEP_MERGE * h:
+                nsteps = whole
+            else:
+                nsteps = whole + 1
+            self.h_last = o.stop - self._t(nsteps - 1)
+            if nsteps == 1:
+                done = f"one step of {self.h_last:.6g} s"
+            elif self.h_last > h:
+                done = (f"{nsteps} steps, the last lengthened to {self.h_last:.6g} s (the remainder "
+                        f"is below {LAST_STEP_MERGE:g} of a step)")
+            else:
+                done = f"{nsteps - 1} steps of {h:g} s, then a last step of {self.h_last:.6g} s"
+            self.grid_notes.append(f"the stop time {o.stop:g} s is not a whole number of steps of "
+                                   f"{h:g} s: {done}, ending at {o.stop:g} s")
+        self.nsteps = nsteps
+        every = 1
+        if o.interval:
+            every = max(1, int(round(o.interval / h)))
+            if abs(every * h - o.interval) > 1e-9 * o.interval:
+                self.grid_notes.append(
+                    f"the output interval {o.interval:g} s is not a whole number of steps of "
+                    f"{h:g} s: a sample every {every} step{'s' if every > 1 else ''} "
+                    f"({every * h:.6g} s), and at the end")
+        self.every = every
+        nrec = nsteps // every + 1 + (1 if nsteps % every else 0)
+        # before anything is allocated: the record, every place and the outputs at each sample
+        check_run_size(nsteps, nrec, 1 + self.n + len(self.s.all_names) + 2 * len(self.s.output_names),
+                       h, o.stop - o.start, stop=o.stop, start=o.start)
+        check_resolution(h, o.stop, o.start)
+        return nsteps, every, nrec
+
+    def _t(self, n: int) -> float:
+        """The time of step n: start + n·step, and the stop time itself at the end of a shorter
+        last step (see :meth:`_grid`)."""
+        o = self.o
+        if n >= getattr(self, "nsteps", n + 1) and self.h_last != o.step:
+            return o.stop
+        return o.start + n * o.step
+
+    def run(self, segment: _Segment | None = None) -> Result:
+        """The run from t = start, or from a segment's start (a restart where a firing changed
+        the structure: see :func:`simulate`)."""
+        o, s = self.o, self.s
+        h = o.step
+        nsteps, every, nrec = self._grid()
+        step0 = segment.step if segment else 0
+        rec_t = np.empty(nrec)
+        rec_x = np.empty((nrec, self.n))
+        k_rec = 0
+        t_first = self._t(step0)
+        self.t = t_first
+        self.step_no = step0
+        t0_wall = _time.perf_counter()
+        reason = None
+        self.set_marking(segment.marking if segment else s.marking0.astype(int))
+        x = (segment.x0 if segment else s.init).astype(float).copy()
+        try:
+            x, self.xd = self.consistent(x, t_first)
+            try:
+                fired0 = self.fire(x, t_first)
+            except _Restructure as r:
+                r.partial = self._finish(rec_t[:0], rec_x[:0], None, 0.0)
+                r.step, r.time, r.values = step0, t_first, self._values(x, t_first)
+                raise
+            self.firings += fired0
+            if step0 == 0 or step0 % every == 0 or step0 == nsteps:
+                rec_t[0] = t_first
+                rec_x[0] = x
+                k_rec = 1
+            damp = int(o.damp_steps) if fired0 or segment else 0
+            report_every = max(nsteps // 200, 1)
+            for n in range(step0 + 1, nsteps + 1):
+                t1 = self._t(n)
+                self.step_no = n
+                self.t = t1
+                x1, xd1 = self.step(x, self.xd, t1, h if n < nsteps else self.h_last, damp > 0)
+                if damp > 0:
+                    damp -= 1
+                if not np.all(np.isfinite(x1)):
+                    bad = int(np.flatnonzero(~np.isfinite(x1))[0])
+                    raise RunError(f"the value of place '{s.names[bad]}' became {x1[bad]} at "
+                                   f"t = {t1:.9g} s (step {n})",
+                                   hint="a division by zero or an unstable model; try a smaller step")
+                x, self.xd = x1, xd1
+                try:
+                    fired = self.fire(x, t1)
+                except _Restructure as r:
+                    r.partial = self._finish(rec_t[:k_rec], rec_x[:k_rec], None,
+                                             _time.perf_counter() - t0_wall)
+                    r.step, r.time, r.values = n, t1, self._values(x, t1)
+                    raise
+                if fired:
+                    self.firings += fired
+                    damp = int(o.damp_steps)
+                if n % every == 0 or n == nsteps:
+                    rec_t[k_rec] = t1
+                    rec_x[k_rec] = x
+                    k_rec += 1
+                if self.progress is not None and n % report_every == 0:
+                    self.progress(n / nsteps)
+        except RunError as exc:
+            reason = exc
+        except KeyboardInterrupt:
+            reason = RunError(f"interrupted at t = {self.t:.9g} s")
+        return self._finish(rec_t[:k_rec], rec_x[:k_rec], reason, _time.perf_counter() - t0_wall)
+
+    def _values(self, x: np.ndarray, t: float) -> dict[str, float]:
+        """Every place of the net by name at the point x (for a restart)."""
+        full = self._all_places(np.array([t]), x[None, :].copy())[0]
+        return dict(zip(self.s.all_names, (float(v) for v in full)))
+
+    def _all_places(self, ts, xs) -> np.ndarray:
+        """Every place of the net (eliminated ones computed back) at the recorded samples."""
+        s = self.s
+        full = np.empty((len(ts), len(s.all_names)))
+        if s.backend == "numba":
+            # native functions: a NaN where Python raises, found by the caller's check
+            return _native_rows(s.f_all, ts, xs, full)
+        buf = np.zeros(len(s.all_names))
+        for k in range(len(ts)):
+            try:
+                full[k] = s.f_all(xs[k], ts[k], buf)
+            except (ArithmeticError, ValueError):
+                # the plain-Python path raises where numba gives NaN: find the place that failed
+                for j, nm in enumerate(s.all_names):
+                    e = s.elim_exprs.get(nm)
+                    try:
+                        full[k, j] = xs[k, s.index[nm]] if e is None else codegen_eval(e, xs[k], ts[k], s)
+                    except (ArithmeticError, ValueError):
+                        full[k, j] = np.nan
+        return full
+
+    def _finish(self, ts, xs, reason: RunError | None, wall: float) -> Result:
+        """Check every place at the recorded samples, then build (and raise) the result.
+
+        A place that the solver eliminated (computed back from the others) and that nothing
+        else uses can go bad without disturbing the solve: it is found here, and the result is
+        cut at its last good sample, as for a NaN in a solved place."""
+        full = self._all_places(ts, xs)
+        bad = np.flatnonzero(~np.all(np.isfinite(full), axis=1))
+        if len(bad):
+            k = int(bad[0])
+            j = int(np.flatnonzero(~np.isfinite(full[k]))[0])
+            name = self.s.all_names[j]
+            origin = next((p.origin for p in self.s.net.places if p.name == name), None)
+            reason = RunError(f"the value of place '{name}'" + (f" ({origin})" if origin else "")
+                              + f" became {full[k, j]} at t = {ts[k]:.9g} s", hint="a division by "
+                              "zero or a function outside its domain (sqrt or log of a negative "
+                              "value)")
+            ts, xs, full = ts[:k], xs[:k], full[:k]
+        result = self._result(ts, xs, reason is None, wall,
+                              str(reason.diagnostics[0].message) if reason else None, full)
+        if reason is not None:
+            raise RunError(reason.diagnostics[0].message, partial=result,
+                           hint=reason.diagnostics[0].hint)
+        return result
+
+    def _result(self, ts, xs, complete, wall, reason, full) -> Result:
+        s = self.s
+        cols: dict[str, np.ndarray] = {"time": ts}
+        if s.output_names:
+            outs = np.empty((len(ts), len(s.output_names)))
+            if s.backend == "numba":
+                _native_rows(s.f_out, ts, xs, outs)
+            else:
+                for k in range(len(ts)):
+                    try:
+                        outs[k] = s.f_out(xs[k], ts[k], self.obuf)
+                    except (ArithmeticError, ValueError):
+                        outs[k] = np.nan
+            for j, nm in enumerate(s.output_names):
+                cols[nm] = outs[:, j].copy()
+        else:
+            for j, nm in enumerate(s.all_names):
+                cols[nm] = full[:, j] if len(ts) else np.zeros(0)
+        meta = {"complete": complete, "steps": int(self.step_no), "step": self.o.step,
+                "stop": self.o.stop, "t_end": float(ts[-1]) if len(ts) else self.o.start,
+                "newton_iterations": int(self.newton_iters), "firings": int(self.firings),
+                "factorisations": int(self.nfactor),
+                "markings": len(self.markings) if self.STEPPING.startswith("python") else None,
+                "wall_time_s": wall, "source": s.net.source_name, "backend": s.backend,
+                "places_solved": s.n, "places": len(s.all_names), "stepping": self.STEPPING,
+                "jacobian_refreshes": int(getattr(self, "refreshes", 0)),
+                # the step from which the kernel factorised and solved with generated code
+                "generated_lu_from_step": self.generated_lu_from,
+                "states": int(np.sum(s.is_state)),
+                # the grid (_grid): the last step's length (shorter when the stop time is not a
+                # whole number of steps) and the steps between samples; what was done, in warnings
+                "last_step": getattr(self, "h_last", self.o.step),
+                "sample_every_steps": getattr(self, "every", 1),
+                "warnings": list(s.warnings) + list(getattr(self, "grid_notes", ()))}
+        if s.index_reduction.changed:
+            meta["index_reduction"] = s.index_reduction.as_meta()
+        meta["units"] = _column_units(s.net, list(cols))
+        if reason:
+            meta["error"] = reason
+        return Result(cols, meta)
+
+
+def _column_units(net: Net, columns: list[str]) -> dict[str, str]:
+    """The unit of each result column the net knows: a place's, or an output that reads one
+    place (``.output ia = M1.ia``); other expressions have none here."""
+    unit = {p.name: p.unit for p in net.places if p.unit}
+    out = {"time": "s"}
+    exprs = {o.name: o.expr for o in net.outputs}
+    for c in columns:
+        e = exprs.get(c)
+        name = e.name if isinstance(e, E.Sym) else (c if not exprs else None)
+        if name in unit:
+            out[c] = unit[name]
+    return out
+
+
+def run_options(net: Net, step: float | None = None, stop: float | None = None,
+                interval: float | None = None, **kw) -> RunOptions:
+    """Options from the net's ``[analysis]`` section, overridden by the arguments."""
+    a = net.analysis_dict
+    step = step if step is not None else a.get("step")
+    stop = stop if stop is not None else a.get("stop")
+    if step is None or stop is None:
+        raise UsageError("no step or stop time: add '.tran step=... stop=...' to the netlist or "
+                         "give --step and --stop")
+    if interval is None:
+        interval = a.get("interval")
+        if interval is not None and interval < step:
+            interval = None
+    # every other setting of the net sets the RunOptions field its row names (settings.py)
+    from ..compiler.settings import BY_NAME
+    extra = {BY_NAME[k].field: BY_NAME[k].type(v) for k, v in a.items()
+             if k not in ("step", "stop", "interval")}
+    extra.update(kw)
+    return RunOptions(step=float(step), stop=float(stop), interval=interval, **extra)
+
+
+def simulate(net: Net, overrides: Mapping[str, float] | None = None,
+             options: RunOptions | None = None, progress: Callable[[float], None] | None = None,
+             system: System | None = None, on_fire: Callable | None = None) -> Result:
+    """Run ``net`` (a pure function of the net, the overrides and the options).
+
+    ``on_fire(t, names, x_before, x_after)``, if given, is called after the firings of each step.
+    """
+    opts = options or run_options(net)
+    sysm = system or build_system(net, overrides, opts.backend)
+    # a firing may change which states the relations tie (an ideal switch closing between two
+    # capacitors): the run then goes on from that point in the system reduced for the new
+    # marking, its states projected onto the new constraints (the charge is shared at the
+    # closing); each marking's system is built once
+    systems = {sysm.reduced_for: sysm}
+    parts: list[Result] = []
+    times: list[float] = []
+    segment = None
+    while True:
+        if sysm.kernel is not None and 0 < sysm.n <= KERNEL_LIMIT and on_fire is None:
+            run: _Run = _CompiledRun(sysm, opts, progress)
+        else:
+            run = _Run(sysm, opts, progress, on_fire)
+        try:
+            result = run.run(segment)
+        except _Restructure as r:
+            parts.append(r.partial)
+            times.append(r.time)
+            key = tuple(int(v) for v in r.marking)
+            if key not in systems:
+                mk = {md.name: int(v) for md, v in zip(net.modes, key)}
+                systems[key] = build_system(net, overrides, opts.backend, marking=mk)
+            sysm = systems[key]
+            segment = _Segment(r.step, sysm.start_from(r.values), np.array(key, np.int64))
+            continue
+        except RunError as err:
+            if parts and err.partial is not None:
+                err.partial = _joined(parts + [err.partial], times)
+            raise
+        return _joined(parts + [result], times) if parts else result
+
+
+@dataclass(frozen=True)
+class _Segment:
+    """Where a run restarts: the step, the solved places' values there, the marking."""
+
+    step: int
+    x0: np.ndarray
+    marking: np.ndarray
+
+
+class _Restructure(Exception):
+    """A firing led to a marking whose relations tie other states than the system's."""
+
+    def __init__(self, marking: np.ndarray):
+        super().__init__("restructure")
+        self.marking = marking
+        self.partial: Result | None = None
+        self.step = 0
+        self.time = 0.0  # [s], the instant of the firing
+        self.values: dict[str, float] = {}
+
+
+_SUMMED = ("newton_iterations", "firings", "factorisations", "jacobian_refreshes", "wall_time_s")
+
+
+def _joined(parts: list[Result], times: list[float]) -> Result:
+    """The results of the segments of a run, one after the other; ``times``: where each
+    segment after the first began [s]."""
+    cols = {k: np.concatenate([p.columns[k] for p in parts]) for k in parts[-1].columns}
+    meta = dict(parts[-1].meta)
+    for k in _SUMMED:
+        if all(isinstance(p.meta.get(k), (int, float)) for p in parts):
+            meta[k] = sum(p.meta[k] for p in parts)
+    meta["restructures"] = len(parts) - 1
+    meta["restructured_at"] = times
+    # when the structure changed, and the states of each stretch
+    meta["warnings"] = list(parts[0].meta.get("warnings", []))
+    return Result(cols, meta)
+
+
+def _native_rows(f, ts, xs, out: np.ndarray) -> np.ndarray:
+    """out[k] = f(xs[k], ts[k]) for every sample, in one compiled loop (native f)."""
+    from .kernel import apply_rows
+    apply_rows(f, np.ascontiguousarray(xs, float), np.ascontiguousarray(ts, float), out)
+    return out
+
+
+# the cost model that decides whether the generated LU pays (measured on this kind of machine,
+# llvmgen's notes): compiling costs about LU_COMPILE_BASE + LU_COMPILE_PER_FLOP per multiply-add
+# of the factorisation; it saves about LU_SAVED_PER_FLOP per multiply-add at each factorisation
+# and LU_SAVED_PER_NNZ per non-zero of the factors at each solve
+LU_COMPILE_BASE = 0.04
+LU_COMPILE_PER_FLOP = 1.5e-4
+LU_SAVED_PER_FLOP = 2e-9
+LU_SAVED_PER_NNZ = 1e-9
+# and never beyond this many multiply-adds (straight-line code of that size takes LLVM minutes
+# and gigabytes, whatever the run would win back)
+LU_MAX_FLOPS = 200_000
+
+
+def _generated_lu(s: System, ws: tuple, mats: tuple, none: tuple, stats: np.ndarray,
+                  steps_done: int, steps_left: int, flops_seen: dict) -> tuple:
+    """Native code for the sparse LU of the kernel's trapezoidal slot of the current marking, in
+    the row order and pattern the kernel found for it (:func:`eleves_cir.codegen.llvm.compile_lu`):
+    (f_factor, f_solve, row order, active rows), or ``none`` when there is no such slot, or when
+    the rest of the run would not win back the compile time, at the rates of factorisations and
+    solves (Newton iterations) of the steps done so far (asked again after each chunk: a run's
+    first steps are often its easiest; flops_seen keeps the multiply-adds of the patterns
+    already counted). The slots of that row order are switched to the generated
+    code, which does the kernel's operations in the kernel's order: the numbers are the same to
+    the bit either way."""
+    from ..codegen.llvm import compile_lu, lu_flops
+    LUv, LUc, Lptr, Uptr, perm, dinv, slot_mark, slot_used, _rates, kstate, slot_gen = ws
+    Gp, Gc, Gv, Dp, Dc, Dv, jp, jc = mats
+    n = s.n
+    nm = slot_mark.shape[1] - 1
+    from .kernel import KS_CACHE_SLOT, KS_CACHE_VER, KS_MVER
+    # the cached trapezoidal slot (step kind 1), if it is for the current marking
+    slot = int(kstate[KS_CACHE_SLOT + 1])
+    if n == 0 or slot < 0 or kstate[KS_CACHE_VER + 1] != kstate[KS_MVER] or not slot_used[slot]:
+        return none
+    nnz = int(Lptr[slot, n])
+    key = (slot, nnz, perm[slot].tobytes())
+    if key not in flops_seen:
+        flops_seen[key] = lu_flops(Lptr[slot], Uptr[slot], LUc[slot, :nnz])
+    flops = flops_seen[key]
+    if flops > LU_MAX_FLOPS:
+        return none
+    per_step = (stats[1] * flops * LU_SAVED_PER_FLOP
+                + stats[0] * nnz * LU_SAVED_PER_NNZ) / max(steps_done, 1)
+    if per_step * steps_left < LU_COMPILE_BASE + LU_COMPILE_PER_FLOP * flops:
+        return none
+    act = np.flatnonzero(s.active(slot_mark[slot, :nm])).astype(np.int64)
+    order = perm[slot].copy()
+    # the terms of each row of P·J, in the order of the kernel's _scatter_row
+    rows = []
+    for i in range(n):
+        r = act[order[i]]
+        terms = [(int(Gc[q]), 0, float(Gv[q])) for q in range(Gp[r], Gp[r + 1])]
+        terms += [(int(Dc[q]), 1, float(Dv[q])) for q in range(Dp[r], Dp[r + 1])]
+        terms += [(int(jc[q]), 2, float(q)) for q in range(jp[r], jp[r + 1])]
+        rows.append(terms)
+    f_fac, f_sol = compile_lu(n, order, rows, Lptr[slot].copy(), Uptr[slot].copy(),
+                              LUc[slot, :nnz].copy())
+    for k in range(LUv.shape[0]):
+        if (slot_used[k] and slot_mark[k, nm] != 0 and np.array_equal(perm[k], order)
+                and np.array_equal(slot_mark[k, :nm], slot_mark[slot, :nm])):
+            LUv[k, nnz:nnz + n] = dinv[k]
+            slot_gen[k] = True
+    return f_fac, f_sol, order, act
+
+
+def _csr(M: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    c = sp.csr_matrix(M)
+    c.sort_indices()
+    return c.indptr.astype(np.int64), c.indices.astype(np.int64), c.data.astype(float)
+
+
+def _ragged(lists) -> tuple[np.ndarray, np.ndarray]:
+    ptr = np.zeros(len(lists) + 1, np.int64)
+    for k, li in enumerate(lists):
+        ptr[k + 1] = ptr[k] + len(li)
+    idx = np.array([i for li in lists for i in li], np.int64)
+    return ptr, idx
+
+
+class _CompiledRun(_Run):
+    """The same run as :class:`_Run`, with its time loop in the compiled kernel. Steps run in
+    chunks, so that a progress bar and Ctrl-C get a word in between. The kernel's factorisations
+    and choices live in a workspace kept across the chunks: the steps, and the results to the
+    bit, do not depend on where the chunks end (which depends on the machine's speed)."""
+
+    FIRST_CHUNK = 2000    # steps of the first chunk
+    CHUNK_SECONDS = 0.2   # later chunks grow towards this much work each
+
+    STEPPING = "compiled kernel"
+
+    def run(self, segment: _Segment | None = None) -> Result:
+        o, s = self.o, self.s
+        h = o.step
+        nsteps, every, nrec = self._grid()
+        n = s.n
+        rec_t = np.empty(nrec)
+        rec_x = np.empty((nrec, n))
+        Gp, Gc, Gv = _csr(s.G)
+        Dp, Dc, Dv = _csr(s.D)
+        rmp, rmi = _ragged(s.row_modes)
+        eip, eii = _ragged(s.event_in)
+        eop, eoi = _ragged(s.event_out)
+        has_nl = np.zeros(len(s.transition_names), np.bool_)
+        has_nl[s.nl_rows] = True
+        jr = s.jac_rows.astype(np.int64)
+        jc = s.jac_cols.astype(np.int64)
+        # the derivative entries are generated row by row: their row pointer per transition
+        assert np.all(np.diff(jr) >= 0)
+        jp = np.searchsorted(jr, np.arange(len(s.transition_names) + 1)).astype(np.int64)
+        x = (segment.x0 if segment else s.init).astype(float).copy()
+        xd = np.zeros(n)
+        marking = (segment.marking if segment else s.marking0).astype(np.int64).copy()
+        stats = np.zeros(4)
+        info = np.zeros(8)
+        fired_log = np.zeros(4096, np.int64)
+        xprev = np.zeros(2 * n)  # the kernel's last two points, kept between chunks
+        # each slot holds a dense n x n factorisation: bound the memory to about 200 MB
+        nslots = max(2, min(64 if s.mode_names else 4, int(2.5e7 // max(n * n, 1))))
+        from .kernel import workspace
+        ws = workspace(n, len(s.mode_names), nslots)
+        # the generated LU: none until the first chunk has found a row order (never called then)
+        none = (s.f_src, s.f_src, np.zeros(0, np.int64), np.zeros(0, np.int64))
+        gen = none
+        flops_seen: dict = {}
+        t0_wall = _time.perf_counter()
+        krec = 0
+        done = segment.step if segment else 0
+        if segment:
+            info[6] = o.damp_steps  # damped steps after the firing that changed the structure
+        chunk = max(1, min(nsteps, self.FIRST_CHUNK))
+        reason = None
+        self.t = self._t(done)
+        # the steps of the full length; a shorter last step (see _grid) is a call of its own
+        nfull = nsteps if self.h_last == h else nsteps - 1
+
+        def call(h_, tstart, step0, todo, total, init, predict):
+            return s.kernel(
+                s.f_src, s.f_nl, s.f_jac, s.f_guard, s.f_res, *gen, x, xd, marking, s.is_state, Gp, Gc,
+                Gv, Dp, Dc, Dv, rmp, rmi, has_nl, jr, jp, jc,
+                eip, eii, eop, eoi, h_, tstart, step0, todo, total, init, every,
+                int(o.damp_steps), o.rtol, o.atol, int(o.max_newton), int(o.max_firings), *ws,
+                rec_t, rec_x, krec, stats, info, fired_log, predict, xprev)
+
+        try:
+            first = True
+            while first or done < nsteps:
+                if done < nfull or (first and (done < nsteps or nfull == nsteps)):
+                    todo = 0 if first else min(chunk, nfull - done)
+                    status, last, krec = call(h, o.start, done, todo, nsteps, first, bool(o.predictor))
+                elif first:
+                    # a restart at the end of the shorter last step: its initialisation at the stop
+                    # time (the kernel's times are tstart + step·h)
+                    todo = 0
+                    status, last, krec = call(h, o.stop, 0, 0, 1, True, False)
+                    last = done
+                else:
+                    # the shorter last step: step 1 of a call from the point before it, with its
+                    # own factors (those kept are for the full step's matrix) and the plain first
+                    # guess (the extrapolation assumes equal steps)
+                    from .kernel import KS_FRESH
+                    ws[9][KS_FRESH] = 1  # kstate, in workspace()'s layout
+                    t_prev = self._t(done)
+                    todo = 1
+                    status, last, krec = call(o.stop - t_prev, t_prev, 0, 1, 1, False, False)
+                    last = nsteps if last >= 1 else done
+                self.step_no = last
+                self.t = self._t(last)
+                if status != 0:
+                    if status in (2, 5) and not s.index1(marking):
+                        # a firing changed which states are tied: the run goes on in the system
+                        # reduced for the new marking (simulate); x is the point before it
+                        self._counts(stats)
+                        r = _Restructure(marking.copy())
+                        r.partial = self._finish(rec_t[:krec], rec_x[:krec], None,
+                                                 _time.perf_counter() - t0_wall)
+                        r.step, r.time = last, self._t(last)
+                        r.values = self._values(x, r.time)
+                        raise r
+                    reason = self._kernel_error(status, info, fired_log, stats, marking, last)
+                    break
+                if not first:
+                    done += todo
+                    if gen is none and done < nfull:
+                        gen = _generated_lu(s, ws, (Gp, Gc, Gv, Dp, Dc, Dv, jp, jc), none, stats, done,
+                                            nfull - done, flops_seen)
+                        if gen is not none:
+                            self.generated_lu_from = done
+                    if self.progress is not None:
+                        self.progress(done / nsteps)
+                    el = _time.perf_counter() - t0_wall
+                    if el > 0:
+                        # at most 4 times longer each time: the generated LU is weighed again soon
+                        chunk = int(min(max(chunk, done / el * self.CHUNK_SECONDS), 4 * chunk, 10 ** 7))
+                first = False
+        except KeyboardInterrupt:
+            reason = RunError(f"interrupted at t = {self.t:.9g} s")
+        self._counts(stats)
+        return self._finish(rec_t[:krec], rec_x[:krec], reason, _time.perf_counter() - t0_wall)
+
+    def _counts(self, stats: np.ndarray) -> None:
+        self.newton_iters = int(stats[0])
+        self.nfactor = int(stats[1])
+        self.firings = int(stats[2])
+        self.refreshes = int(stats[3])
+
+    def _kernel_error(self, status, info, fired_log, stats, marking, step) -> RunError:
+        s = self.s
+        t = float(info[0])
+        if status == 1:
+            row = int(info[1])
+            origin = s.transition_origins[row]
+            if not np.isfinite(info[2]):
+                return _nan_error(s.transition_names[row], origin, t, step)
+            return RunError(
+                f"Newton did not converge at t = {t:.9g} s (step {step}, {int(info[3])} iterations, "
+                f"residual norm {info[2]:.3g}); largest residual in relation "
+                f"'{s.transition_names[row]}'" + (f" ({origin})" if origin else ""),
+                hint="try a smaller step, or check that relation for a discontinuity")
+        if status == 2 and info[2] > 0.5:
+            row, col = int(info[1]), int(info[4])
+            origin = s.transition_origins[row]
+            return RunError(f"the derivative of relation '{s.transition_names[row]}'"
+                            + (f" ({origin})" if origin else "")
+                            + f" with respect to '{s.names[col]}' is not a number at t = {t:.9g} s "
+                            f"(step {step})", hint="a function used at a point where it has no "
+                            "derivative (sqrt at 0, a division by zero): guard it with if()")
+        if status in (2, 5):
+            return self._singular(marking, t)
+        if status == 3:
+            return RunError(f"the value of place '{s.names[int(info[4])]}' became non-finite at "
+                            f"t = {t:.9g} s (step {step})",
+                            hint="a division by zero or an unstable model; try a smaller step")
+        if status == 6:
+            row = int(info[1])
+            return _accuracy_error(s.transition_names[row], s.transition_origins[row],
+                                   s.names[int(info[4])], t, step, float(info[2]), int(info[3]))
+        k = int(stats[2])
+        ne = len(s.event_names)
+        recent = [int(fired_log[i % len(fired_log)]) for i in range(max(0, k - 2 * ne - 2), k)]
+        names = sorted({s.event_names[e] for e in recent})
+        desc = ", ".join(f"{nm} ({s.event_origin[s.event_names.index(nm)]})" for nm in names)
+        return RunError(f"the discrete net keeps firing at t = {t:.9g} s (chattering): more than "
+                        f"{self.o.max_firings} firings in one step, among: {desc}",
+                        hint="the guards of these transitions re-enable each other; add hysteresis "
+                        "or make them exclusive")
