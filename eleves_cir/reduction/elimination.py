@@ -12,6 +12,7 @@ eliminated, since their history carries the integration.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
 
 from ..language import expr as E
@@ -140,6 +141,15 @@ def _resolve(name: str, sub: dict[str, E.Expr], memo: dict[str, E.Expr] | None =
 
 
 GROWN_SIZE = 8  # a definition may grow to this many times max_size by later substitutions
+# Threshold pivoting, as sparse LU codes do (MA48's u): a place is computed from a relation only
+# if its coefficient there is at least this fraction of the largest coefficient on a place of
+# the same unit (coefficients of one unit compare; a volt's and an ampere's do not).  Below it,
+# the definition amplifies the others' rounding: on a random switched net (1.75e-7 Ω beside
+# 3.06 Ω, tests/validation/test_ill_conditioned.py seed 114) a node voltage came out as the
+# difference of 1.4e7-volt terms, 6.8e7 tolerances wrong.  The place stays for the solver's
+# pivoted, equilibrated LU.  No elimination of the library's nets is below 0.01 (the paper EV
+# steps to the bit as before).
+PIVOT_THRESHOLD = 0.01
 
 
 def _size(e: E.Expr) -> int:
@@ -147,7 +157,7 @@ def _size(e: E.Expr) -> int:
 
 
 def eliminate_explicit(red: Reduction, states: set[str], max_size: int = 60,
-                       max_uses: int = 6) -> Reduction:
+                       max_uses: int = 6, units: Mapping[str, str | None] | None = None) -> Reduction:
     """Second pass: eliminate places that a relation defines explicitly (``v = f(others)``).
 
     A relation that holds in every marking, has no derivative, and has a place v that enters
@@ -164,7 +174,8 @@ def eliminate_explicit(red: Reduction, states: set[str], max_size: int = 60,
     step), computed from the dq states they cost nothing (1 iteration a step). The bounds
     (definitions of at most 60 nodes, used at most 6 times) keep the expressions small for the
     plain-Python reference: with 400 and 10 the generated Jacobian of a builder net grew to
-    40,000 table lookups an evaluation.
+    40,000 table lookups an evaluation.  ``units`` (place -> unit) enables the pivot threshold
+    (:data:`PIVOT_THRESHOLD`) between coefficients of one unit.
     """
     rows, kept = red.rows, red.kept
     uses: dict[str, int] = {}
@@ -196,6 +207,11 @@ def eliminate_explicit(red: Reduction, states: set[str], max_size: int = 60,
         target, definition = _solve_for(candidates, lin, E.binop("-", source, nonlinear))
         if _size(definition) > max_size:
             continue
+        if units is not None:
+            unit = units.get(target)
+            largest = max(abs(w) for q, w in lin.items() if units.get(q) == unit)
+            if abs(lin[target]) < PIVOT_THRESHOLD * largest:
+                continue
         # the definitions made so far that use target take its definition, and must stay within
         # a bound too (GROWN_SIZE times the first): else a chain of definitions grows with the
         # chain of components (a battery string of 2,000 cells took 14 GB and 100 s)

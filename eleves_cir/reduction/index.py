@@ -667,9 +667,27 @@ SINGULAR_WHY = ("the relations below are dependent, so they do not determine eve
                 "sources in conflict)")
 
 
+NEARLY_SINGULAR_WHY = (
+    "the relations below are independent in exact arithmetic perhaps, but not in double "
+    "precision: the smallest singular value of the equilibrated matrix is {ratio:.2g} of the "
+    "largest, where rounding leaves about {floor:.1g}, so they do not determine every place to "
+    "any useful accuracy (values whose scales differ by more than about 1e15 in one loop or "
+    "cut: a 1 pΩ switch beside 1e18 Ω; bring the extreme values closer)")
+
+
 def _numeric_singular_error(J, rows: list, cols: list[str], states: set[str]) -> RunError:
     notes = singular_notes(J, [(r.name, r.origin) for r in rows], cols, states)
-    return RunError("singular system at the start: " + SINGULAR_WHY
+    why = SINGULAR_WHY
+    if J is not None and J.size and J.shape[0] == J.shape[1] and np.all(np.isfinite(J)):
+        # not a rounding-level zero: ill-conditioned beyond double precision, not dependent
+        sv = np.linalg.svd(_equilibrated(J), compute_uv=False)
+        floor = 16 * J.shape[0] * np.finfo(float).eps
+        if sv[0] > 0 and sv[-1] / sv[0] > floor:
+            why = NEARLY_SINGULAR_WHY.format(ratio=sv[-1] / sv[0], floor=floor)
+        elif sv[0] > 0 and sv[-1] > 0:
+            why = SINGULAR_WHY + (f" (to double precision: the smallest singular value of the "
+                                  f"equilibrated matrix is {sv[-1] / sv[0]:.2g} of the largest)")
+    return RunError("singular system at the start: " + why
                     + (":\n  " + "\n  ".join(notes) if notes else ""))
 
 

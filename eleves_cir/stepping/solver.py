@@ -180,6 +180,9 @@ class System:
     # constraints that tie states: a restart where a firing changed the structure
     start_from: Callable[[Mapping[str, float]], np.ndarray] | None = None
     reduced_for: tuple[int, ...] = ()    # the marking the index reduction was made for
+    # the net's relations with the values in, before any reduction, when explicit formulas
+    # compute some places: the accepted points are checked against them (accuracy.py)
+    relations: tuple = ()
 
     def index1(self, marking: np.ndarray) -> bool:
         """Whether the active rows of ``marking`` determine the algebraic places and the state
@@ -321,6 +324,7 @@ def build_system(net: Net, overrides: Mapping[str, float] | None = None,
     part of the index reduction (``numeric=True``: hidden constraints, or the named error)."""
     from ..reduction.elimination import Reduction, eliminate_aliases, eliminate_explicit, eliminate_terminal
     num, all_names, rows, states, declared, start = _numeric_rows(net, overrides)
+    relations = tuple(rows)  # no pass changes a row in place: they make new ones
     if reduce:
         red = eliminate_aliases(rows, all_names, states, frozenset(declared - states))
         rows, names = red.rows, red.kept
@@ -342,7 +346,7 @@ def build_system(net: Net, overrides: Mapping[str, float] | None = None,
         else:
             red = Reduction(rows, names, red.eliminated, red.removed_rows)
         if explicit:
-            red = eliminate_explicit(red, states)
+            red = eliminate_explicit(red, states, units={p.name: p.unit for p in net.places})
             red = eliminate_terminal(red, states)
         rows, names, elim = red.rows, red.kept, red.eliminated
     else:
@@ -418,7 +422,8 @@ def build_system(net: Net, overrides: Mapping[str, float] | None = None,
         _kernel() if backend == "numba" else None,
         funcs.get("f_res"), index_report, tuple(warnings),
         lambda values: np.array([restart(values).get(nm, 0.0) for nm in names]),
-        tuple(int(marking.get(md.name, 0)) for md in net.modes))
+        tuple(int(marking.get(md.name, 0)) for md in net.modes),
+        relations if reduce and explicit else ())
     if not numeric and n <= 1000:
         from ..reduction.index import singular_matrix
         t0 = float(net.analysis_dict.get("start", 0.0))
@@ -1094,7 +1099,7 @@ class _Run:
             try:
                 fired0 = self.fire(x, t_first)
             except _Restructure as r:
-                r.partial = self._finish(rec_t[:0], rec_x[:0], None, 0.0)
+                r.partial = self._finish(rec_t[:0], rec_x[:0], None, 0.0, final=False)
                 r.step, r.time, r.values = step0, t_first, self._values(x, t_first)
                 raise
             self.firings += fired0
@@ -1121,7 +1126,7 @@ class _Run:
                     fired = self.fire(x, t1)
                 except _Restructure as r:
                     r.partial = self._finish(rec_t[:k_rec], rec_x[:k_rec], None,
-                                             _time.perf_counter() - t0_wall)
+                                             _time.perf_counter() - t0_wall, final=False)
                     r.step, r.time, r.values = n, t1, self._values(x, t1)
                     raise
                 if fired:
@@ -1165,7 +1170,7 @@ class _Run:
                         full[k, j] = np.nan
         return full
 
-    def _finish(self, ts, xs, reason: RunError | None, wall: float) -> Result:
+    def _finish(self, ts, xs, reason: RunError | None, wall: float, final: bool = True) -> Result:
         """Check every place at the recorded samples, then build (and raise) the result.
 
         A place that the solver eliminated (computed back from the others) and that nothing
@@ -1183,8 +1188,19 @@ class _Run:
                               "zero or a function outside its domain (sqrt or log of a negative "
                               "value)")
             ts, xs, full = ts[:k], xs[:k], full[:k]
-        result = self._result(ts, xs, reason is None, wall,
+        inexact = None
+        if final and reason is None and self.s.relations:
+            # explicit formulas computed some places: are they as accurate as the solved ones?
+            from .accuracy import inexact_place, unmet_relation
+            tables = {tb.name: (tb.xs, tb.ys) for tb in self.s.net.tables}
+            inexact = (inexact_place(self.s.elim_exprs, self.s.names, ts, xs, self.o.rtol,
+                                     self.o.atol, tables)
+                       or unmet_relation(self.s.relations, self.s.all_names, ts, full,
+                                         self.o.rtol, self.o.atol, tables))
+        result = self._result(ts, xs, reason is None and inexact is None, wall,
                               str(reason.diagnostics[0].message) if reason else None, full)
+        if inexact is not None:
+            raise _Inexact(inexact, result)
         if reason is not None:
             raise RunError(reason.diagnostics[0].message, partial=result,
                            hint=reason.diagnostics[0].hint)
@@ -1275,6 +1291,34 @@ def simulate(net: Net, overrides: Mapping[str, float] | None = None,
     ``on_fire(t, names, x_before, x_after)``, if given, is called after the firings of each step.
     """
     opts = options or run_options(net)
+    try:
+        return _simulate(net, overrides, opts, progress, system, on_fire)
+    except _Inexact as exc:
+        if system is not None:  # the caller chose the system: say so, do not swap it
+            raise RunError(exc.place.message(), partial=exc.partial,
+                           hint="build the system with explicit=False (every place solved)") from None
+        lost, inexact_result = exc.place, exc.partial
+    # the explicit formulas lose accuracy on this net's values: every place solved by the
+    # pivoted, equilibrated LU instead (the aliases, exact, stay eliminated)
+    try:
+        result = _simulate(net, overrides, opts, progress,
+                           build_system(net, overrides, opts.backend, explicit=False), on_fire)
+    except _Inexact as exc:
+        raise RunError(exc.place.message(), partial=exc.partial) from None
+    except RunError as err:
+        raise RunError(f"{lost.message()}; with every place solved instead: "
+                       f"{err.diagnostics[0].message}",
+                       partial=err.partial if err.partial is not None else inexact_result,
+                       hint=err.diagnostics[0].hint) from None
+    note = f"{lost.message()}; the run was taken again with every place solved"
+    result.meta["warnings"] = list(result.meta.get("warnings", [])) + [note]
+    result.meta["explicit_elimination"] = f"abandoned ({lost.subject})"
+    return result
+
+
+def _simulate(net: Net, overrides: Mapping[str, float] | None, opts: RunOptions,
+              progress: Callable[[float], None] | None, system: System | None,
+              on_fire: Callable | None) -> Result:
     sysm = system or build_system(net, overrides, opts.backend)
     # a firing may change which states the relations tie (an ideal switch closing between two
     # capacitors): the run then goes on from that point in the system reduced for the new
@@ -1315,6 +1359,16 @@ class _Segment:
     step: int
     x0: np.ndarray
     marking: np.ndarray
+
+
+class _Inexact(Exception):
+    """A run whose places computed by explicit formulas are not determined to the tolerance
+    (:mod:`.accuracy`): :func:`simulate` takes it again with every place solved."""
+
+    def __init__(self, place, partial: Result):
+        super().__init__(place.message())
+        self.place = place
+        self.partial = partial
 
 
 class _Restructure(Exception):
@@ -1528,7 +1582,7 @@ class _CompiledRun(_Run):
                         self._counts(stats)
                         r = _Restructure(marking.copy())
                         r.partial = self._finish(rec_t[:krec], rec_x[:krec], None,
-                                                 _time.perf_counter() - t0_wall)
+                                                 _time.perf_counter() - t0_wall, final=False)
                         r.step, r.time = last, self._t(last)
                         r.values = self._values(x, r.time)
                         raise r

@@ -416,7 +416,9 @@ def test_random_switched_networks(tmp_path, seed, explicit, backend):
     c = _compile(tmp_path, f"net{seed}", text)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        s = build_system(c.net, backend=backend, explicit=explicit)
+        # the reductions are the default path (simulate builds the system: it may take the run
+        # again with every place solved, stepping/accuracy.py)
+        s = None if explicit else build_system(c.net, backend=backend, explicit=False)
         r = _run(c, backend, system=s)
     assert r.meta["complete"]
     assert _network_error(r, voltages) <= 1.0
@@ -443,17 +445,66 @@ def test_random_switched_networks_wider(tmp_path, seed, backend):
     assert _network_error(r, voltages) <= 1.0
 
 
-@pytest.mark.xfail(strict=True, reason="the compiler's explicit elimination (reduce.py) computes "
-                   "n5 and n6 as differences of kilo-ampere terms; the solver never sees them")
 @pytest.mark.parametrize("backend", BACKENDS)
-def test_random_switched_network_reduced_explicitly(tmp_path, backend):
-    """Seed 114 of the wide family with the compiler's reductions: wrong by 6.8e7 of the
-    tolerance above (right through the LU, test above's family)."""
-    text, voltages = _switched_network(114, **WIDE)
-    c = _compile(tmp_path, "wide114", text)
+@pytest.mark.parametrize("seed", [97, 114, 150, 153])
+def test_explicit_formulas_that_lose_accuracy_are_abandoned(tmp_path, seed, backend):
+    """Seeds of the wide family that the compiler's explicit elimination got wrong (by 57 to
+    6.8e7 of the tolerance above: a small current computed as a difference of terms of 1e14 A,
+    a node voltage as 4.5e10·v4 - 1.4e7): the check after the run (stepping/accuracy.py) finds
+    the formula, the run is taken again with every place solved, and it is right; the result
+    says so (``explicit_elimination``, a warning)."""
+    text, voltages = _switched_network(seed, **WIDE)
+    c = _compile(tmp_path, f"wide{seed}", text)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         r = _run(c, backend)
+    assert r.meta["complete"]
+    assert r.meta["explicit_elimination"].startswith("abandoned")
+    assert any("taken again with every place solved" in w for w in r.meta["warnings"])
+    assert _network_error(r, voltages) <= 1.0
+
+
+def test_a_given_system_whose_formulas_lose_accuracy_is_refused(tmp_path):
+    """A caller who built the system with the reductions gets a run error naming the place,
+    with the partial result: not a silent swap, not a wrong answer."""
+    text, _ = _switched_network(97, **WIDE)
+    c = _compile(tmp_path, "wide97", text)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        s = build_system(c.net, backend="numpy")
+        with pytest.raises(RunError) as info:
+            _run(c, "numpy", system=s)
+    msg = info.value.diagnostics[0].message
+    assert "computed by a formula" in msg and "R6.p.i" in msg, msg
+    assert info.value.partial is not None and info.value.partial.meta["complete"] is False
+
+
+def test_beyond_double_precision_is_said_so(tmp_path):
+    """Seed 100 of the wide family: with every place solved, the equilibrated matrix's smallest
+    singular value is 2e-15 of its largest (rounding level): the error says singular to double
+    precision, with the number, and names the relations."""
+    text, _ = _switched_network(100, **WIDE)
+    c = _compile(tmp_path, "wide100", text)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        with pytest.raises(RunError) as info:
+            build_system(c.net, backend="numpy", explicit=False)
+    msg = info.value.diagnostics[0].message
+    assert "to double precision" in msg and "relation" in msg, msg
+
+
+@pytest.mark.xfail(strict=True, reason="a kept place at a node of 1e8-1e10 ohm whose currents are "
+                   "below the run's atol (1e-8 A): every relation holds to Newton's tolerance, "
+                   "the voltage is 0.1-1 V off; only the unreduced LU resolves it")
+@pytest.mark.parametrize("seed", [21, 165])
+def test_random_switched_network_reduced_high_impedance(tmp_path, seed):
+    """The class the checks after the run do not see (wrong by 2.9e4 and 6.5e7 of the
+    tolerance above), kept here so that a fix shows."""
+    text, voltages = _switched_network(seed, **WIDE)
+    c = _compile(tmp_path, f"wide{seed}", text)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        r = _run(c, "numpy")
     assert _network_error(r, voltages) <= 1.0
 
 
