@@ -111,7 +111,7 @@ def worker(spec: dict) -> dict:
     out["jit_s"] = time.perf_counter() - t
     out["codegen_jit_s"] = out["codegen_s"] + out["jit_s"]
     out["places_solved"] = system.n
-    out["places"] = len(system.all_names)
+    out["places"] = len(system.layout.all_names)
     out["step"] = full.step
     out["path"] = _path(system)
 
@@ -145,7 +145,7 @@ def _path(system) -> str:
     (above solver.KERNEL_LIMIT places the numba backend falls back to it, with sparse LU)."""
     from eleves_cir.stepping import solver
     limit = getattr(solver, "KERNEL_LIMIT", None)
-    if system.kernel is not None and system.n > 0 and (limit is None or system.n <= limit):
+    if system.functions.kernel is not None and system.n > 0 and (limit is None or system.n <= limit):
         return "kernel"
     return "python"
 
@@ -479,7 +479,7 @@ def scaling_worker(spec: dict) -> dict:
     simulate(net, options=run_options(net, stop=10 * h, backend="numba"), system=system)
     out["codegen_jit_s"] = time.perf_counter() - t
     out["places_solved"] = system.n
-    out["places"] = len(system.all_names)
+    out["places"] = len(system.layout.all_names)
     out["path"] = _path(system)
     walls = []
     for ns in spec["steps"]:

@@ -1,4 +1,5 @@
-"""Stage 4: the solver.  Reads only a :class:`~eleves_cir.net.Net` and integrates it.
+"""Stage 4: the solver.  Reads only a :class:`~eleves_cir.net.Net` and integrates it (the numeric
+system it integrates, :class:`~eleves_cir.stepping.system.System`, is built in system.py).
 
 Per transition i of the net (paper: G·I = H·S):
     Σj G_ij·I_j + Σj D_ij·I_j' + f_i(I, t) = s_i(t)
@@ -32,7 +33,7 @@ marking (states unchanged) and the guards are evaluated again, up to ``max_firin
 A recorded sample at a firing time holds the values after the firings (the right limit).
 A firing loses nothing: the states (inductor currents, capacitor voltages) keep their values to
 the bit.  ``simulate(..., on_fire=f)`` calls ``f(t, names, x_before, x_after)`` after the firings
-of a step (``names`` in firing order, ``x`` indexed like ``System.names``).
+of a step (``names`` in firing order, ``x`` indexed like ``System.layout.names``).
 Factorisations are cached by (kind, marking): ``Result.meta['factorisations']`` is bounded by three
 per marking met (consistent initialisation, trapezoidal step, backward-Euler step) whatever the
 number of steps; ``meta['markings']`` counts the distinct markings met.
@@ -40,7 +41,6 @@ number of steps; ``meta['markings']`` counts the distinct markings met.
 
 from __future__ import annotations
 
-import dataclasses
 import math
 import time as _time
 import warnings
@@ -51,13 +51,25 @@ import numpy as np
 import scipy.linalg as sla
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
-from scipy.sparse.csgraph import maximum_bipartite_matching
 
-from ..codegen import pysource as codegen
-from ..errors import RunError, UsageError, did_you_mean
+from ..errors import RunError, UsageError
 from ..language import expr as E
 from ..net import Net
-from ..reduction.index import IndexReduction
+
+# the numeric system and its build live in system.py; these names stay importable from here
+from .system import (  # noqa: F401  (re-exported)
+    Diagnostics,
+    Functions,
+    Layout,
+    Matrices,
+    System,
+    band_order,
+    build_system,
+    codegen_eval,
+    index_analysis,
+    param_values,
+    reachable_markings,
+)
 
 LAST_STEP_MERGE = 1e-3  # a remainder below this fraction of a step lengthens the step before it
 DENSE_LIMIT = 300  # below this many places dense LU is faster than sparse
@@ -96,438 +108,6 @@ class Result:
         return list(self.columns)
 
 
-# ---------------------------------------------------------------------------------------------
-# parameters
-
-def param_values(net: Net, overrides: Mapping[str, float] | None = None) -> dict[str, float]:
-    """Evaluate the net's parameters (in dependency order) after ``--set`` overrides."""
-    exprs = {p.name: p.expr for p in net.params}
-    overrides = dict(overrides or {})
-    for k in overrides:
-        if k not in exprs:
-            raise UsageError(f"--set {k}: the net has no parameter '{k}'",
-                             hint=did_you_mean(k, exprs))
-    values: dict[str, float] = {}
-    visiting: set[str] = set()
-
-    def value(name: str) -> float:
-        if name in values:
-            return values[name]
-        if name in overrides:
-            values[name] = float(overrides[name])
-            return values[name]
-        if name in visiting:
-            raise RunError(f"parameter '{name}' depends on itself")
-        visiting.add(name)
-        env = {s: value(s) for s in E.symbols(exprs[name]) if s in exprs}
-        try:
-            v = E.evaluate(exprs[name], env)
-        except (E.ExprError, ArithmeticError, ValueError) as exc:
-            raise RunError(f"parameter '{name}': {exc}") from None
-        if not math.isfinite(v):
-            raise RunError(f"parameter '{name}' evaluates to {v}")
-        values[name] = v
-        return v
-
-    for name in exprs:
-        value(name)
-    return values
-
-
-# ---------------------------------------------------------------------------------------------
-# the numeric system
-
-@dataclass
-class System:
-    """The net with numbers in: matrices G and D, generated f, ∂f/∂I, sources, guards, outputs."""
-
-    net: Net
-    names: list[str]
-    index: dict[str, int]
-    is_state: np.ndarray
-    G: np.ndarray
-    D: np.ndarray
-    row_modes: list[tuple[int, ...]]      # per row: mode indices (empty: always active)
-    nl_rows: np.ndarray                  # rows with a nonlinear part
-    jac_rows: np.ndarray
-    jac_cols: np.ndarray
-    mode_names: list[str]
-    marking0: np.ndarray
-    event_names: list[str]
-    event_in: list[tuple[int, ...]]
-    event_out: list[tuple[int, ...]]
-    event_origin: list[str | None]
-    output_names: list[str]
-    init: np.ndarray
-    f_src: Callable
-    f_nl: Callable
-    f_jac: Callable
-    f_guard: Callable
-    f_out: Callable
-    transition_names: list[str]
-    transition_origins: list[str | None]
-    nl_exprs: list                       # (row, expression) of the nonlinear parts
-    src_exprs: list                      # (row, expression) of the sources
-    all_names: list[str]                 # every place of the net, eliminated ones included
-    elim_exprs: dict                     # eliminated place -> expression of the kept ones
-    f_all: Callable                      # all places from the kept ones
-    backend: str = "numpy"
-    kernel: Callable | None = None
-    f_res: Callable | None = None        # numba: the linear and nonlinear parts of a step's rows
-    index_reduction: IndexReduction = IndexReduction()  # what the index reduction did
-    warnings: tuple[str, ...] = ()       # said to the user before the run (tied initial values)
-    # the solved places' starting point from the values of places (by name), projected onto the
-    # constraints that tie states: a restart where a firing changed the structure
-    start_from: Callable[[Mapping[str, float]], np.ndarray] | None = None
-    reduced_for: tuple[int, ...] = ()    # the marking the index reduction was made for
-
-    def index1(self, marking: np.ndarray) -> bool:
-        """Whether the active rows of ``marking`` determine the algebraic places and the state
-        derivatives with the states held (square, and a perfect matching of the pattern)."""
-        key = tuple(int(v) for v in marking)
-        memo = self.__dict__.setdefault("_index1", {})
-        if key not in memo:
-            act = self.active(marking)
-            rows = np.flatnonzero(act)
-            ok = len(rows) == self.n
-            if ok and self.n:
-                st = self.is_state
-                pat = (np.abs(self.G[rows]) > 0) & ~st[None, :] | (np.abs(self.D[rows]) > 0) & st[None, :]
-                if len(self.jac_rows):
-                    pos = {int(r): k for k, r in enumerate(rows)}
-                    for r, c in zip(self.jac_rows, self.jac_cols):
-                        if int(r) in pos and not st[c]:
-                            pat[pos[int(r)], c] = True
-                match = maximum_bipartite_matching(sp.csr_matrix(pat.astype(float)),
-                                                   perm_type="column")
-                ok = bool(np.all(np.asarray(match) >= 0))
-            memo[key] = ok
-        return memo[key]
-
-    def init_matrix(self, marking: np.ndarray, x: np.ndarray, t: float) -> tuple[np.ndarray, np.ndarray]:
-        """The consistent initialisation's matrix at x (dense; the active rows of ``marking``):
-        ∂/∂p of the algebraic places, ∂/∂p' of the states; and the active rows."""
-        act = np.flatnonzero(self.active(marking))
-        J = self.G[act].copy()
-        J[:, self.is_state] = self.D[act][:, self.is_state]
-        if len(self.jac_rows):
-            try:
-                vals = self.f_jac(np.asarray(x, float), t, np.zeros(len(self.jac_rows)))
-            except (ArithmeticError, ValueError):
-                vals = np.full(len(self.jac_rows), np.nan)
-            pos = {int(r): k for k, r in enumerate(act)}
-            for r, c, v in zip(self.jac_rows, self.jac_cols, vals):
-                if int(r) in pos and not self.is_state[c]:
-                    J[pos[int(r)], c] += v
-        return J, act
-
-    @property
-    def n(self) -> int:
-        return len(self.names)
-
-    def active(self, marking: np.ndarray) -> np.ndarray:
-        return np.array([not m or any(marking[k] > 0 for k in m) for m in self.row_modes], bool)
-
-
-def _numeric_rows(net: Net, overrides: Mapping[str, float] | None):
-    """The net's relations with the parameter values in, as rows (Σ lin·p + Σ der·p' + f = s),
-    with the states, the declared states and every place's initial value."""
-    from ..reduction.elimination import Row
-    pv = param_values(net, overrides)
-    pnum = {k: E.Num(v) for k, v in pv.items()}
-
-    def num(e: E.Expr) -> E.Expr:
-        return E.substitute(e, lambda s: pnum.get(s.name))
-
-    all_names = [p.name for p in net.places]
-    states = {p.name for p in net.places if p.kind == "state"}
-    rows_by_name: dict[str, Row] = {}
-    rows: list[Row] = []
-    for t in net.transitions:
-        row = Row(t.name, t.modes, {}, {}, num(t.nonlinear), num(t.source), t.origin)
-        rows_by_name[t.name] = row
-        rows.append(row)
-    for a in net.arcs:
-        if a.kind == "nl":
-            continue
-        w = E.evaluate(num(a.weight), {}) if a.weight is not None else 0.0
-        bucket = rows_by_name[a.transition].lin if a.kind == "lin" else rows_by_name[a.transition].der
-        bucket[a.place] = bucket.get(a.place, 0.0) + w
-    # a derivative of weight zero (a rotor inertia Jm = 0) is no derivative: the place is a
-    # state only where some relation keeps a non-zero weight on its derivative
-    for row in rows:
-        if any(w == 0 for w in row.der.values()):
-            row.der = {p: w for p, w in row.der.items() if w != 0}
-    declared = states
-    states = {p for row in rows for p in row.der}
-    start = {p.name: E.evaluate(num(p.init), {}) for p in net.places}
-    return num, all_names, rows, states, declared, start
-
-
-def index_analysis(net: Net, overrides: Mapping[str, float] | None = None,
-                   markings: list[Mapping[str, int]] | None = None,
-                   numeric: bool = True) -> list[tuple[IndexReduction, list[str]]]:
-    """What the index reduction does in each of ``markings`` (the initial one by default), and
-    the warnings on tied initial values, without generating code (``elevesc check`` and
-    ``elevesc compile --explain``).  ``numeric``: also the numeric checks (hidden constraints,
-    singular starts) for the first marking; the others get the structural analysis.  Raises
-    :class:`RunError` for a singular net."""
-    from ..reduction.elimination import eliminate_aliases
-    _, all_names, rows, states, declared, start = _numeric_rows(net, overrides)
-    red = eliminate_aliases(rows, all_names, states, frozenset(declared - states))
-    if markings is None:
-        markings = [{md.name: md.tokens for md in net.modes}]
-    out = []
-    for k, mk in enumerate(markings):
-        res = _reduce_index(net, red.rows, red.kept, states, declared, start, mk,
-                            numeric and k == 0)
-        out.append((res[3], res[4]))
-    return out
-
-
-def reachable_markings(net: Net, limit: int = 64) -> tuple[list[dict[str, int]], bool]:
-    """The markings reachable from the initial one by firing events (guards taken as true),
-    breadth first, at most ``limit``; and whether there are more."""
-    first = {md.name: md.tokens for md in net.modes}
-    seen = {tuple(sorted(first.items()))}
-    out, queue = [first], [first]
-    while queue:
-        mk = queue.pop(0)
-        for ev in net.events:
-            if all(mk.get(m, 0) > 0 for m in ev.inputs):
-                nxt = dict(mk)
-                for m in ev.inputs:
-                    nxt[m] -= 1
-                for m in ev.outputs:
-                    nxt[m] = nxt.get(m, 0) + 1
-                key = tuple(sorted(nxt.items()))
-                if key not in seen:
-                    if len(out) >= limit:
-                        return out, True
-                    seen.add(key)
-                    out.append(nxt)
-                    queue.append(nxt)
-    return out, False
-
-
-def build_system(net: Net, overrides: Mapping[str, float] | None = None,
-                 backend: str = "numpy", reduce: bool = True, explicit: bool = True,
-                 marking: Mapping[str, int] | None = None, numeric: bool = False) -> System:
-    """Substitute parameter values, reduce (alias elimination, index reduction for ``marking``,
-    the initial one by default), build matrices, generate code.
-
-    The initialisation's matrix of the result is checked at its starting point (one dense LU
-    of the solved places); only when it is singular does the build run again with the numeric
-    part of the index reduction (``numeric=True``: hidden constraints, or the named error)."""
-    from ..reduction.elimination import Reduction, eliminate_aliases, eliminate_explicit, eliminate_terminal
-    num, all_names, rows, states, declared, start = _numeric_rows(net, overrides)
-    if reduce:
-        red = eliminate_aliases(rows, all_names, states, frozenset(declared - states))
-        rows, names = red.rows, red.kept
-    else:
-        names = all_names
-    if marking is None:
-        marking = {md.name: md.tokens for md in net.modes}
-    rows, names, states, index_report, warnings, start, restart = _reduce_index(
-        net, rows, names, states, declared, start, marking, numeric)
-    if reduce:
-        if index_report.changed:
-            # the states made algebraic are often aliases now (C2.v = C1.v): a second pass
-            red2 = eliminate_aliases(rows, names, states)
-            first = red.eliminated
-            composed = {p: E.substitute(e, lambda s: red2.eliminated.get(s.name))
-                        for p, e in first.items()}
-            composed.update(red2.eliminated)
-            red = Reduction(red2.rows, red2.kept, composed, red.removed_rows + red2.removed_rows)
-        else:
-            red = Reduction(rows, names, red.eliminated, red.removed_rows)
-        if explicit:
-            red = eliminate_explicit(red, states)
-            red = eliminate_terminal(red, states)
-        rows, names, elim = red.rows, red.kept, red.eliminated
-    else:
-        elim = {}
-
-    def kept(e: E.Expr) -> E.Expr:
-        return E.substitute(num(e), lambda s: elim.get(s.name)) if elim else num(e)
-
-    names = band_order(rows, names)
-    index = {n: j for j, n in enumerate(names)}
-    tables = {t.name: k for k, t in enumerate(net.tables)}
-    n = len(names)
-    m = len(rows)
-    G = np.zeros((m, n))
-    D = np.zeros((m, n))
-    for i, row in enumerate(rows):
-        for p, w in row.lin.items():
-            G[i, index[p]] += w
-        for p, w in row.der.items():
-            D[i, index[p]] += w
-    mode_names = [md.name for md in net.modes]
-    mindex = {nm: k for k, nm in enumerate(mode_names)}
-    row_modes = [tuple(mindex[x] for x in row.modes) for row in rows]
-    src_assign, nl_assign, jac_assign = [], [], []
-    jr, jc = [], []
-    nl_rows = []
-    for i, row in enumerate(rows):
-        if row.source != E.ZERO:
-            src_assign.append((i, row.source))
-        f = row.nonlinear
-        if f != E.ZERO:
-            nl_rows.append(i)
-            nl_assign.append((i, f))
-            for pname in sorted(E.symbols(f) & index.keys()):
-                d = E.diff(f, pname)
-                if d != E.ZERO:
-                    jac_assign.append((len(jr), d))
-                    jr.append(i)
-                    jc.append(index[pname])
-    guards = [(k, kept(ev.guard)) for k, ev in enumerate(net.events)]
-    outs = [(k, kept(o.expr)) for k, o in enumerate(net.outputs)]
-    places_all = [(k, kept(E.Sym(nm))) for k, nm in enumerate(all_names)]
-    init = np.array([start.get(nm, 0.0) for nm in names]) if n else np.zeros(0)
-    model = (("f_src", src_assign), ("f_nl", nl_assign), ("f_jac", jac_assign), ("f_guard", guards),
-             ("f_out", outs), ("f_all", places_all))
-    if backend == "numpy":
-        # the reference: plain Python source, lazy if()
-        src = codegen.HELPERS + codegen.table_source([(t.xs, t.ys) for t in net.tables])
-        for fname, assign in model:
-            src += "\n" + codegen.function_source(fname, assign, index, tables)
-        mod = codegen.load_module(src, "py")
-        funcs = {fname: getattr(mod, fname) for fname, _ in model}
-    elif backend == "numba":
-        # native code straight from the trees (LLVM, milliseconds): the kernel's functions, and
-        # the outputs and full state evaluated on the samples after the run
-        from ..codegen.llvm import compile_native
-        model += (("f_res", _residual_assign(G, D, names, nl_assign)),)
-        funcs = compile_native(model, index, [(t.xs, t.ys) for t in net.tables], tables,
-                               cold=("f_out", "f_all"))
-    else:
-        raise UsageError(f"unknown backend '{backend}'", hint="use numpy or numba")
-    system = System(
-        net, names, index, np.array([nm in states for nm in names], bool), G, D,
-        row_modes, np.array(nl_rows, int), np.array(jr, int), np.array(jc, int), mode_names,
-        np.array([md.tokens for md in net.modes], int),
-        [ev.name for ev in net.events], [tuple(mindex[x] for x in ev.inputs) for ev in net.events],
-        [tuple(mindex[x] for x in ev.outputs) for ev in net.events],
-        [ev.origin for ev in net.events], [o.name for o in net.outputs], init,
-        funcs["f_src"], funcs["f_nl"], funcs["f_jac"], funcs["f_guard"], funcs["f_out"],
-        [row.name for row in rows], [row.origin for row in rows], nl_assign, src_assign, all_names,
-        {k: kept(E.Sym(k)) for k in elim}, funcs["f_all"],
-        backend,
-        _kernel() if backend == "numba" else None,
-        funcs.get("f_res"), index_report, tuple(warnings),
-        lambda values: np.array([restart(values).get(nm, 0.0) for nm in names]),
-        tuple(int(marking.get(md.name, 0)) for md in net.modes))
-    if not numeric and n <= 1000:
-        from ..reduction.index import singular_matrix
-        t0 = float(net.analysis_dict.get("start", 0.0))
-        # with no place left to solve, every place was computed explicitly: a singular net
-        # would have been divided by a rounding residue, so the numeric checks run on the rows
-        if n == 0 or singular_matrix(system.init_matrix(np.array(system.reduced_for, int),
-                                                        system.init, t0)[0]):
-            # a constraint that structure does not show, or a net that is singular: the
-            # numeric part of the index reduction finds the first or names the second
-            return build_system(net, overrides, backend, reduce, explicit, marking, numeric=True)
-    return system
-
-
-def _reduce_index(net: Net, rows: list, places: list[str], states: set[str], declared: set[str],
-                  start: dict[str, float], marking: Mapping[str, int], numeric: bool = True):
-    """Index reduction for ``marking`` (eleves_cir/reduction/index.py): the rows, places and states of the
-    index-1 system, its account, the warnings on tied initial values, the initial values (the
-    declared ones projected onto the constraints that tie states), and the function that does
-    that projection again from other values (a restart after a firing changed the structure)."""
-    from ..reduction.index import consistent_start, reduce_index
-    marking0 = {m for m, k in marking.items() if k > 0}
-    weights: dict[str, float] = {}
-    for row in rows:
-        for p, w in row.der.items():
-            weights[p] = weights.get(p, 0.0) + abs(w)
-    tables = {t.name: (t.xs, t.ys) for t in net.tables}
-    t0 = float(net.analysis_dict.get("start", 0.0))
-    try:
-        red = reduce_index(rows, places, states, marking0, start, weights, t0, tables,
-                           tuple(sorted(marking0)) if net.modes else (), numeric)
-    except E.ExprError as exc:
-        raise RunError(f"index reduction: {exc}") from None
-    if not red.report.changed:
-        return rows, places, states, red.report, [], start, lambda values: values
-    # the states named in the account carry their declaration's line too
-    report = dataclasses.replace(red.report, origins=red.report.origins + tuple(
-        (p.name, p.origin) for p in net.places if p.origin and p.kind == "state"))
-    # a state's initial value is named where it was given: the line of the parameter its
-    # initial value reads (an instance's v0=5), else the state's own declaration
-    params = {q.name: q for q in net.params}
-    origin_of = {}
-    for p in net.places:
-        src = params.get(p.init.name) if isinstance(p.init, E.Sym) else None
-        if src is not None and src.origin:
-            origin_of[p.name] = f"{src.name}, {src.origin}"
-        elif p.origin:
-            origin_of[p.name] = p.origin
-
-    def project(values: Mapping[str, float], t: float = t0) -> tuple[dict[str, float], list[str]]:
-        out = {p: float(values.get(p, 0.0)) for p in red.places}
-        moved, warnings = consistent_start(red, out, weights, declared, t, tables, origin_of)
-        out.update(moved)
-        return out, warnings
-
-    new_start, warnings = project(start)
-    return (red.rows, red.places, red.states, report, warnings, new_start,
-            lambda values: project(values)[0])
-
-
-def _residual_assign(G: np.ndarray, D: np.ndarray, names: list[str],
-                     nl_assign: list) -> list[tuple[int, E.Expr]]:
-    """The assignments of the kernel's residual function for a step (paper: G·I + H'·dI/dt
-    terms of the global net): ``out[r] = Σ G[r, c]·x_c + f_r(x, t)`` and
-    ``out[m + r] = Σ D[r, c]·x_c`` for each of the m rows. With the matrices' numbers in the
-    code, a Newton iteration of the paper's EV evaluates its residual about four times faster
-    than through the row-compressed loops (which the initialisation still uses)."""
-    m = G.shape[0]
-    nl = dict(nl_assign)
-    out: list[tuple[int, E.Expr]] = []
-
-    def dot(row: np.ndarray) -> E.Expr | None:
-        acc: E.Expr | None = None
-        for c in np.flatnonzero(row):
-            term = E.binop("*", E.Num(float(row[c])), E.Sym(names[c]))
-            acc = term if acc is None else E.binop("+", acc, term)
-        return acc
-
-    for r in range(m):
-        lin = dot(G[r])
-        f = nl.get(r)
-        e = lin if f is None else (f if lin is None else E.binop("+", lin, f))
-        if e is not None:
-            out.append((r, e))
-        d = dot(D[r])
-        if d is not None:
-            out.append((m + r, d))
-    return out
-
-
-def band_order(rows, names: list[str]) -> list[str]:
-    """The solved places in reverse Cuthill-McKee order of their coupling (two places are
-    coupled when a relation uses both), so that the Jacobian is banded: a chain of N cells
-    then factorises in O(N), where the alphabetical order of the names (``C1``, ``C10``,
-    ``C100``, ...) filled the factors of a 256-cell chain with 4.5 times more non-zeros."""
-    from scipy.sparse.csgraph import reverse_cuthill_mckee
-    if len(names) < 3:
-        return list(names)
-    col = {nm: j for j, nm in enumerate(names)}
-    ri: list[int] = []
-    ci: list[int] = []
-    for i, row in enumerate(rows):
-        for p in sorted((set(row.lin) | set(row.der) | E.symbols(row.nonlinear)) & col.keys()):
-            ri.append(i)
-            ci.append(col[p])
-    S = sp.csr_matrix((np.ones(len(ri)), (ri, ci)), shape=(len(rows), len(names)))
-    perm = reverse_cuthill_mckee((S.T @ S).tocsr(), symmetric_mode=True)
-    return [names[k] for k in perm]
-
-
 def _nan_error(name: str, origin: str | None, t: float, step: int) -> RunError:
     """The error for a relation whose residual is not a number."""
     return RunError(f"the residual of relation '{name}'" + (f" ({origin})" if origin else "")
@@ -550,20 +130,6 @@ def _accuracy_error(name: str, origin: str | None, place: str, t: float, step: i
         "resistance of 1e18 ohm beside milliohms, a huge voltage across an open switch) and double "
         "precision does not resolve them together: bring the extremes closer (Roff = 1e12 ohm is as "
         "open as a switch needs to be), loosen atol and rtol, or allow more iterations (max_newton)")
-
-
-def codegen_eval(e: E.Expr, x: np.ndarray, t: float, system: System) -> float:
-    """Evaluate one expression of the system at the point x (slow path, for diagnostics)."""
-    env = {nm: float(x[j]) for j, nm in enumerate(system.names)}
-    env[E.TIME] = t
-    tables = {tb.name: (tb.xs, tb.ys) for tb in system.net.tables}
-    return E.evaluate(e, env, tables)
-
-
-def _kernel():
-    """The compiled stepping kernel (compiled once per machine, then loaded from numba's cache)."""
-    from .kernel import kernel
-    return kernel
 
 
 # ---------------------------------------------------------------------------------------------
@@ -688,15 +254,15 @@ class _Run:
         self.progress = progress
         self.on_fire = on_fire
         self.markings: set[tuple] = set()
-        n, m = system.n, len(system.transition_names)
+        n, m = system.n, len(system.layout.transition_names)
         self.m = m
         self.fbuf = np.zeros(m)
         self.sbuf = np.zeros(m)
-        self.jbuf = np.zeros(len(system.jac_rows))
-        self.gbuf = np.zeros(len(system.event_names))
-        self.obuf = np.zeros(len(system.output_names))
+        self.jbuf = np.zeros(len(system.layout.jac_rows))
+        self.gbuf = np.zeros(len(system.layout.event_names))
+        self.obuf = np.zeros(len(system.layout.output_names))
         self.factors: dict[tuple, _Factor] = {}
-        self.has_nl = len(system.nl_rows) > 0
+        self.has_nl = len(system.layout.nl_rows) > 0
         self.n = n
         self.newton_iters = 0
         self.firings = 0
@@ -708,7 +274,7 @@ class _Run:
     def f(self, x, t):
         self.fbuf[:] = 0.0
         try:
-            return self.s.f_nl(x, t, self.fbuf)
+            return self.s.functions.f_nl(x, t, self.fbuf)
         except (ArithmeticError, ValueError):
             # as numba's error model does: a domain error or a division by zero is a NaN/Inf,
             # which the Newton loop then reports with the relation that produced it
@@ -716,7 +282,7 @@ class _Run:
 
     def _nan_rows(self, x, t):
         out = np.zeros(self.m)
-        for k, e in self.s.nl_exprs:
+        for k, e in self.s.functions.nl_exprs:
             try:
                 out[k] = codegen_eval(e, x, t, self.s)
             except (ArithmeticError, ValueError):
@@ -727,15 +293,15 @@ class _Run:
     def src(self, t):
         self.sbuf[:] = 0.0
         try:
-            return self.s.f_src(self.fbuf, t, self.sbuf)
+            return self.s.functions.f_src(self.fbuf, t, self.sbuf)
         except (ArithmeticError, ValueError):
-            for k, e in self.s.src_exprs:
+            for k, e in self.s.functions.src_exprs:
                 try:
                     self.sbuf[k] = codegen_eval(e, self.fbuf, t, self.s)
                 except (ArithmeticError, ValueError):
                     self.sbuf[k] = np.nan
             bad = int(np.flatnonzero(~np.isfinite(self.sbuf))[0])
-            name, origin = self.s.transition_names[bad], self.s.transition_origins[bad]
+            name, origin = self.s.layout.transition_names[bad], self.s.layout.transition_origins[bad]
             raise _nan_error(name, origin, t, self.step_no) from None
 
     def jac(self, x, t, base, rows_active: np.ndarray):
@@ -743,14 +309,15 @@ class _Run:
         J = base.copy()
         if len(self.jbuf):
             try:
-                vals = self.s.f_jac(x, t, self.jbuf)
+                vals = self.s.functions.f_jac(x, t, self.jbuf)
             except (ArithmeticError, ValueError):
                 vals = np.full(len(self.jbuf), np.nan)
             if sp.issparse(base):
-                full = sp.csr_matrix((vals, (self.s.jac_rows, self.s.jac_cols)), shape=(self.m, self.n))
+                lay = self.s.layout
+                full = sp.csr_matrix((vals, (lay.jac_rows, lay.jac_cols)), shape=(self.m, self.n))
                 return (J + full[rows_active]).tocsr()
             full = np.zeros((self.m, self.n))
-            np.add.at(full, (self.s.jac_rows, self.s.jac_cols), vals)
+            np.add.at(full, (self.s.layout.jac_rows, self.s.layout.jac_cols), vals)
             J += full[rows_active]
         return J
 
@@ -769,14 +336,14 @@ class _Run:
 
     def _singular(self, marking, t) -> RunError:
         from ..reduction.structure import structural_problems
-        mk = {nm: int(marking[k]) for k, nm in enumerate(self.s.mode_names)}
+        mk = {nm: int(marking[k]) for k, nm in enumerate(self.s.layout.mode_names)}
         notes = []
-        for msg, ns in structural_problems(self.s.net, mk):
+        for msg, ns in structural_problems(self.s.layout.net, mk):
             notes.append(msg)
             notes.extend(ns)
         msg = f"singular system at t = {t:.9g} s"
-        if self.s.mode_names:
-            marked = [nm for k, nm in enumerate(self.s.mode_names) if marking[k] > 0]
+        if self.s.layout.mode_names:
+            marked = [nm for k, nm in enumerate(self.s.layout.mode_names) if marking[k] > 0]
             msg += " in the marking " + ", ".join(marked)
         if not notes:
             # regular structure: name the dependent relations and the places they leave free,
@@ -784,10 +351,10 @@ class _Run:
             from ..reduction.index import SINGULAR_WHY, singular_notes
             s = self.s
             if s.n <= 1000:
-                J, act = s.init_matrix(marking, s.init, t)
-                rel = [(s.transition_names[r], s.transition_origins[r]) for r in act]
-                notes = [SINGULAR_WHY + ":"] + singular_notes(J, rel, s.names, set(
-                    np.asarray(s.names)[s.is_state]))
+                J, act = s.init_matrix(marking, s.matrices.init, t)
+                rel = [(s.layout.transition_names[r], s.layout.transition_origins[r]) for r in act]
+                notes = [SINGULAR_WHY + ":"] + singular_notes(J, rel, s.layout.names, set(
+                    np.asarray(s.layout.names)[s.layout.is_state]))
             else:
                 notes = [SINGULAR_WHY]
         err = RunError(msg + ":\n  " + "\n  ".join(notes))
@@ -872,8 +439,9 @@ class _Run:
                     back = np.where(terms > 0, NOISE * np.abs(F) / terms, np.abs(F))
                 k = int(np.nanargmax(np.where(np.isfinite(back), back, np.inf)))
                 row = np.flatnonzero(self.act)[k]
-                raise _accuracy_error(self.s.transition_names[row], self.s.transition_origins[row],
-                                      self.s.names[worst], t, self.step_no, float(size[worst]),
+                lay = self.s.layout
+                raise _accuracy_error(lay.transition_names[row], lay.transition_origins[row],
+                                      lay.names[worst], t, self.step_no, float(size[worst]),
                                       refinements + (checks <= 0))
             refinements += 1
             z = z + c  # (not counted as a Newton iteration, as in the kernel)
@@ -882,8 +450,8 @@ class _Run:
         act = np.flatnonzero(self.act)
         k = int(np.nanargmax(np.abs(np.where(np.isfinite(F), F, np.inf)))) if len(F) else 0
         row = act[k] if len(act) else 0
-        name = self.s.transition_names[row]
-        origin = self.s.transition_origins[row]
+        name = self.s.layout.transition_names[row]
+        origin = self.s.layout.transition_origins[row]
         if not np.isfinite(F[k]):
             raise _nan_error(name, origin, t, self.step_no)
         raise RunError(
@@ -905,18 +473,19 @@ class _Run:
             # a large net: sparse rows, and sparse LU (dense n x n copies each step cost more
             # than the solve: 0.25 s a step at 6,500 places, 0.6 ms now)
             if self.G_sparse is None:
-                self.G_sparse, self.D_sparse = sp.csr_matrix(self.s.G), sp.csr_matrix(self.s.D)
+                mat = self.s.matrices
+                self.G_sparse, self.D_sparse = sp.csr_matrix(mat.G), sp.csr_matrix(mat.D)
             rows = np.flatnonzero(self.act)
             self.Ga, self.Da = self.G_sparse[rows], self.D_sparse[rows]
         else:
-            self.Ga = self.s.G[self.act]
-            self.Da = self.s.D[self.act]
+            self.Ga = self.s.matrices.G[self.act]
+            self.Da = self.s.matrices.D[self.act]
         self.step_matrix: dict[float, object] = {}  # G + alpha·D of this marking, per alpha
-        self.has_nl_active = bool(self.has_nl and np.any(self.act[self.s.nl_rows]))
+        self.has_nl_active = bool(self.has_nl and np.any(self.act[self.s.layout.nl_rows]))
 
     def consistent(self, x, t):
         """Solve algebraic places and state derivatives at t with the states held."""
-        st = self.s.is_state
+        st = self.s.layout.is_state
         Ga, Da, act = self.Ga, self.Da, self.act
         if sp.issparse(Ga):
             keep, take = sp.diags((~st).astype(float)), sp.diags(st.astype(float))
@@ -976,31 +545,32 @@ class _Run:
     def fire(self, x, t):
         """Fire enabled events until none is enabled; return the number fired."""
         s = self.s
-        if not s.event_names:
+        if not s.layout.event_names:
             return 0
         fired_names: list[str] = []
         before = x.copy() if self.on_fire is not None else None
         while True:
-            g = s.f_guard(x, t, self.gbuf)
+            g = s.functions.f_guard(x, t, self.gbuf)
             marking = self.marking.copy()
             fired = False
-            for k in range(len(s.event_names)):
+            for k in range(len(s.layout.event_names)):
                 if g[k] == 0.0:
                     continue
-                if all(marking[i] > 0 for i in s.event_in[k]):
-                    for i in s.event_in[k]:
+                if all(marking[i] > 0 for i in s.layout.event_in[k]):
+                    for i in s.layout.event_in[k]:
                         marking[i] -= 1
-                    for i in s.event_out[k]:
+                    for i in s.layout.event_out[k]:
                         marking[i] += 1
                     fired = True
-                    fired_names.append(s.event_names[k])
+                    fired_names.append(s.layout.event_names[k])
             if not fired:
                 if fired_names and self.on_fire is not None:
                     self.on_fire(t, tuple(fired_names), before, x.copy())
                 return len(fired_names)
             if len(fired_names) > self.o.max_firings:
-                names = sorted(set(fired_names[-2 * len(s.event_names):]))
-                desc = ", ".join(f"{nm} ({s.event_origin[s.event_names.index(nm)]})" for nm in names)
+                names = sorted(set(fired_names[-2 * len(s.layout.event_names):]))
+                lay = s.layout
+                desc = ", ".join(f"{nm} ({lay.event_origins[lay.event_names.index(nm)]})" for nm in names)
                 raise RunError(f"the discrete net keeps firing at t = {t:.9g} s (chattering): more "
                                f"than {self.o.max_firings} firings in one step, among: {desc}",
                                hint="the guards of these transitions re-enable each other; add "
@@ -1059,7 +629,8 @@ class _Run:
         self.every = every
         nrec = nsteps // every + 1 + (1 if nsteps % every else 0)
         # before anything is allocated: the record, every place and the outputs at each sample
-        check_run_size(nsteps, nrec, 1 + self.n + len(self.s.all_names) + 2 * len(self.s.output_names),
+        lay = self.s.layout
+        check_run_size(nsteps, nrec, 1 + self.n + len(lay.all_names) + 2 * len(lay.output_names),
                        h, o.stop - o.start, stop=o.stop, start=o.start)
         check_resolution(h, o.stop, o.start)
         return nsteps, every, nrec
@@ -1087,8 +658,8 @@ class _Run:
         self.step_no = step0
         t0_wall = _time.perf_counter()
         reason = None
-        self.set_marking(segment.marking if segment else s.marking0.astype(int))
-        x = (segment.x0 if segment else s.init).astype(float).copy()
+        self.set_marking(segment.marking if segment else s.layout.marking0.astype(int))
+        x = (segment.x0 if segment else s.matrices.init).astype(float).copy()
         try:
             x, self.xd = self.consistent(x, t_first)
             try:
@@ -1113,7 +684,7 @@ class _Run:
                     damp -= 1
                 if not np.all(np.isfinite(x1)):
                     bad = int(np.flatnonzero(~np.isfinite(x1))[0])
-                    raise RunError(f"the value of place '{s.names[bad]}' became {x1[bad]} at "
+                    raise RunError(f"the value of place '{s.layout.names[bad]}' became {x1[bad]} at "
                                    f"t = {t1:.9g} s (step {n})",
                                    hint="a division by zero or an unstable model; try a smaller step")
                 x, self.xd = x1, xd1
@@ -1142,25 +713,26 @@ class _Run:
     def _values(self, x: np.ndarray, t: float) -> dict[str, float]:
         """Every place of the net by name at the point x (for a restart)."""
         full = self._all_places(np.array([t]), x[None, :].copy())[0]
-        return dict(zip(self.s.all_names, (float(v) for v in full)))
+        return dict(zip(self.s.layout.all_names, (float(v) for v in full)))
 
     def _all_places(self, ts, xs) -> np.ndarray:
         """Every place of the net (eliminated ones computed back) at the recorded samples."""
         s = self.s
-        full = np.empty((len(ts), len(s.all_names)))
-        if s.backend == "numba":
+        full = np.empty((len(ts), len(s.layout.all_names)))
+        if s.functions.backend == "numba":
             # native functions: a NaN where Python raises, found by the caller's check
-            return _native_rows(s.f_all, ts, xs, full)
-        buf = np.zeros(len(s.all_names))
+            return _native_rows(s.functions.f_all, ts, xs, full)
+        buf = np.zeros(len(s.layout.all_names))
         for k in range(len(ts)):
             try:
-                full[k] = s.f_all(xs[k], ts[k], buf)
+                full[k] = s.functions.f_all(xs[k], ts[k], buf)
             except (ArithmeticError, ValueError):
                 # the plain-Python path raises where numba gives NaN: find the place that failed
-                for j, nm in enumerate(s.all_names):
-                    e = s.elim_exprs.get(nm)
+                for j, nm in enumerate(s.layout.all_names):
+                    e = s.functions.elim_exprs.get(nm)
                     try:
-                        full[k, j] = xs[k, s.index[nm]] if e is None else codegen_eval(e, xs[k], ts[k], s)
+                        full[k, j] = (xs[k, s.layout.index[nm]] if e is None
+                                      else codegen_eval(e, xs[k], ts[k], s))
                     except (ArithmeticError, ValueError):
                         full[k, j] = np.nan
         return full
@@ -1176,8 +748,8 @@ class _Run:
         if len(bad):
             k = int(bad[0])
             j = int(np.flatnonzero(~np.isfinite(full[k]))[0])
-            name = self.s.all_names[j]
-            origin = next((p.origin for p in self.s.net.places if p.name == name), None)
+            name = self.s.layout.all_names[j]
+            origin = next((p.origin for p in self.s.layout.net.places if p.name == name), None)
             reason = RunError(f"the value of place '{name}'" + (f" ({origin})" if origin else "")
                               + f" became {full[k, j]} at t = {ts[k]:.9g} s", hint="a division by "
                               "zero or a function outside its domain (sqrt or log of a negative "
@@ -1193,40 +765,40 @@ class _Run:
     def _result(self, ts, xs, complete, wall, reason, full) -> Result:
         s = self.s
         cols: dict[str, np.ndarray] = {"time": ts}
-        if s.output_names:
-            outs = np.empty((len(ts), len(s.output_names)))
-            if s.backend == "numba":
-                _native_rows(s.f_out, ts, xs, outs)
+        if s.layout.output_names:
+            outs = np.empty((len(ts), len(s.layout.output_names)))
+            if s.functions.backend == "numba":
+                _native_rows(s.functions.f_out, ts, xs, outs)
             else:
                 for k in range(len(ts)):
                     try:
-                        outs[k] = s.f_out(xs[k], ts[k], self.obuf)
+                        outs[k] = s.functions.f_out(xs[k], ts[k], self.obuf)
                     except (ArithmeticError, ValueError):
                         outs[k] = np.nan
-            for j, nm in enumerate(s.output_names):
+            for j, nm in enumerate(s.layout.output_names):
                 cols[nm] = outs[:, j].copy()
         else:
-            for j, nm in enumerate(s.all_names):
+            for j, nm in enumerate(s.layout.all_names):
                 cols[nm] = full[:, j] if len(ts) else np.zeros(0)
         meta = {"complete": complete, "steps": int(self.step_no), "step": self.o.step,
                 "stop": self.o.stop, "t_end": float(ts[-1]) if len(ts) else self.o.start,
                 "newton_iterations": int(self.newton_iters), "firings": int(self.firings),
                 "factorisations": int(self.nfactor),
                 "markings": len(self.markings) if self.STEPPING.startswith("python") else None,
-                "wall_time_s": wall, "source": s.net.source_name, "backend": s.backend,
-                "places_solved": s.n, "places": len(s.all_names), "stepping": self.STEPPING,
+                "wall_time_s": wall, "source": s.layout.net.source_name, "backend": s.functions.backend,
+                "places_solved": s.n, "places": len(s.layout.all_names), "stepping": self.STEPPING,
                 "jacobian_refreshes": int(getattr(self, "refreshes", 0)),
                 # the step from which the kernel factorised and solved with generated code
                 "generated_lu_from_step": self.generated_lu_from,
-                "states": int(np.sum(s.is_state)),
+                "states": int(np.sum(s.layout.is_state)),
                 # the grid (_grid): the last step's length (shorter when the stop time is not a
                 # whole number of steps) and the steps between samples; what was done, in warnings
                 "last_step": getattr(self, "h_last", self.o.step),
                 "sample_every_steps": getattr(self, "every", 1),
-                "warnings": list(s.warnings) + list(getattr(self, "grid_notes", ()))}
-        if s.index_reduction.changed:
-            meta["index_reduction"] = s.index_reduction.as_meta()
-        meta["units"] = _column_units(s.net, list(cols))
+                "warnings": list(s.diagnostics.warnings) + list(getattr(self, "grid_notes", ()))}
+        if s.diagnostics.index_reduction.changed:
+            meta["index_reduction"] = s.diagnostics.index_reduction.as_meta()
+        meta["units"] = _column_units(s.layout.net, list(cols))
         if reason:
             meta["error"] = reason
         return Result(cols, meta)
@@ -1280,12 +852,12 @@ def simulate(net: Net, overrides: Mapping[str, float] | None = None,
     # capacitors): the run then goes on from that point in the system reduced for the new
     # marking, its states projected onto the new constraints (the charge is shared at the
     # closing); each marking's system is built once
-    systems = {sysm.reduced_for: sysm}
+    systems = {sysm.layout.reduced_for: sysm}
     parts: list[Result] = []
     times: list[float] = []
     segment = None
     while True:
-        if sysm.kernel is not None and 0 < sysm.n <= KERNEL_LIMIT and on_fire is None:
+        if sysm.functions.kernel is not None and 0 < sysm.n <= KERNEL_LIMIT and on_fire is None:
             run: _Run = _CompiledRun(sysm, opts, progress)
         else:
             run = _Run(sysm, opts, progress, on_fire)
@@ -1299,7 +871,7 @@ def simulate(net: Net, overrides: Mapping[str, float] | None = None,
                 mk = {md.name: int(v) for md, v in zip(net.modes, key)}
                 systems[key] = build_system(net, overrides, opts.backend, marking=mk)
             sysm = systems[key]
-            segment = _Segment(r.step, sysm.start_from(r.values), np.array(key, np.int64))
+            segment = _Segment(r.step, sysm.functions.start_from(r.values), np.array(key, np.int64))
             continue
         except RunError as err:
             if parts and err.partial is not None:
@@ -1451,31 +1023,31 @@ class _CompiledRun(_Run):
         n = s.n
         rec_t = np.empty(nrec)
         rec_x = np.empty((nrec, n))
-        Gp, Gc, Gv = _csr(s.G)
-        Dp, Dc, Dv = _csr(s.D)
-        rmp, rmi = _ragged(s.row_modes)
-        eip, eii = _ragged(s.event_in)
-        eop, eoi = _ragged(s.event_out)
-        has_nl = np.zeros(len(s.transition_names), np.bool_)
-        has_nl[s.nl_rows] = True
-        jr = s.jac_rows.astype(np.int64)
-        jc = s.jac_cols.astype(np.int64)
+        Gp, Gc, Gv = _csr(s.matrices.G)
+        Dp, Dc, Dv = _csr(s.matrices.D)
+        rmp, rmi = _ragged(s.layout.row_modes)
+        eip, eii = _ragged(s.layout.event_in)
+        eop, eoi = _ragged(s.layout.event_out)
+        has_nl = np.zeros(len(s.layout.transition_names), np.bool_)
+        has_nl[s.layout.nl_rows] = True
+        jr = s.layout.jac_rows.astype(np.int64)
+        jc = s.layout.jac_cols.astype(np.int64)
         # the derivative entries are generated row by row: their row pointer per transition
         assert np.all(np.diff(jr) >= 0)
-        jp = np.searchsorted(jr, np.arange(len(s.transition_names) + 1)).astype(np.int64)
-        x = (segment.x0 if segment else s.init).astype(float).copy()
+        jp = np.searchsorted(jr, np.arange(len(s.layout.transition_names) + 1)).astype(np.int64)
+        x = (segment.x0 if segment else s.matrices.init).astype(float).copy()
         xd = np.zeros(n)
-        marking = (segment.marking if segment else s.marking0).astype(np.int64).copy()
+        marking = (segment.marking if segment else s.layout.marking0).astype(np.int64).copy()
         stats = np.zeros(4)
         info = np.zeros(8)
         fired_log = np.zeros(4096, np.int64)
         xprev = np.zeros(2 * n)  # the kernel's last two points, kept between chunks
         # each slot holds a dense n x n factorisation: bound the memory to about 200 MB
-        nslots = max(2, min(64 if s.mode_names else 4, int(2.5e7 // max(n * n, 1))))
+        nslots = max(2, min(64 if s.layout.mode_names else 4, int(2.5e7 // max(n * n, 1))))
         from .kernel import workspace
-        ws = workspace(n, len(s.mode_names), nslots)
+        ws = workspace(n, len(s.layout.mode_names), nslots)
         # the generated LU: none until the first chunk has found a row order (never called then)
-        none = (s.f_src, s.f_src, np.zeros(0, np.int64), np.zeros(0, np.int64))
+        none = (s.functions.f_src, s.functions.f_src, np.zeros(0, np.int64), np.zeros(0, np.int64))
         gen = none
         flops_seen: dict = {}
         t0_wall = _time.perf_counter()
@@ -1489,10 +1061,12 @@ class _CompiledRun(_Run):
         # the steps of the full length; a shorter last step (see _grid) is a call of its own
         nfull = nsteps if self.h_last == h else nsteps - 1
 
+        fn = s.functions
+
         def call(h_, tstart, step0, todo, total, init, predict):
-            return s.kernel(
-                s.f_src, s.f_nl, s.f_jac, s.f_guard, s.f_res, *gen, x, xd, marking, s.is_state, Gp, Gc,
-                Gv, Dp, Dc, Dv, rmp, rmi, has_nl, jr, jp, jc,
+            return fn.kernel(
+                fn.f_src, fn.f_nl, fn.f_jac, fn.f_guard, fn.f_res, *gen, x, xd, marking,
+                s.layout.is_state, Gp, Gc, Gv, Dp, Dc, Dv, rmp, rmi, has_nl, jr, jp, jc,
                 eip, eii, eop, eoi, h_, tstart, step0, todo, total, init, every,
                 int(o.damp_steps), o.rtol, o.atol, int(o.max_newton), int(o.max_firings), *ws,
                 rec_t, rec_x, krec, stats, info, fired_log, predict, xprev)
@@ -1564,37 +1138,37 @@ class _CompiledRun(_Run):
         t = float(info[0])
         if status == 1:
             row = int(info[1])
-            origin = s.transition_origins[row]
+            origin = s.layout.transition_origins[row]
             if not np.isfinite(info[2]):
-                return _nan_error(s.transition_names[row], origin, t, step)
+                return _nan_error(s.layout.transition_names[row], origin, t, step)
             return RunError(
                 f"Newton did not converge at t = {t:.9g} s (step {step}, {int(info[3])} iterations, "
                 f"residual norm {info[2]:.3g}); largest residual in relation "
-                f"'{s.transition_names[row]}'" + (f" ({origin})" if origin else ""),
+                f"'{s.layout.transition_names[row]}'" + (f" ({origin})" if origin else ""),
                 hint="try a smaller step, or check that relation for a discontinuity")
         if status == 2 and info[2] > 0.5:
             row, col = int(info[1]), int(info[4])
-            origin = s.transition_origins[row]
-            return RunError(f"the derivative of relation '{s.transition_names[row]}'"
+            origin = s.layout.transition_origins[row]
+            return RunError(f"the derivative of relation '{s.layout.transition_names[row]}'"
                             + (f" ({origin})" if origin else "")
-                            + f" with respect to '{s.names[col]}' is not a number at t = {t:.9g} s "
+                            + f" with respect to '{s.layout.names[col]}' is not a number at t = {t:.9g} s "
                             f"(step {step})", hint="a function used at a point where it has no "
                             "derivative (sqrt at 0, a division by zero): guard it with if()")
         if status in (2, 5):
             return self._singular(marking, t)
         if status == 3:
-            return RunError(f"the value of place '{s.names[int(info[4])]}' became non-finite at "
+            return RunError(f"the value of place '{s.layout.names[int(info[4])]}' became non-finite at "
                             f"t = {t:.9g} s (step {step})",
                             hint="a division by zero or an unstable model; try a smaller step")
         if status == 6:
             row = int(info[1])
-            return _accuracy_error(s.transition_names[row], s.transition_origins[row],
-                                   s.names[int(info[4])], t, step, float(info[2]), int(info[3]))
+            return _accuracy_error(s.layout.transition_names[row], s.layout.transition_origins[row],
+                                   s.layout.names[int(info[4])], t, step, float(info[2]), int(info[3]))
         k = int(stats[2])
-        ne = len(s.event_names)
+        ne = len(s.layout.event_names)
         recent = [int(fired_log[i % len(fired_log)]) for i in range(max(0, k - 2 * ne - 2), k)]
-        names = sorted({s.event_names[e] for e in recent})
-        desc = ", ".join(f"{nm} ({s.event_origin[s.event_names.index(nm)]})" for nm in names)
+        names = sorted({s.layout.event_names[e] for e in recent})
+        desc = ", ".join(f"{nm} ({s.layout.event_origins[s.layout.event_names.index(nm)]})" for nm in names)
         return RunError(f"the discrete net keeps firing at t = {t:.9g} s (chattering): more than "
                         f"{self.o.max_firings} firings in one step, among: {desc}",
                         hint="the guards of these transitions re-enable each other; add hysteresis "

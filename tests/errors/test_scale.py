@@ -175,7 +175,7 @@ def test_a_3000_deep_relation_generates_code_and_runs_on_a_shallow_stack():
         system = build_system(net, backend="numpy")
         result = simulate(net, options=run_options(net, backend="numpy"), system=system)
         tables = {t.name: k for k, t in enumerate(net.tables)}
-        ir, _ = llvmgen.native_ir([("f_nl", system.nl_exprs)], system.index, [], tables)
+        ir, _ = llvmgen.native_ir([("f_nl", system.functions.nl_exprs)], system.layout.index, [], tables)
     assert ir.count("call double @atan(") == 1000
     # i = atan(...) solves 1 - i = v_b with i = f(v_b): a point of the nested map, to 1e-12
     i = float(result["i"][-1])

@@ -56,10 +56,10 @@ def test_index_one_nets_are_left_alone(tmp_path):
 def test_parallel_capacitors_keep_the_larger_one_as_the_state(tmp_path):
     net = net_of(tmp_path, PARALLEL)
     s = build_system(net)
-    red = s.index_reduction
+    red = s.diagnostics.index_reduction
     assert red.demoted == ("C2.v",)  # the 10 uF one: the smaller derivative weight
     assert red.states == ("C1.v",)
-    assert int(s.is_state.sum()) == 1
+    assert int(s.layout.is_state.sum()) == 1
     assert [n for n, _ in red.differentiated] == ["C1.e1", "C2.e1"]
     r = run(net)
     # one capacitor of the sum: v = I·t/(C1 + C2), exact for the trapezoidal rule
@@ -71,8 +71,8 @@ def test_the_choice_does_not_depend_on_the_order_of_the_lines(tmp_path):
     swapped = "\n".join([lines[0], lines[2], lines[1]] + lines[3:]) + "\n"
     equal = PARALLEL.replace("C=10u", "C=470u")
     equal_swapped = swapped.replace("C=10u", "C=470u")
-    a = build_system(net_of(tmp_path, equal, "a.cir")).index_reduction
-    b = build_system(net_of(tmp_path, equal_swapped, "b.cir")).index_reduction
+    a = build_system(net_of(tmp_path, equal, "a.cir")).diagnostics.index_reduction
+    b = build_system(net_of(tmp_path, equal_swapped, "b.cir")).diagnostics.index_reduction
     assert a.demoted == b.demoted == ("C2.v",)  # equal weights: the first name stays a state
     assert a.states == b.states == ("C1.v",)
 
@@ -95,9 +95,9 @@ M1 p mass M=3
 .output v = M1.v
 .tran step=1e-4 stop=0.2
 """)
-    red = build_system(net).index_reduction
+    red = build_system(net).diagnostics.index_reduction
     assert dict(red.differentiated)["P1.e2"] == 2
-    assert int(build_system(net).is_state.sum()) == 0
+    assert int(build_system(net).layout.is_state.sum()) == 0
     w = 2 * np.pi * 5
     for backend in ("numpy", "numba"):
         r = run(net, backend)
@@ -127,8 +127,8 @@ G0 gnd ground
     hand = net_of(tmp_path, body.format(inductors="L1 n1 n2 inductor L=1.22m\nW0 n3 gnd resistor R=0"),
                   "hand.cir")
     s = build_system(tied)
-    assert s.index_reduction.combined, "the combination of junction laws was not found"
-    assert int(s.is_state.sum()) == 2  # one inductor current and the capacitor voltage
+    assert s.diagnostics.index_reduction.combined, "the combination of junction laws was not found"
+    assert int(s.layout.is_state.sum()) == 2  # one inductor current and the capacitor voltage
     a, b = run(tied), run(hand)
     for col in ("i", "vc"):
         assert np.max(np.abs(a[col] - b[col])) < 1e-9 * np.max(np.abs(b[col]))
@@ -302,8 +302,8 @@ def test_paper_ev_with_split_inertias_equals_the_lumped_one(tmp_path):
     lumped = compile_file(NETLISTS / "ev4wd_paper.cir").net
     net = compile_file(tmp_path / "split.cir", [NETLISTS]).net
     s = build_system(net, backend="numba")
-    assert len(s.index_reduction.demoted) == 4
-    assert int(s.is_state.sum()) == int(build_system(lumped, backend="numba").is_state.sum())
+    assert len(s.diagnostics.index_reduction.demoted) == 4
+    assert int(s.layout.is_state.sum()) == int(build_system(lumped, backend="numba").layout.is_state.sum())
     a = run(lumped, "numba", stop=12, rtol=1e-10, atol=1e-10)
     b = run(net, "numba", stop=12, rtol=1e-10, atol=1e-10)
     states = ("vx", "vy", "r", "X", "Y", "psi", "w1", "w2", "w3", "w4")

@@ -398,8 +398,8 @@ def test_numba_calls_native_functions():
 
 def _jacobian(system):
     jac = []
-    for _, f in system.nl_exprs:
-        for p in sorted(E.symbols(f) & system.index.keys()):
+    for _, f in system.functions.nl_exprs:
+        for p in sorted(E.symbols(f) & system.layout.index.keys()):
             d = E.diff(f, p)
             if d != E.ZERO:
                 jac.append((len(jac), d))
@@ -411,30 +411,30 @@ def test_real_net_matches_the_python_system(net_name):
     net = load_net(NETLISTS / net_name)
     s = build_system(net, backend="numpy")
     jac = _jacobian(s)
-    assert len(jac) == len(s.jac_rows)
-    funcs = [("f_src", s.src_exprs), ("f_nl", s.nl_exprs), ("f_jac", jac)]
+    assert len(jac) == len(s.layout.jac_rows)
+    funcs = [("f_src", s.functions.src_exprs), ("f_nl", s.functions.nl_exprs), ("f_jac", jac)]
     tables = [(tb.xs, tb.ys) for tb in net.tables]
     tindex = {tb.name: k for k, tb in enumerate(net.tables)}
     t0 = time.perf_counter()
-    ir, _ = llvmgen.native_ir(funcs, s.index, tables, tindex)
+    ir, _ = llvmgen.native_ir(funcs, s.layout.index, tables, tindex)
     llvmgen._cache.clear()  # not compiled in this process (the disk cache may still serve it)
-    nf = llvmgen.compile_native(funcs, s.index, tables, tindex)
+    nf = llvmgen.compile_native(funcs, s.layout.index, tables, tindex)
     dt = time.perf_counter() - t0
-    print(f"\n{net_name}: native compile of f_src, f_nl, f_jac ({len(s.nl_exprs)} + {len(jac)} "
+    print(f"\n{net_name}: native compile of f_src, f_nl, f_jac ({len(s.functions.nl_exprs)} + {len(jac)} "
           f"expressions, {len(ir.splitlines())} IR lines): {dt * 1e3:.1f} ms")
     # (the compile time is measured by benchmarks/run.py, not asserted here) the same net a
     # second time reuses the compiled module while the first is alive
-    again = llvmgen.compile_native(funcs, s.index, tables, tindex)
+    again = llvmgen.compile_native(funcs, s.layout.index, tables, tindex)
     assert [again[k].address for k in nf] == [nf[k].address for k in nf]
     rng = np.random.default_rng(1)
     sizes = {"f_src": s.n, "f_nl": s.n, "f_jac": len(jac)}
     checked = 0
     for _ in range(40):
-        x = s.init + rng.normal(size=s.n) * (1.0 + np.abs(s.init))
+        x = s.matrices.init + rng.normal(size=s.n) * (1.0 + np.abs(s.matrices.init))
         t = float(rng.uniform(0.0, 100.0))
         for name in ("f_src", "f_nl", "f_jac"):
             try:
-                ref = getattr(s, name)(x, t, np.zeros(sizes[name]))
+                ref = getattr(s.functions, name)(x, t, np.zeros(sizes[name]))
             except (ValueError, OverflowError, ZeroDivisionError):
                 continue  # Python raised (e.g. sqrt of a negative): no reference value
             got = nf[name](x, t, np.zeros(sizes[name]))

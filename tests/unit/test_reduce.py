@@ -58,15 +58,15 @@ def test_solved_places_of_a_ladder_are_banded(tmp_path):
     path.write_text(CHAIN.format(cells=cells), encoding="utf-8")
     net = compile_file(path).net
     s = build_system(net)
-    rows, cols = np.nonzero((s.G != 0) | (s.D != 0))
+    rows, cols = np.nonzero((s.matrices.G != 0) | (s.matrices.D != 0))
     # the rows are the relations in their own order: measure the coupling of columns instead
     coupled = max(abs(int(a) - int(b)) for r in set(rows.tolist())
                   for a in cols[rows == r] for b in cols[rows == r])
     assert coupled <= 4, coupled
     # against the alphabetical order (n0, n1, n10, n11, ...), which spreads neighbours apart
-    alpha = sorted(s.names)
+    alpha = sorted(s.layout.names)
     pos = {nm: j for j, nm in enumerate(alpha)}
-    spread = max(abs(pos[s.names[a]] - pos[s.names[b]]) for r in set(rows.tolist())
+    spread = max(abs(pos[s.layout.names[a]] - pos[s.layout.names[b]]) for r in set(rows.tolist())
                  for a in cols[rows == r] for b in cols[rows == r])
     assert spread > 4 * coupled
     assert band_order([], []) == []

@@ -270,15 +270,15 @@ def test_a_firing_loses_nothing(buck):
     time is the state after it."""
     _, sysm, r, fired = buck
     assert len(fired) >= 800
-    st = sysm.is_state
-    assert {sysm.names[j] for j in np.flatnonzero(st)} == {"L1.i", "C1.v"}
+    st = sysm.layout.is_state
+    assert {sysm.layout.names[j] for j in np.flatnonzero(st)} == {"L1.i", "C1.v"}
     jumps = []
     for _t, _names, xb, xa in fired:
         assert np.array_equal(xb[st], xa[st])
         jumps.append(np.max(np.abs(xa[~st] - xb[~st])))
     assert np.median(jumps) > 0.9 * BUCK["Vin"]
     h = r.meta["step"]
-    jl = sysm.index["L1.i"]
+    jl = sysm.layout.index["L1.i"]
     for t, _names, _xb, xa in fired[1:50]:
         k = int(round(t / h))
         assert r["time"][k] == pytest.approx(t, abs=1e-15)

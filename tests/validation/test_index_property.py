@@ -463,18 +463,18 @@ def run(text: str, step: float, expect_states: int | None, warn: bool | None = F
     tied initial values that disagree) and simulate."""
     net = compile_text(text)
     sysm = build_system(net, backend="numpy")
-    n_states = int(sysm.is_state.sum())
+    n_states = int(sysm.layout.is_state.sum())
     if expect_states is not None:
         assert n_states == expect_states, \
             f"{n_states} states, expected {expect_states}:\n{text}"
     if warn is not None:
-        assert bool(sysm.warnings) == warn, \
-            f"warnings {list(sysm.warnings)}, expected {'some' if warn else 'none'}:\n{text}"
+        assert bool(sysm.diagnostics.warnings) == warn, \
+            f"warnings {list(sysm.diagnostics.warnings)}, expected {'some' if warn else 'none'}:\n{text}"
     res = simulate(net, options=run_options(net, step=step, stop=STEPS * step, interval=step,
                                             backend="numpy"), system=sysm)
     assert res.meta.get("complete", True), res.meta
     if warn is not None:
-        assert list(res.meta.get("warnings", [])) == list(sysm.warnings), res.meta
+        assert list(res.meta.get("warnings", [])) == list(sysm.diagnostics.warnings), res.meta
     return res
 
 

@@ -2,7 +2,7 @@
 
 Each tied net (two states joined by an algebraic relation) is run beside its hand-reduced
 equivalent, which runs without any reduction, and both against an analytic answer.  The number
-of states after the reduction, ``build_system(net).is_state.sum()``, is held to the hand-reduced
+of states after the reduction, ``build_system(net).layout.is_state.sum()``, is held to the hand-reduced
 net's count.
 
 Tolerances, and why:
@@ -106,7 +106,7 @@ def run(net, backend="numpy", **opts):
 
 
 def nstates(net):
-    return int(build_system(net, backend="numpy").is_state.sum())
+    return int(build_system(net, backend="numpy").layout.is_state.sum())
 
 
 def peak(x):
