@@ -781,6 +781,51 @@ def bench_startup(args) -> tuple[str, dict]:
     return "\n".join(lines), data
 
 
+def bench_firstrun(args) -> tuple[str, dict]:
+    """The first run of the paper's EV after a fresh install (issue 13: under 5 s, whole
+    process): build the wheel, install it into a new virtual environment, and time the first
+    ``elevesc run`` there with empty caches (no HOME cache, numba's own cache only what the
+    wheel brought).  With the wheel's kernel cache (hatch_build.py), and without it
+    (``ELEVES_NO_PRECOMPILE=1``) for comparison.  Not in the default sections: it builds two
+    wheels (about 2 minutes)."""
+    import venv
+    rows, data = [], {}
+    for label, extra in (("wheel with the kernel's cache", {}),
+                         ("wheel without it (ELEVES_NO_PRECOMPILE=1)", {"ELEVES_NO_PRECOMPILE": "1"})):
+        tmp = Path(tempfile.mkdtemp(prefix="eleves-firstrun-"))
+        try:
+            print(f"  {label} ...", end="", flush=True)
+            env = {k: v for k, v in os.environ.items()
+                   if k not in ("PYTHONPATH", "NUMBA_CACHE_DIR", "ELEVES_CACHE")}
+            env.update(extra)
+            subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "-q", "-w",
+                            str(tmp / "dist"), str(ROOT)], check=True, env=env)
+            venv.EnvBuilder(with_pip=True).create(tmp / "venv")
+            subprocess.run([str(tmp / "venv" / "bin" / "pip"), "install", "-q",
+                            str(next((tmp / "dist").glob("*.whl")))], check=True, env=env)
+            home = tmp / "home"
+            home.mkdir()
+            run_env = dict(env, HOME=str(home), XDG_CACHE_HOME=str(home / ".cache"))
+            cmd = [str(tmp / "venv" / "bin" / "elevesc"), "run", str(ROOT / "netlists/ev4wd_paper.cir"),
+                   "-o", str(tmp / "ev.csv")]
+            wall, p = _wall(cmd, run_env, str(tmp))
+            if p.returncode != 0:
+                raise RuntimeError(p.stderr.strip().splitlines()[-1:])
+            stepping = _stepping_of(["run"], p.stdout)
+            data[label] = {"wall_s": wall, "stepping_s": stepping}
+            print(f" {wall:.2f} s", flush=True)
+            rows.append([label, f"{wall:.2f}", f"{stepping:.2f}" if stepping else "-",
+                         "yes" if wall <= 5.0 else "NO"])
+        except (RuntimeError, subprocess.CalledProcessError, StopIteration) as exc:
+            print(f" failed: {exc}", flush=True)
+            rows.append([label + " (failed)", str(exc)[:100], "-", "-"])
+        finally:
+            shutil.rmtree(tmp, ignore_errors=True)
+    text = table(["first run of the paper's EV after an install", "wall s", "stepping s",
+                  "<= 5 s"], rows)
+    return text + "\n\n- a whole process, empty caches but what the wheel carries", data
+
+
 def _stepping_of(argv: list[str], stdout: str) -> float | None:
     """The stepping time a run reports ("wrote ...: N steps in T s", its metadata's wall_time_s),
     None for other commands."""
@@ -894,7 +939,8 @@ def main(argv: list[str] | None = None) -> int:
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--quick", action="store_true", help="shorter horizons, N <= 64 (about 3 min)")
     ap.add_argument("--full", action="store_true", help="hysteresis paper run over 35 s (7 M steps)")
-    ap.add_argument("--only", help="comma-separated sections: cases,refs,scaling,big,startup")
+    ap.add_argument("--only", help="comma-separated sections: cases,refs,scaling,big,startup "
+                    "(default: all of these), firstrun (a fresh install's first run; builds wheels)")
     ap.add_argument("--json", help="also write the raw measurements to this JSON file")
     ap.add_argument("--worker", help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
@@ -943,6 +989,10 @@ def main(argv: list[str] | None = None) -> int:
         print("start-up (whole processes):")
         text, raw["startup"] = bench_startup(args)
         report.append("## Start-up (whole processes)\n\n" + text)
+    if "firstrun" in sections:
+        print("first run after an install:")
+        text, raw["firstrun"] = bench_firstrun(args)
+        report.append("## First run after an install\n\n" + text)
     elapsed = time.perf_counter() - t_start
     if code_digest() != digest0:
         report.append(f"WARNING: the code changed during the run (now at {code_state()}): the figures "

@@ -1,5 +1,7 @@
 """A non-editable install works: build the wheel, install it into a fresh virtual environment,
-and from a folder outside the repository compile and run a netlist that includes the library."""
+and from a folder outside the repository compile and run a netlist that includes the library.
+The wheel carries numba's cache of the stepping kernel (hatch_build.py): the installed package
+loads it instead of compiling it (15-35 s) on its first run."""
 
 import os
 import subprocess
@@ -55,3 +57,19 @@ def test_wheel_installs_and_runs_outside_the_repo(tmp_path):
     assert (work / "out.csv.json").exists()
     w_end = float(rows[-1].split(",")[1])
     assert 0 < w_end < 0.05 * 12 / (0.05 * 0.05)
+    # the kernel's cache came with the wheel, and the installed package finds it: its first
+    # compiled run loads the kernel (numba's own count of compilations says so), and says nothing
+    import zipfile
+    names = zipfile.ZipFile(wheels[0]).namelist()
+    assert any(n.startswith("eleves_cir/stepping/__pycache__/kernel.kernel-") and n.endswith(".nbi")
+               for n in names), names
+    check = ("from eleves_cir.stepping import jitcache; cached = jitcache.kernel_cached(); "
+             "from eleves_cir.stepping import kernel; "
+             "print(cached, sum(kernel.kernel.stats.cache_misses.values()))")
+    got = subprocess.run([str(py), "-c", check], cwd=work, env=env, check=True, capture_output=True,
+                         text=True).stdout.split()
+    assert got == ["True", "0"], got
+    r = subprocess.run([str(elevesc), "run", "motor.net", "-o", "out2.csv"], cwd=work, env=env,
+                       capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    assert "compiling the stepping kernel" not in r.stderr

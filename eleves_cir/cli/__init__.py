@@ -1,7 +1,2 @@
-"""Stage 8, the command line: :mod:`.main` (the ``elevesc`` commands), :mod:`.destination`
-(checks of an output path before a run)."""
-
-
-def main() -> None:  # pragma: no cover - the console script's entry point lives in .main
-    from .main import main as _main
-    _main()
+"""Stage 8, the command line: :mod:`.main` (the ``elevesc`` commands; the console script is
+``eleves_cir.cli.main:main``), :mod:`.destination` (checks of an output path before a run)."""
