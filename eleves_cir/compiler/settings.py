@@ -46,6 +46,9 @@ SETTINGS: tuple[Setting, ...] = (
             "max_newton"),
     Setting("max_firings", "options", None, int, 50, "firings in one step at most (more is "
             "chattering)", "max_firings"),
+    Setting("locate_events", "options", None, int, 1, "1: a guard that turns true within a "
+            "step fires at its instant, located on the step (0: at the end of the step)",
+            "locate_events", positive=False),
 )
 
 KINDS = ("tran", "options")

@@ -74,6 +74,12 @@ from .system import (  # noqa: F401  (re-exported)
 LAST_STEP_MERGE = 1e-3  # a remainder below this fraction of a step lengthens the step before it
 DENSE_LIMIT = 300  # below this many places dense LU is faster than sparse
 KERNEL_LIMIT = 1000  # the kernel finds a row order by a dense LU (once a marking) and keeps n² per slot
+# event location (see the module's docstring): an instant within EVENT_SNAP of a step (or 16
+# roundings of the time, if more) from a point already computed is that point's: a grid edge
+# that the rounding of time puts a few ulps off the grid point takes no sliver step
+EVENT_SNAP = 1e-9
+# the steps that bracket one event's instant at most (two or three suffice: see _to_grid)
+EVENT_TRIES = 12
 
 
 @dataclass(frozen=True)
@@ -89,6 +95,7 @@ class RunOptions:
     atol: float = 1e-8
     max_newton: int = 50
     max_firings: int = 50
+    locate_events: int = 1  # 1: firings at their instant within the step; 0: on the step grid
     backend: str = "numpy"
     predictor: bool = True  # linear extrapolation as the first Newton guess (numba backend)
 
@@ -267,6 +274,8 @@ class _Run:
         self.newton_iters = 0
         self.firings = 0
         self.nfactor = 0
+        self.located = 0  # firing instants located within a step
+        self.parts = 0    # steps taken as parts of a grid step (up to an event, and its rest)
         self.generated_lu_from: int | None = None  # compiled run: the step the generated LU began
         self.G_sparse = self.D_sparse = None  # above DENSE_LIMIT: G and D as CSR, made once
 
@@ -521,13 +530,18 @@ class _Run:
         xx, xd = unpack(z)
         return xx, xd
 
-    def step(self, x, xd, t1, h, damped):
+    def step(self, x, xd, t1, h, damped, part=False):
+        """The step of length h [s] from (x, xd) to t1; ``part``: a part of a grid step (up to
+        a located event, or the rest after it), whose matrix and factors are not kept (each has
+        its own length)."""
         alpha, beta = (1.0 / h, 0.0) if damped else (2.0 / h, 1.0)
         act = self.act
         Ga, Da = self.Ga, self.Da
-        A = self.step_matrix.get(alpha)
+        A = None if part else self.step_matrix.get(alpha)
         if A is None:
-            A = self.step_matrix[alpha] = Ga + alpha * Da
+            A = Ga + alpha * Da
+            if not part:
+                self.step_matrix[alpha] = A
         hist = Da @ (alpha * x + beta * xd)
         s_t = self.src(t1)[act]
 
@@ -537,20 +551,149 @@ class _Run:
         def jacobian(z):
             return self.jac(z, t1, A, act)
 
-        x1 = self.newton(residual, jacobian, x.copy(), t1, self.marking,
-                         ("step", alpha) + self.mkey)
+        key = ("part",) + self.mkey if part else ("step", alpha) + self.mkey
+        if part:
+            self.factors.pop(key, None)
+        x1 = self.newton(residual, jacobian, x.copy(), t1, self.marking, key)
+        if part:
+            self.factors.pop(key, None)
+            self.parts += 1
         xd1 = alpha * (x1 - x) - beta * xd
         return x1, xd1
 
+    def _finite(self, x1, t1, n):
+        if not np.all(np.isfinite(x1)):
+            bad = int(np.flatnonzero(~np.isfinite(x1))[0])
+            raise RunError(f"the value of place '{self.s.layout.names[bad]}' became {x1[bad]} at "
+                           f"t = {t1:.9g} s (step {n})",
+                           hint="a division by zero or an unstable model; try a smaller step")
+
+    # event location ---------------------------------------------------------------------------
+    def _crossing(self, x1, t1):
+        """The events enabled by the marking whose guard is true at (x1, t1), as a mask, or
+        None."""
+        s = self.s
+        g = s.functions.f_guard(x1, t1, self.gbuf)
+        cand = None
+        for k in range(len(s.layout.event_names)):
+            if g[k] != 0.0 and all(self.marking[i] > 0 for i in s.layout.event_in[k]):
+                if cand is None:
+                    cand = np.zeros(len(s.layout.event_names), bool)
+                cand[k] = True
+        return cand
+
+    def _locate(self, xa, xda, xb, xdb, ta, tb, cand):
+        """The first instant of (ta, tb] at which a guard of ``cand`` is true on the step's
+        interpolant (every guard of cand false at ta, one true at tb): the states on the cubic
+        Hermite of their values and derivatives at both ends (the trapezoidal rule's derivatives
+        are the model's own there, x' = f(x, t), so the cubic is accurate to O(h⁴)), the other
+        places on the chord. Bisection down to adjacent floats: a guard of time alone gets its
+        instant exactly. Returns (t, the events of cand whose guard is true there)."""
+        f = self.s.functions.f_guard
+        st = self.s.layout.is_state
+        lo, hi = ta, tb
+        H = tb - ta
+        dx = xb - xa
+        on = cand
+        while True:
+            mid = lo + 0.5 * (hi - lo)
+            if not lo < mid < hi:
+                break
+            u = (mid - ta) / H
+            xm = xa + u * dx
+            h01 = u * u * (3.0 - 2.0 * u)
+            xm[st] = (xa[st] + h01 * dx[st] + H * u * (1.0 - u)
+                      * ((1.0 - u) * xda[st] - u * xdb[st]))
+            g = f(xm, mid, self.gbuf)
+            now = cand & (g != 0.0)
+            if now.any():
+                hi, on = mid, now
+            else:
+                lo = mid
+        return hi, on
+
+    def _to_grid(self, x, xd, t0, t1, h1, damp, n):
+        """The step from (x, xd) at t0 to the grid point t1 (length h1), with the events that
+        become enabled within it located and fired at their instants (option locate_events).
+        Returns (x1, xd1, damp) at t1, damp the damped steps still due before t1's step is
+        counted; the guards at t1 are the caller's.
+
+        Location: where an enabled guard is true at the end tb of a step from the last point
+        kept, ta, its instant ts is the first at which it is true on the step's interpolant
+        (:meth:`_locate`), and a step is taken from ta up to ts. If a guard is true there, the
+        crossing lies in (ta, ts], which becomes the bracket; else it lies in (ts, tb], and the
+        point at ts is kept (ta = ts). This repeats until the instant found on the interpolant
+        of a step just taken is within a snap (:meth:`_snap`, 1e-9 of a step) of its end (at
+        most EVENT_TRIES steps an event); the events fire there. A guard of time alone fires
+        after one such step (its instant is exact); a guard on the places after one to three.
+        After a firing, the rest of the grid step follows (damped if damp_steps asks: the rest
+        counts as a step)."""
+        o = self.o
+        x1, xd1 = self.step(x, xd, t1, h1, damp > 0)
+        if not o.locate_events or not self.s.layout.event_names:
+            return x1, xd1, damp
+        self._finite(x1, t1, n)
+        ta, xa, xda = t0, x, xd        # the last point kept
+        tb, xb, xdb = t1, x1, xd1      # the nearest point known to have crossed
+        fresh = True                   # xb is the end of a step from xa
+        tries = 0
+        while True:
+            snap = self._snap(tb)
+            cand = self._crossing(xb, tb + snap)
+            if cand is None:           # (only at the end of a step to t1)
+                return xb, xdb, damp
+            ts, _on = self._locate(xa, xda, xb, xdb, ta, tb, cand)
+            if fresh and (tb - ts <= snap or tries >= EVENT_TRIES):
+                if tb == t1:
+                    return xb, xdb, damp  # at the end of the grid step: the caller fires them
+                damp = max(damp - 1, 0)
+                self.t = tb
+                fired = self.fire(xb, tb)
+                self.firings += fired
+                self.located += 1
+                damp = int(o.damp_steps)
+                ta, xa, xda = tb, xb, self.xd
+                tb, fresh, tries = t1, True, 0
+                xb, xdb = self.step(xa, xda, t1, t1 - ta, damp > 0, part=True)
+                self._finite(xb, t1, n)
+                continue
+            aim = max(ts, ta + self._snap(ta))
+            if not fresh and (tb - aim <= snap or tries >= EVENT_TRIES):
+                aim = tb
+            xs, xds = self.step(xa, xda, aim, aim - ta, damp > 0, part=True)
+            self._finite(xs, aim, n)
+            tries += 1
+            if self._crossing(xs, aim + self._snap(aim)) is not None:
+                tb, xb, xdb, fresh = aim, xs, xds, True   # the crossing is in (ta, aim]
+                continue
+            damp = max(damp - 1, 0)     # in (aim, tb]: the point at aim is kept
+            ta, xa, xda = aim, xs, xds
+            fresh = False
+            if ta >= tb:                # the crossing seen from an earlier point is not there
+                if tb == t1:
+                    return xa, xda, damp + 1  # (its step is the caller's to count)
+                tb, fresh = t1, True
+                xb, xdb = self.step(xa, xda, t1, t1 - ta, damp > 0, part=True)
+                self._finite(xb, t1, n)
+
+    def _snap(self, t: float) -> float:
+        """How far after t [s] the guards are evaluated in a firing round: their right limit at
+        t (EVENT_SNAP of a step, or 16 roundings of t if more). A switching edge that falls on a
+        grid point fires there, whichever side of it the rounding of time puts the edge."""
+        return max(EVENT_SNAP * self.o.step, 16.0 * float(np.spacing(abs(t))))
+
     def fire(self, x, t):
-        """Fire enabled events until none is enabled; return the number fired."""
+        """Fire enabled events until none is enabled; return the number fired. The guards are
+        evaluated at their right limit, a snap after t (:meth:`_snap`)."""
         s = self.s
         if not s.layout.event_names:
             return 0
         fired_names: list[str] = []
         before = x.copy() if self.on_fire is not None else None
+        self.x_fire = x  # the point of a firing (a restart from there, _Restructure)
+        tg = t + self._snap(t)
         while True:
-            g = s.functions.f_guard(x, t, self.gbuf)
+            g = s.functions.f_guard(x, tg, self.gbuf)
             marking = self.marking.copy()
             fired = False
             for k in range(len(s.layout.event_names)):
@@ -654,6 +797,9 @@ class _Run:
         rec_x = np.empty((nrec, self.n))
         k_rec = 0
         t_first = self._t(step0)
+        on_grid = True
+        if segment is not None and segment.time is not None and segment.time != t_first:
+            t_first, on_grid = segment.time, False  # a located firing within step step0 + 1
         self.t = t_first
         self.step_no = step0
         t0_wall = _time.perf_counter()
@@ -669,24 +815,32 @@ class _Run:
                 r.step, r.time, r.values = step0, t_first, self._values(x, t_first)
                 raise
             self.firings += fired0
-            if step0 == 0 or step0 % every == 0 or step0 == nsteps:
+            if on_grid and (step0 == 0 or step0 % every == 0 or step0 == nsteps):
                 rec_t[0] = t_first
                 rec_x[0] = x
                 k_rec = 1
             damp = int(o.damp_steps) if fired0 or segment else 0
             report_every = max(nsteps // 200, 1)
+            t_prev = t_first
             for n in range(step0 + 1, nsteps + 1):
                 t1 = self._t(n)
                 self.step_no = n
                 self.t = t1
-                x1, xd1 = self.step(x, self.xd, t1, h if n < nsteps else self.h_last, damp > 0)
+                hn = h if n < nsteps else self.h_last
+                if t_prev != self._t(n - 1):
+                    hn = t1 - t_prev  # a restart within a step (a located firing restructured)
+                try:
+                    x1, xd1, damp = self._to_grid(x, self.xd, t_prev, t1, hn, damp, n)
+                except _Restructure as r:
+                    r.partial = self._finish(rec_t[:k_rec], rec_x[:k_rec], None,
+                                             _time.perf_counter() - t0_wall, final=False)
+                    r.step, r.time, r.values = n - 1, self.t, self._values(self.x_fire, self.t)
+                    raise
                 if damp > 0:
                     damp -= 1
-                if not np.all(np.isfinite(x1)):
-                    bad = int(np.flatnonzero(~np.isfinite(x1))[0])
-                    raise RunError(f"the value of place '{s.layout.names[bad]}' became {x1[bad]} at "
-                                   f"t = {t1:.9g} s (step {n})",
-                                   hint="a division by zero or an unstable model; try a smaller step")
+                self._finite(x1, t1, n)
+                self.t = t1
+                t_prev = t1
                 x, self.xd = x1, xd1
                 try:
                     fired = self.fire(x, t1)
@@ -795,6 +949,8 @@ class _Run:
         meta = {"complete": complete, "steps": int(self.step_no), "step": self.o.step,
                 "stop": self.o.stop, "t_end": float(ts[-1]) if len(ts) else self.o.start,
                 "newton_iterations": int(self.newton_iters), "firings": int(self.firings),
+                # firing instants located within a step, and the steps taken as parts of one
+                "events_located": int(self.located), "part_steps": int(self.parts),
                 "factorisations": int(self.nfactor),
                 "markings": len(self.markings) if self.STEPPING.startswith("python") else None,
                 "wall_time_s": wall, "source": s.layout.net.source_name, "backend": s.functions.backend,
@@ -911,7 +1067,8 @@ def _simulate(net: Net, overrides: Mapping[str, float] | None, opts: RunOptions,
                 mk = {md.name: int(v) for md, v in zip(net.modes, key)}
                 systems[key] = build_system(net, overrides, opts.backend, marking=mk)
             sysm = systems[key]
-            segment = _Segment(r.step, sysm.functions.start_from(r.values), np.array(key, np.int64))
+            segment = _Segment(r.step, sysm.functions.start_from(r.values), np.array(key, np.int64),
+                               r.time)
             continue
         except RunError as err:
             if parts and err.partial is not None:
@@ -927,6 +1084,7 @@ class _Segment:
     step: int
     x0: np.ndarray
     marking: np.ndarray
+    time: float | None = None  # [s], when not the time of step ``step`` (a located firing)
 
 
 class _Inexact(Exception):
@@ -951,7 +1109,8 @@ class _Restructure(Exception):
         self.values: dict[str, float] = {}
 
 
-_SUMMED = ("newton_iterations", "firings", "factorisations", "jacobian_refreshes", "wall_time_s")
+_SUMMED = ("newton_iterations", "firings", "factorisations", "jacobian_refreshes", "wall_time_s",
+           "events_located", "part_steps")
 
 
 def _joined(parts: list[Result], times: list[float]) -> Result:

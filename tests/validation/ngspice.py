@@ -128,6 +128,10 @@ def run(circuit: str, vectors: Mapping[str, str], step: float, stop: float,
     if header[0] != "time" or data.shape[1] != len(vectors) + 1:
         raise NgspiceError(f"unexpected wrdata layout: {header}")
     t = data[:, 0]
+    # a time point written twice (ngspice does at some breakpoints, and at the stop time of a
+    # switched circuit): the later values, the right limit, are kept
+    keep = np.append(np.diff(t) != 0, True)
+    data, t = data[keep], t[keep]
     if not np.all(np.diff(t) > 0) or t[-1] < stop * (1 - 1e-9):
         raise NgspiceError(f"ngspice stopped at {t[-1]:.6g} s of {stop:.6g} s\n{log[-3000:]}")
     cols = {name: data[:, k + 1] for k, name in enumerate(vectors)}
