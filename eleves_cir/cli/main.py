@@ -523,9 +523,12 @@ def run_cmd(model, output, sets, stop, step, interval, backend, progress, plot_d
     n = len(result.columns["time"])
     side = f" (metadata in {out.name}.json)" if out.suffix.lower() == ".csv" and not to_stdout else ""
     # with -o -, standard output is the table alone: the messages go to standard error
+    located = result.meta.get("events_located") or 0
+    events = (f" ({result.meta['firings']} firings, {located} of their instants located within "
+              f"a step)" if result.meta.get("firings") else "")
     click.echo(f"wrote {kept}{side}: {n} samples of {len(result.names) - 1} columns, t = "
-               f"{opts.start:g} to {result.meta['t_end']:g} s, {result.meta['steps']} steps in "
-               f"{result.meta['wall_time_s']:.3g} s", err=to_stdout)
+               f"{opts.start:g} to {result.meta['t_end']:g} s, {result.meta['steps']} steps"
+               f"{events} in {result.meta['wall_time_s']:.3g} s", err=to_stdout)
     if summary:
         click.echo(format_summary(result.meta["summary"], f"summary of {model}"), err=to_stdout)
     if plot_dir:

@@ -109,10 +109,25 @@ MAX_REFINE = 8
 NOISE = 1e-14
 
 # the layout of the kernel's kstate (see workspace()): marking version, next slot to fill, the
-# retry flags, then per step kind (3) the cached slot, the version it was found at, the last slot
+# retry flags, then per step kind (4: initialisation, trapezoidal, backward Euler, a part of a
+# step up to or from a located event) the cached slot, the version it was found at, the last slot
 KS_MVER, KS_NEXT_SLOT, KS_FRESH, KS_PLAIN = 0, 1, 2, 3
-KS_CACHE_SLOT, KS_CACHE_VER, KS_LAST_SLOT = 4, 7, 10
-KS_LEN = 13
+KS_CACHE_SLOT, KS_CACHE_VER, KS_LAST_SLOT = 4, 8, 12
+KS_LEN = 16
+# the kernel's info array: [t, row, residual norm, iterations, place, firings at this instant,
+# damped steps due, extrapolation points], then the settings it reads: locate events (1/0), the
+# run's step (the snap of a located event is relative to it)
+INFO_LEN = 10
+INFO_LOCATE, INFO_STEP = 8, 9
+# stats: [Newton iterations, factorisations, firings, Jacobian refreshes, events located within a
+# step, steps taken as parts of a step]
+STATS_LEN = 6
+# event location (solver.py's _Run._to_grid is the reference, and the reasons): the snap,
+# relative to the step and in roundings of the time; the shortest rest of a step stepped
+EVENT_SNAP = 1e-9
+EVENT_ROUNDING = 16 * 2.220446049250313e-16
+EVENT_REST_MIN = 1e-3
+EVENT_MISSES = 4
 
 # first-class function arguments are what let one compiled kernel serve every net
 warnings.filterwarnings("ignore", category=NumbaExperimentalFeatureWarning)
@@ -805,11 +820,75 @@ def _residual_within(z, x, t, alpha, mode_init, is_state, Gp, Gc, Gv, Dp, Dc, Dv
 def _cache_refreshed(cache_slot, cache_ver, slot, kind, mver):
     """After slot was factorised for the current marking and kind: what pointed at it for
     another kind is stale, and it is the current slot of this kind."""
-    for k in range(3):
+    for k in range(cache_slot.shape[0]):
         if cache_slot[k] == slot:
             cache_ver[k] = -1
     cache_slot[kind] = slot
     cache_ver[kind] = mver
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _enabled_true(f_guard, x, t, marking, ev_in_ptr, ev_in_idx, gbuf, cand):
+    """cand[e]: event e is enabled by the marking and its guard is true at (x, t); whether any
+    is."""
+    f_guard(x.ctypes.data, t, gbuf.ctypes.data)
+    anyc = False
+    for e in range(cand.shape[0]):
+        c = gbuf[e] != 0.0
+        if c:
+            for q in range(ev_in_ptr[e], ev_in_ptr[e + 1]):
+                if marking[ev_in_idx[q]] <= 0:
+                    c = False
+        cand[e] = c
+        anyc = anyc or c
+    return anyc
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _locate(f_guard, xa, xda, xb, xdb, ta, tb, is_state, cand, gbuf, xm):
+    """The first instant of (ta, tb] at which a guard of cand is true on the step's
+    interpolant: the states on the cubic Hermite of their values and derivatives at both ends,
+    the other places on the chord; bisection down to adjacent floats (solver.py's
+    _Run._locate, the reference)."""
+    lo = ta
+    hi = tb
+    while True:
+        mid = lo + 0.5 * (hi - lo)
+        if not (lo < mid and mid < hi):
+            break
+        _interpolant(xa, xda, xb, xdb, ta, tb, mid, is_state, xm)
+        f_guard(xm.ctypes.data, mid, gbuf.ctypes.data)
+        now = False
+        for e in range(cand.shape[0]):
+            if cand[e] and gbuf[e] != 0.0:
+                now = True
+        if now:
+            hi = mid
+        else:
+            lo = mid
+    return hi
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _interpolant(xa, xda, xb, xdb, ta, tb, t, is_state, xm):
+    """xm: the step's interpolant at t (solver.py's _Run._interpolant)."""
+    H = tb - ta
+    u = (t - ta) / H
+    h01 = u * u * (3.0 - 2.0 * u)
+    w = H * u * (1.0 - u)
+    for j in range(xa.shape[0]):
+        d = xb[j] - xa[j]
+        if is_state[j]:
+            xm[j] = xa[j] + h01 * d + w * ((1.0 - u) * xda[j] - u * xdb[j])
+        else:
+            xm[j] = xa[j] + u * d
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _snap(t, href):
+    """How far after t the guards are evaluated in a firing round (their right limit), and
+    within what an event's instant counts as a computed point's (solver.py's _Run._snap)."""
+    return max(EVENT_SNAP * href, EVENT_ROUNDING * abs(t))
 
 
 @numba.njit(KERNEL_SIGNATURE, cache=True, error_model="numpy")
@@ -836,7 +915,10 @@ def kernel(f_src, f_nl, f_jac, f_guard, f_res, f_fac, f_sol, gen_perm, gen_act, 
     lost: info[2] the correction left in tolerances, info[3] the refinements, info[4] the place
     of that correction, info[1] the relation of the largest scaled residual).  info holds
     [t, row, residual norm, iterations, place].
-    stats: [newton iterations, factorisations, firings, jacobian refreshes].
+    stats: [newton iterations, factorisations, firings, jacobian refreshes, events located
+    within a step, part steps].  info[INFO_LOCATE] (1.0) turns on event location
+    (:meth:`eleves_cir.stepping.solver._Run._to_grid` is the reference), info[INFO_STEP] is the
+    run's step.
     """
     n = x.shape[0]
     m = Gp.shape[0] - 1
@@ -873,9 +955,9 @@ def kernel(f_src, f_nl, f_jac, f_guard, f_res, f_fac, f_sol, gen_perm, gen_act, 
     bound = np.zeros(n)        # _residual_within's and the refinement's work space
     resv = np.zeros(n)         # the refinement's row of the inverse
     vinfo = np.zeros(2)        # the refinement's last correction: size, place
-    cache_slot = kstate[KS_CACHE_SLOT:KS_CACHE_SLOT + 3]
-    cache_ver = kstate[KS_CACHE_VER:KS_CACHE_VER + 3]
-    last_slot = kstate[KS_LAST_SLOT:KS_LAST_SLOT + 3]
+    cache_slot = kstate[KS_CACHE_SLOT:KS_CACHE_SLOT + 4]
+    cache_ver = kstate[KS_CACHE_VER:KS_CACHE_VER + 4]
+    last_slot = kstate[KS_LAST_SLOT:KS_LAST_SLOT + 4]
     mver = kstate[KS_MVER]
     next_slot = kstate[KS_NEXT_SLOT]
     force_fresh = kstate[KS_FRESH] != 0
@@ -892,6 +974,20 @@ def kernel(f_src, f_nl, f_jac, f_guard, f_res, f_fac, f_sol, gen_perm, gen_act, 
             nl_active = True
     krec = krec0
     damp = int(info[6])
+    # event location: the point before the step just taken (xa, at t_a), the time of x (t_x),
+    # the part step to take next (the rest of a step after a located firing, to t_next)
+    locate = ne > 0 and info[INFO_LOCATE] != 0.0
+    href = info[INFO_STEP] if info[INFO_STEP] > 0.0 else h
+    xa = np.zeros(n)
+    xda = np.zeros(n)
+    xm = np.zeros(n)
+    xr = np.zeros(n)
+    cand = np.zeros(ne, np.bool_)
+    misses = 0
+    t_a = 0.0
+    t_next = 0.0
+    sub = False
+    at_located = False  # x is a located event's point (xr: the interpolant a snap after it)
     if not do_init and predict:
         have_prev = int(info[7])
         for j in range(n):
@@ -900,18 +996,25 @@ def kernel(f_src, f_nl, f_jac, f_guard, f_res, f_fac, f_sol, gen_perm, gen_act, 
     status = 0
     step = step0
     t = tstart + step0 * h
+    t_x = t
     phase = 0 if do_init else 1  # 0: consistent initialisation at t, then steps
     last = step0 + nsteps
     while True:
         if phase == 0:
             # consistent initialisation at t with the states held (x holds them)
             kind = 0
+        elif sub:
+            # a part of grid step `step`: up to a located event's instant, or the rest after it
+            sub = False
+            t = t_next
+            kind = 3
         else:
             step += 1
             if step > last:
                 break
             t = tstart + step * h
             kind = 2 if damp > 0 else 1
+            misses = 0
         alpha = 0.0
         beta = 0.0
         if kind == 1:
@@ -919,14 +1022,23 @@ def kernel(f_src, f_nl, f_jac, f_guard, f_res, f_fac, f_sol, gen_perm, gen_act, 
             beta = 1.0
         elif kind == 2:
             alpha = 1.0 / h
+        elif kind == 3:
+            if damp > 0:
+                alpha = 1.0 / (t - t_x)
+            else:
+                alpha = 2.0 / (t - t_x)
+                beta = 1.0
         for r in range(m):
             sbuf[r] = 0.0
         f_src(x.ctypes.data, t, sbuf.ctypes.data)
         # unknowns z: the new point (steps) or [state derivatives | algebraic places] (init)
-        extrapolated = kind != 0 and predict and not plain_guess
+        extrapolated = kind != 0 and kind != 3 and predict and not plain_guess
         for j in range(n):
             if kind == 0:
                 z[j] = 0.0 if is_state[j] else x[j]
+            elif kind == 3:
+                # a part step: one Euler step of its length for the states
+                z[j] = x[j] + (t - t_x) * xd[j] if is_state[j] else x[j]
             elif not extrapolated:
                 z[j] = x[j]
             elif have_prev >= 2:
@@ -976,7 +1088,7 @@ def kernel(f_src, f_nl, f_jac, f_guard, f_res, f_fac, f_sol, gen_perm, gen_act, 
         repivot = force_fresh  # a retry after a failed step also looks for a new row order
         # factors that contracted slowly at their last use are taken afresh at the first guess
         stale = exact and nl_active and kind != 0 and slot_rate[slot] > REFRESH_RATE
-        if slot < 0 or force_fresh or (first_init and nl_active) or stale:
+        if slot < 0 or force_fresh or (first_init and nl_active) or stale or kind == 3:
             if not exact:
                 slot = next_slot
                 next_slot = (next_slot + 1) % nslots
@@ -991,7 +1103,10 @@ def kernel(f_src, f_nl, f_jac, f_guard, f_res, f_fac, f_sol, gen_perm, gen_act, 
                     plain_guess = True
                     force_fresh = True
                     if phase != 0:
-                        step -= 1
+                        if kind == 3:
+                            sub = True
+                        else:
+                            step -= 1
                     continue
                 status = 2
                 break
@@ -1153,7 +1268,10 @@ def kernel(f_src, f_nl, f_jac, f_guard, f_res, f_fac, f_sol, gen_perm, gen_act, 
             # with fresh factors of this marking (outside Newton's loop, which stays as it was)
             force_fresh = True
             if phase != 0:
-                step -= 1
+                if kind == 3:
+                    sub = True
+                else:
+                    step -= 1
             continue
         if not converged and extrapolated and (retry_plain or fresh):
             # a fresh Jacobian did not help from the extrapolated guess: from the last point
@@ -1167,7 +1285,10 @@ def kernel(f_src, f_nl, f_jac, f_guard, f_res, f_fac, f_sol, gen_perm, gen_act, 
                 # one retry from the start of the step with a fresh Jacobian
                 force_fresh = True
                 if phase != 0:
-                    step -= 1
+                    if kind == 3:
+                        sub = True
+                    else:
+                        step -= 1
                 continue
             _point(z, x, kind == 0, is_state, xx)
             _residual(f_nl, z, xx, t, alpha, kind == 0, Gp, Gc, Gv, Dp, Dc, Dv, act, fbuf, sbuf, hist, F)
@@ -1203,19 +1324,52 @@ def kernel(f_src, f_nl, f_jac, f_guard, f_res, f_fac, f_sol, gen_perm, gen_act, 
                 info[4] = bad
                 status = 3
                 break
+            if locate:
+                for j in range(n):
+                    xa[j] = x[j]
+                    xda[j] = xd[j]
+                t_a = t_x
+            t_x = t
             for j in range(n):
                 xd[j] = alpha * (xnew[j] - x[j]) - beta * xd[j]
                 xprev2[j] = xprev[j]
                 xprev[j] = x[j]
                 x[j] = xnew[j]
-            if predict:
+            if kind == 3:
+                stats[5] += 1
+                have_prev = 0  # (the extrapolation assumes equal steps)
+            elif predict:
                 have_prev = min(have_prev + 1, 2)
             plain_guess = False
             if damp > 0:
                 damp -= 1
+            if locate:
+                # event location (solver.py's _Run._to_grid, the reference): a guard enabled
+                # and true at the end of this step, its instant on the step's interpolant; within
+                # the step, the events fire at the interpolant's point there
+                snap_t = _snap(t, href)
+                if misses < EVENT_MISSES and _enabled_true(
+                        f_guard, x, t + snap_t, marking, ev_in_ptr, ev_in_idx, gbuf, cand):
+                    ts = _locate(f_guard, xa, xda, x, xd, t_a, t, is_state, cand, gbuf, xm)
+                    if t - ts > snap_t:
+                        # the firing round's guards: on the interpolant a snap after ts (their
+                        # right limit: crossings within a snap of each other fire together)
+                        _interpolant(xa, xda, x, xd, t_a, t, ts + _snap(ts, href), is_state, xr)
+                        _interpolant(xa, xda, x, xd, t_a, t, ts, is_state, xm)
+                        for j in range(n):
+                            x[j] = xm[j]
+                        t = ts
+                        t_x = ts
+                        at_located = True
+                        stats[4] += 1
         # discrete part: fire enabled events, then re-solve with the states held
         if ne > 0:
-            f_guard(x.ctypes.data, t, gbuf.ctypes.data)
+            # the guards at their right limit (a snap after t: an edge on a grid point fires
+            # there, whichever side of it the rounding of time puts it)
+            if at_located and phase != 0:
+                f_guard(xr.ctypes.data, t + _snap(t, href), gbuf.ctypes.data)
+            else:
+                f_guard(x.ctypes.data, t + _snap(t, href), gbuf.ctypes.data)
             fired = 0
             for e in range(ne):
                 if gbuf[e] == 0.0:
@@ -1254,6 +1408,33 @@ def kernel(f_src, f_nl, f_jac, f_guard, f_res, f_fac, f_sol, gen_perm, gen_act, 
                 phase = 0  # re-solve at the same t with the states held, then go on
                 continue
         info[5] = 0.0
+        if locate and t != tstart + step * h:
+            if phase == 1:
+                # a located crossing narrower than a snap fired nothing: the point solved as it
+                # is, in its marking (then the rest of the step)
+                misses += 1
+                stats[4] -= 1
+                phase = 0
+                continue
+            # after a firing within the step (and its re-solve): the rest of the step follows
+            phase = 1
+            at_located = False
+            t_grid = tstart + step * h
+            if t_grid - t >= EVENT_REST_MIN * href:
+                t_next = t_grid
+                sub = True
+            else:
+                # a rest too short to be a step: the states move by one Euler step, and the
+                # other places are solved at the grid point (it counts as a step)
+                for j in range(n):
+                    if is_state[j]:
+                        x[j] += (t_grid - t) * xd[j]
+                t = t_grid
+                t_x = t_grid
+                phase = 0
+                if damp > 0:
+                    damp -= 1
+            continue
         if phase == 0:
             phase = 1
             if step == 0:

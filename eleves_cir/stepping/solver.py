@@ -74,12 +74,19 @@ from .system import (  # noqa: F401  (re-exported)
 LAST_STEP_MERGE = 1e-3  # a remainder below this fraction of a step lengthens the step before it
 DENSE_LIMIT = 300  # below this many places dense LU is faster than sparse
 KERNEL_LIMIT = 1000  # the kernel finds a row order by a dense LU (once a marking) and keeps n² per slot
-# event location (see the module's docstring): an instant within EVENT_SNAP of a step (or 16
-# roundings of the time, if more) from a point already computed is that point's: a grid edge
-# that the rounding of time puts a few ulps off the grid point takes no sliver step
+# event location (see _Run._to_grid): an instant within EVENT_SNAP of a step (or 16 roundings
+# of the time, if more) of the end of a step is that point's: a grid edge that the rounding of
+# time puts a few ulps off the grid point fires there
 EVENT_SNAP = 1e-9
-# the steps that bracket one event's instant at most (two or three suffice: see _to_grid)
-EVENT_TRIES = 12
+EVENT_ROUNDING = 16 * 2.220446049250313e-16  # (16 roundings of t, in units of |t|)
+# the rest of a step after a located firing, when shorter than this fraction of the step, is not
+# a step: its states move by one Euler step and the other places are solved at the grid point
+# (measured: a trapezoidal step of 1e-9 of 5 us leaves the paper EV's Newton at the rounding of
+# its vehicle relations, 2/h times the states, and fails; the Euler step errs by (r·h)²·x''/2)
+EVENT_REST_MIN = 1e-3
+# located crossings in one grid step that fire nothing (narrower than a snap) at most; the rest
+# of the step's events then fire at its end
+EVENT_MISSES = 4
 
 
 @dataclass(frozen=True)
@@ -582,35 +589,39 @@ class _Run:
                 cand[k] = True
         return cand
 
+    def _interpolant(self, xa, xda, xb, xdb, ta, tb, t):
+        """The step's interpolant at t: the states on the cubic Hermite of their values and
+        derivatives at both ends (the trapezoidal rule's derivatives are the model's own there,
+        x' = f(x, t), so the cubic is accurate to O(h⁴)), the other places on the chord."""
+        st = self.s.layout.is_state
+        H = tb - ta
+        u = (t - ta) / H
+        dx = xb - xa
+        xm = xa + u * dx
+        h01 = u * u * (3.0 - 2.0 * u)
+        xm[st] = (xa[st] + h01 * dx[st] + H * u * (1.0 - u)
+                  * ((1.0 - u) * xda[st] - u * xdb[st]))
+        return xm
+
     def _locate(self, xa, xda, xb, xdb, ta, tb, cand):
         """The first instant of (ta, tb] at which a guard of ``cand`` is true on the step's
-        interpolant (every guard of cand false at ta, one true at tb): the states on the cubic
-        Hermite of their values and derivatives at both ends (the trapezoidal rule's derivatives
-        are the model's own there, x' = f(x, t), so the cubic is accurate to O(h⁴)), the other
-        places on the chord. Bisection down to adjacent floats: a guard of time alone gets its
-        instant exactly. Returns (t, the events of cand whose guard is true there)."""
+        interpolant (every guard of cand false at ta, one true at tb), by bisection down to
+        adjacent floats: a guard of time alone gets its instant exactly, a guard on the places
+        the root of the interpolant to the rounding of time. Returns (t, the interpolant there)."""
         f = self.s.functions.f_guard
-        st = self.s.layout.is_state
         lo, hi = ta, tb
-        H = tb - ta
-        dx = xb - xa
-        on = cand
+        xhi = xb
         while True:
             mid = lo + 0.5 * (hi - lo)
             if not lo < mid < hi:
                 break
-            u = (mid - ta) / H
-            xm = xa + u * dx
-            h01 = u * u * (3.0 - 2.0 * u)
-            xm[st] = (xa[st] + h01 * dx[st] + H * u * (1.0 - u)
-                      * ((1.0 - u) * xda[st] - u * xdb[st]))
+            xm = self._interpolant(xa, xda, xb, xdb, ta, tb, mid)
             g = f(xm, mid, self.gbuf)
-            now = cand & (g != 0.0)
-            if now.any():
-                hi, on = mid, now
+            if (cand & (g != 0.0)).any():
+                hi, xhi = mid, xm
             else:
                 lo = mid
-        return hi, on
+        return hi, xhi
 
     def _to_grid(self, x, xd, t0, t1, h1, damp, n):
         """The step from (x, xd) at t0 to the grid point t1 (length h1), with the events that
@@ -618,73 +629,65 @@ class _Run:
         Returns (x1, xd1, damp) at t1, damp the damped steps still due before t1's step is
         counted; the guards at t1 are the caller's.
 
-        Location: where an enabled guard is true at the end tb of a step from the last point
-        kept, ta, its instant ts is the first at which it is true on the step's interpolant
-        (:meth:`_locate`), and a step is taken from ta up to ts. If a guard is true there, the
-        crossing lies in (ta, ts], which becomes the bracket; else it lies in (ts, tb], and the
-        point at ts is kept (ta = ts). This repeats until the instant found on the interpolant
-        of a step just taken is within a snap (:meth:`_snap`, 1e-9 of a step) of its end (at
-        most EVENT_TRIES steps an event); the events fire there. A guard of time alone fires
-        after one such step (its instant is exact); a guard on the places after one to three.
-        After a firing, the rest of the grid step follows (damped if damp_steps asks: the rest
-        counts as a step)."""
+        Where an enabled guard is true at the end of a step, its instant ts is the first at
+        which it is true on the step's interpolant (:meth:`_locate`); unless ts is within a snap
+        of the step's end (then the events fire there, at the computed point), the step stops at
+        ts: the events fire at the interpolant's point (its states; the firing solves the other
+        places again with the states held), their guards taken at their right limit as at a
+        grid point, on the interpolant a snap after ts (events that cross within a snap of each
+        other fire together: the rounding of mathematically simultaneous crossings, four
+        symmetric inverters, must not split them), and the rest of the grid step follows,
+        damped if damp_steps asks (it counts as a step), located in its turn. A rest shorter
+        than EVENT_REST_MIN of the step is an Euler step of the states and a solve of the
+        others, and an event within it fires at the grid point."""
         o = self.o
         x1, xd1 = self.step(x, xd, t1, h1, damp > 0)
         if not o.locate_events or not self.s.layout.event_names:
             return x1, xd1, damp
         self._finite(x1, t1, n)
-        ta, xa, xda = t0, x, xd        # the last point kept
-        tb, xb, xdb = t1, x1, xd1      # the nearest point known to have crossed
-        fresh = True                   # xb is the end of a step from xa
-        tries = 0
+        misses = 0
         while True:
-            snap = self._snap(tb)
-            cand = self._crossing(xb, tb + snap)
-            if cand is None:           # (only at the end of a step to t1)
-                return xb, xdb, damp
-            ts, _on = self._locate(xa, xda, xb, xdb, ta, tb, cand)
-            if fresh and (tb - ts <= snap or tries >= EVENT_TRIES):
-                if tb == t1:
-                    return xb, xdb, damp  # at the end of the grid step: the caller fires them
-                damp = max(damp - 1, 0)
-                self.t = tb
-                fired = self.fire(xb, tb)
-                self.firings += fired
-                self.located += 1
+            snap = self._snap(t1)
+            cand = self._crossing(x1, t1 + snap)
+            if cand is None or misses >= EVENT_MISSES:
+                return x1, xd1, damp
+            ts, xs = self._locate(x, xd, x1, xd1, t0, t1, cand)
+            if t1 - ts <= snap:
+                return x1, xd1, damp  # at the end of the step: the caller fires them
+            self.t = ts
+            self.located += 1
+            tr = ts + self._snap(ts)
+            fired = self.fire(xs, ts, first=self._interpolant(x, xd, x1, xd1, t0, t1, tr))
+            self.firings += fired
+            if fired:
                 damp = int(o.damp_steps)
-                ta, xa, xda = tb, xb, self.xd
-                tb, fresh, tries = t1, True, 0
-                xb, xdb = self.step(xa, xda, t1, t1 - ta, damp > 0, part=True)
-                self._finite(xb, t1, n)
-                continue
-            aim = max(ts, ta + self._snap(ta))
-            if not fresh and (tb - aim <= snap or tries >= EVENT_TRIES):
-                aim = tb
-            xs, xds = self.step(xa, xda, aim, aim - ta, damp > 0, part=True)
-            self._finite(xs, aim, n)
-            tries += 1
-            if self._crossing(xs, aim + self._snap(aim)) is not None:
-                tb, xb, xdb, fresh = aim, xs, xds, True   # the crossing is in (ta, aim]
-                continue
-            damp = max(damp - 1, 0)     # in (aim, tb]: the point at aim is kept
-            ta, xa, xda = aim, xs, xds
-            fresh = False
-            if ta >= tb:                # the crossing seen from an earlier point is not there
-                if tb == t1:
-                    return xa, xda, damp + 1  # (its step is the caller's to count)
-                tb, fresh = t1, True
-                xb, xdb = self.step(xa, xda, t1, t1 - ta, damp > 0, part=True)
-                self._finite(xb, t1, n)
+            else:
+                # a crossing narrower than a snap: the point solved as it is, in its marking
+                misses += 1
+                self.located -= 1
+                xs[:], self.xd = self.consistent(xs, ts)
+                damp = max(damp - 1, 0)
+            x, xd, t0 = xs, self.xd, ts
+            if t1 - t0 < EVENT_REST_MIN * o.step:
+                x1 = x.copy()
+                st = self.s.layout.is_state
+                x1[st] += (t1 - t0) * xd[st]
+                x1, xd1 = self.consistent(x1, t1)
+                return x1, xd1, damp
+            x1, xd1 = self.step(x, xd, t1, t1 - t0, damp > 0, part=True)
+            self._finite(x1, t1, n)
 
     def _snap(self, t: float) -> float:
         """How far after t [s] the guards are evaluated in a firing round: their right limit at
         t (EVENT_SNAP of a step, or 16 roundings of t if more). A switching edge that falls on a
         grid point fires there, whichever side of it the rounding of time puts the edge."""
-        return max(EVENT_SNAP * self.o.step, 16.0 * float(np.spacing(abs(t))))
+        return max(EVENT_SNAP * self.o.step, EVENT_ROUNDING * abs(t))
 
-    def fire(self, x, t):
+    def fire(self, x, t, first=None):
         """Fire enabled events until none is enabled; return the number fired. The guards are
-        evaluated at their right limit, a snap after t (:meth:`_snap`)."""
+        evaluated at their right limit, a snap after t (:meth:`_snap`), with the places of x, or
+        in the first round of those of ``first`` (a located event: the step's interpolant
+        there)."""
         s = self.s
         if not s.layout.event_names:
             return 0
@@ -693,7 +696,8 @@ class _Run:
         self.x_fire = x  # the point of a firing (a restart from there, _Restructure)
         tg = t + self._snap(t)
         while True:
-            g = s.functions.f_guard(x, tg, self.gbuf)
+            g = s.functions.f_guard(x if first is None else first, tg, self.gbuf)
+            first = None
             marking = self.marking.copy()
             fired = False
             for k in range(len(s.layout.event_names)):
@@ -1247,8 +1251,11 @@ class _CompiledRun(_Run):
         x = (segment.x0 if segment else s.matrices.init).astype(float).copy()
         xd = np.zeros(n)
         marking = (segment.marking if segment else s.layout.marking0).astype(np.int64).copy()
-        stats = np.zeros(4)
-        info = np.zeros(8)
+        from .kernel import INFO_LEN, INFO_LOCATE, INFO_STEP, STATS_LEN
+        stats = np.zeros(STATS_LEN)
+        info = np.zeros(INFO_LEN)
+        info[INFO_LOCATE] = 1.0 if o.locate_events else 0.0
+        info[INFO_STEP] = o.step
         fired_log = np.zeros(4096, np.int64)
         xprev = np.zeros(2 * n)  # the kernel's last two points, kept between chunks
         # each slot holds a dense n x n factorisation: bound the memory to about 200 MB
@@ -1280,10 +1287,31 @@ class _CompiledRun(_Run):
                 int(o.damp_steps), o.rtol, o.atol, int(o.max_newton), int(o.max_firings), *ws,
                 rec_t, rec_x, krec, stats, info, fired_log, predict, xprev)
 
+        # a restart within a step (a located firing changed the structure): initialised at its
+        # instant (not a sample), then the rest of that step as a call of its own
+        mid = None
+        if segment is not None and segment.time is not None and segment.time != self._t(done):
+            mid = segment.time
+            self.t = mid
         try:
             first = True
             while first or done < nsteps:
-                if done < nfull or (first and (done < nsteps or nfull == nsteps)):
+                if mid is not None:
+                    from .kernel import KS_FRESH
+                    if first:
+                        k0 = krec
+                        todo = 0
+                        status, last, krec = call(h, mid, 0, 0, 1, True, False)
+                        krec, last = k0, done
+                    else:
+                        ws[9][KS_FRESH] = 1  # kstate: its own factors (another step length)
+                        want = (done + 1) % every == 0 or done + 1 == nsteps
+                        todo = 1
+                        status, last, krec = call(self._t(done + 1) - mid, mid, 0, 1,
+                                                  1 if want else 2, False, False)
+                        last = done + 1 if last >= 1 else done
+                        mid = None
+                elif done < nfull or (first and (done < nsteps or nfull == nsteps)):
                     todo = 0 if first else min(chunk, nfull - done)
                     status, last, krec = call(h, o.start, done, todo, nsteps, first, bool(o.predictor))
                 elif first:
@@ -1313,6 +1341,9 @@ class _CompiledRun(_Run):
                         r.partial = self._finish(rec_t[:krec], rec_x[:krec], None,
                                                  _time.perf_counter() - t0_wall, final=False)
                         r.step, r.time = last, self._t(last)
+                        if abs(float(info[0]) - r.time) > self._snap(r.time):
+                            # a firing located within step `last`: the restart is at its instant
+                            r.step, r.time = last - 1, float(info[0])
                         r.values = self._values(x, r.time)
                         raise r
                     reason = self._kernel_error(status, info, fired_log, stats, marking, last)
@@ -1341,6 +1372,8 @@ class _CompiledRun(_Run):
         self.nfactor = int(stats[1])
         self.firings = int(stats[2])
         self.refreshes = int(stats[3])
+        self.located = int(stats[4])
+        self.parts = int(stats[5])
 
     def _kernel_error(self, status, info, fired_log, stats, marking, step) -> RunError:
         s = self.s

@@ -161,8 +161,10 @@ G0 gnd ground
 @pytest.mark.parametrize("backend", ["numpy", "numba"])
 def test_a_switch_closing_at_the_end_of_the_shorter_last_step(runner, tmp_path, backend):
     """333 steps of 3 us reach 0.999 ms, the last step of 1.5 us ends at 1.0005 ms, past the
-    closing at 1 ms: the switch ties the two capacitors there (a new system, the run restarted
-    at the end of the last step), and the last sample holds the shared charge at 1.0005 ms."""
+    closing at 1 ms: the closing is located within that step (1 us of it, trapezoidal), the
+    switch ties the two capacitors there (a new system, the run restarted at 1 ms within the
+    step), and the rest of the step (0.5 us, backward Euler after the firing) ends at the stop
+    time, where the last sample holds the shared charge decaying into R1 (tau 4 ms)."""
     net = tmp_path / "sw.cir"
     net.write_text(SWITCHED, encoding="utf-8")
     out = tmp_path / "r.csv"
@@ -171,14 +173,17 @@ def test_a_switch_closing_at_the_end_of_the_shorter_last_step(runner, tmp_path, 
     assert r.exit_code == 0, r.output
     res = read_result(out)
     assert res.meta["restructures"] == 1 and res.meta["steps"] == 334
+    assert res.meta["restructured_at"] == [1e-3] and res.meta["events_located"] == 1
     assert res["time"][-1] == 1.0005e-3 and res["time"][-2] == pytest.approx(0.999e-3)
     open_ = 10.0
-    for h in [3e-6] * 333 + [1.5e-6]:  # C1 into R1 (tau 1 ms), the trapezoidal rule
+    for h in [3e-6] * 333 + [1e-6]:  # C1 into R1 (tau 1 ms), the trapezoidal rule
         a = h / 2e-3
         open_ *= (1 - a) / (1 + a)
     assert res["va"][-2] == pytest.approx(10 * ((1 - 1.5e-3) / (1 + 1.5e-3)) ** 333, rel=1e-12)
-    assert res["va"][-1] == pytest.approx(open_ / 4, rel=1e-9)  # 1 uF of charge over 4 uF
-    assert res["vb"][-1] == pytest.approx(open_ / 4, rel=1e-9)
+    # 1 uF of charge over 4 uF, then a backward-Euler step of 0.5 us into R1
+    shared = open_ / 4 / (1 + 0.5e-6 / 4e-3)
+    assert res["va"][-1] == pytest.approx(shared, rel=1e-9)
+    assert res["vb"][-1] == pytest.approx(shared, rel=1e-9)
 
 
 def test_a_step_longer_than_the_run(runner, tmp_path):

@@ -45,7 +45,7 @@ def test_every_setting_sets_a_field_the_solver_reads():
 
 def test_each_setting_travels_from_the_netlist_to_the_run_options(tmp_path):
     values = {"step": 1e-4, "stop": 0.02, "start": 0.01, "interval": 2e-4, "damp_steps": 3,
-              "rtol": 1e-7, "atol": 1e-9, "max_newton": 7, "max_firings": 9}
+              "rtol": 1e-7, "atol": 1e-9, "max_newton": 7, "max_firings": 9, "locate_events": 0}
     assert set(values) == set(BY_NAME)
     tran = " ".join(f"{k}={v}" for k, v in values.items() if BY_NAME[k].kind == "tran")
     opts = " ".join(f"{k}={v}" for k, v in values.items() if BY_NAME[k].kind == "options")
