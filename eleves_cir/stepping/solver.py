@@ -58,6 +58,7 @@ from ..errors import RunError, UsageError, did_you_mean
 from ..language import expr as E
 from ..net import Net
 from ..reduction.index import IndexReduction
+from . import numerics
 
 LAST_STEP_MERGE = 1e-3  # a remainder below this fraction of a step lengthens the step before it
 DENSE_LIMIT = 300  # below this many places dense LU is faster than sparse
@@ -690,12 +691,14 @@ class _Run:
         self.markings: set[tuple] = set()
         n, m = system.n, len(system.transition_names)
         self.m = m
-        self.fbuf = np.zeros(m)
-        self.sbuf = np.zeros(m)
-        self.jbuf = np.zeros(len(system.jac_rows))
         self.gbuf = np.zeros(len(system.event_names))
         self.obuf = np.zeros(len(system.output_names))
         self.factors: dict[tuple, _Factor] = {}
+        # the generated functions' buffers (numerics.Workspace: shared with the analyses)
+        self.ws = numerics.Workspace(system)
+        self.fbuf, self.sbuf, self.jbuf = self.ws.fbuf, self.ws.sbuf, self.ws.jbuf
+        self.overrides: Mapping[str, float] | None = None  # the run's, for the homotopies' net
+        self.init_stages: list[str] = []  # the initialisations that needed a fallback
         self.has_nl = len(system.nl_rows) > 0
         self.n = n
         self.newton_iters = 0
@@ -704,55 +707,16 @@ class _Run:
         self.generated_lu_from: int | None = None  # compiled run: the step the generated LU began
         self.G_sparse = self.D_sparse = None  # above DENSE_LIMIT: G and D as CSR, made once
 
-    # residual pieces ------------------------------------------------------------------------
+    # residual pieces (numerics.Workspace) --------------------------------------------------
     def f(self, x, t):
-        self.fbuf[:] = 0.0
-        try:
-            return self.s.f_nl(x, t, self.fbuf)
-        except (ArithmeticError, ValueError):
-            # as numba's error model does: a domain error or a division by zero is a NaN/Inf,
-            # which the Newton loop then reports with the relation that produced it
-            return self._nan_rows(x, t)
-
-    def _nan_rows(self, x, t):
-        out = np.zeros(self.m)
-        for k, e in self.s.nl_exprs:
-            try:
-                out[k] = codegen_eval(e, x, t, self.s)
-            except (ArithmeticError, ValueError):
-                out[k] = np.nan
-        self.fbuf[:] = out
-        return self.fbuf
+        return self.ws.f(x, t)
 
     def src(self, t):
-        self.sbuf[:] = 0.0
-        try:
-            return self.s.f_src(self.fbuf, t, self.sbuf)
-        except (ArithmeticError, ValueError):
-            for k, e in self.s.src_exprs:
-                try:
-                    self.sbuf[k] = codegen_eval(e, self.fbuf, t, self.s)
-                except (ArithmeticError, ValueError):
-                    self.sbuf[k] = np.nan
-            bad = int(np.flatnonzero(~np.isfinite(self.sbuf))[0])
-            name, origin = self.s.transition_names[bad], self.s.transition_origins[bad]
-            raise _nan_error(name, origin, t, self.step_no) from None
+        return self.ws.src(t, self.step_no)
 
     def jac(self, x, t, base, rows_active: np.ndarray):
         """base plus the derivatives of the nonlinear parts at x (dense, or sparse as base)."""
-        J = base.copy()
-        if len(self.jbuf):
-            try:
-                vals = self.s.f_jac(x, t, self.jbuf)
-            except (ArithmeticError, ValueError):
-                vals = np.full(len(self.jbuf), np.nan)
-            if sp.issparse(base):
-                full = sp.csr_matrix((vals, (self.s.jac_rows, self.s.jac_cols)), shape=(self.m, self.n))
-                return (J + full[rows_active]).tocsr()
-            full = np.zeros((self.m, self.n))
-            np.add.at(full, (self.s.jac_rows, self.s.jac_cols), vals)
-            J += full[rows_active]
-        return J
+        return self.ws.jac(x, t, base, rows_active)
 
     def factor(self, key, matrix: Callable[[], np.ndarray], marking, t) -> _Factor:
         """The factors kept for key, or those of matrix() (kept for key unless it is None)."""
@@ -885,8 +849,9 @@ class _Run:
         name = self.s.transition_names[row]
         origin = self.s.transition_origins[row]
         if not np.isfinite(F[k]):
-            raise _nan_error(name, origin, t, self.step_no)
-        raise RunError(
+            err = _nan_error(name, origin, t, self.step_no)
+            raise numerics.NotConverged(err.diagnostics[0].message, hint=err.diagnostics[0].hint)
+        raise numerics.NotConverged(
             f"Newton did not converge at t = {t:.9g} s (step {self.step_no}, {iters} iterations, "
             f"residual norm {np.linalg.norm(F):.3g}); largest residual {abs(F[k]):.3g} in relation "
             f"'{name}'" + (f" ({origin})" if origin else ""),
@@ -915,42 +880,19 @@ class _Run:
         self.has_nl_active = bool(self.has_nl and np.any(self.act[self.s.nl_rows]))
 
     def consistent(self, x, t):
-        """Solve algebraic places and state derivatives at t with the states held."""
-        st = self.s.is_state
-        Ga, Da, act = self.Ga, self.Da, self.act
-        if sp.issparse(Ga):
-            keep, take = sp.diags((~st).astype(float)), sp.diags(st.astype(float))
-            base = (Ga @ keep + Da @ take).tocsr()
-        else:
-            base = Ga.copy()
-            base[:, st] = Da[:, st]
-        s_t = self.src(t)[act]
-        z0 = x.copy()
-        z0[st] = 0.0
-
-        def unpack(z):
-            xx = x.copy()
-            xx[~st] = z[~st]
-            xd = np.zeros_like(x)
-            xd[st] = z[st]
-            return xx, xd
-
-        def residual(z):
-            xx, xd = unpack(z)
-            return Ga @ xx + Da @ xd + self.f(xx, t)[act] - s_t
-
-        def jacobian(z):
-            xx, _ = unpack(z)
-            J = self.jac(xx, t, base, act)
-            if self.has_nl_active:
-                if sp.issparse(J):
-                    return (J @ keep + Da @ take).tocsr()
-                J[:, st] = Da[:, st]
-            return J
-
-        z = self.newton(residual, jacobian, z0, t, self.marking, ("init",) + self.mkey)
-        xx, xd = unpack(z)
-        return xx, xd
+        """Solve algebraic places and state derivatives at t with the states held
+        (numerics.init_equations); when Newton does not converge, damped Newton and the
+        homotopies (numerics.consistent_fallback)."""
+        residual, jacobian, z0, unpack = numerics.init_equations(
+            self.ws, x, t, self.Ga, self.Da, self.act, self.has_nl_active, self.src(t)[self.act])
+        try:
+            z = self.newton(residual, jacobian, z0, t, self.marking, ("init",) + self.mkey)
+        except numerics.NotConverged as err:
+            z, stage = numerics.consistent_fallback(self.ws, residual, jacobian, z0, x, t,
+                                                    self.marking, self.o, err, self.overrides)
+            self.newton_iters += stage.iterations
+            self.init_stages.append(f"t = {t:.9g} s: {stage.describe()}")
+        return unpack(z)
 
     def step(self, x, xd, t1, h, damped):
         alpha, beta = (1.0 / h, 0.0) if damped else (2.0 / h, 1.0)
@@ -1224,6 +1166,9 @@ class _Run:
                 "last_step": getattr(self, "h_last", self.o.step),
                 "sample_every_steps": getattr(self, "every", 1),
                 "warnings": list(s.warnings) + list(getattr(self, "grid_notes", ()))}
+        if getattr(self, "init_stages", None):
+            # consistent initialisations that Newton alone did not solve, and how they were
+            meta["initialisation"] = list(self.init_stages)
         if s.index_reduction.changed:
             meta["index_reduction"] = s.index_reduction.as_meta()
         meta["units"] = _column_units(s.net, list(cols))
@@ -1289,6 +1234,7 @@ def simulate(net: Net, overrides: Mapping[str, float] | None = None,
             run: _Run = _CompiledRun(sysm, opts, progress)
         else:
             run = _Run(sysm, opts, progress, on_fire)
+        run.overrides = overrides
         try:
             result = run.run(segment)
         except _Restructure as r:
@@ -1502,7 +1448,21 @@ class _CompiledRun(_Run):
             while first or done < nsteps:
                 if done < nfull or (first and (done < nsteps or nfull == nsteps)):
                     todo = 0 if first else min(chunk, nfull - done)
+                    x_start, mk_start = x.copy(), marking.copy()
                     status, last, krec = call(h, o.start, done, todo, nsteps, first, bool(o.predictor))
+                    if first and status == 1:
+                        # the initialisation's Newton did not converge: damped Newton and the
+                        # homotopies in Python (numerics), then the kernel from that point
+                        err = self._kernel_error(status, info, fired_log, stats, marking, last)
+                        try:
+                            x[:], extra = self._fallback_start(x_start, self._t(done), mk_start, err)
+                            stats[0] += extra
+                        except RunError as exc:
+                            reason = exc
+                            break
+                        marking[:] = mk_start
+                        status, last, krec = call(h, o.start, done, todo, nsteps, first,
+                                                  bool(o.predictor))
                 elif first:
                     # a restart at the end of the shorter last step: its initialisation at the stop
                     # time (the kernel's times are tstart + step·h)
@@ -1552,6 +1512,22 @@ class _CompiledRun(_Run):
             reason = RunError(f"interrupted at t = {self.t:.9g} s")
         self._counts(stats)
         return self._finish(rec_t[:krec], rec_x[:krec], reason, _time.perf_counter() - t0_wall)
+
+    def _fallback_start(self, x: np.ndarray, t: float, marking: np.ndarray,
+                        err: RunError) -> tuple[np.ndarray, int]:
+        """The consistent point at t from x (the states held) when the kernel's Newton did not
+        find it (numerics.consistent_fallback on the system's own equations), and the Newton
+        iterations that took."""
+        s = self.s
+        act = s.active(marking)
+        Ga, Da = numerics.row_matrices(self.ws, act)
+        nl_active = bool(len(s.nl_rows) and np.any(act[s.nl_rows]))
+        residual, jacobian, z0, unpack = numerics.init_equations(self.ws, x, t, Ga, Da, act,
+                                                                 nl_active)
+        z, stage = numerics.consistent_fallback(self.ws, residual, jacobian, z0, x, t, marking,
+                                                self.o, err, self.overrides)
+        self.init_stages.append(f"t = {t:.9g} s: {stage.describe()}")
+        return unpack(z)[0], stage.iterations
 
     def _counts(self, stats: np.ndarray) -> None:
         self.newton_iters = int(stats[0])
