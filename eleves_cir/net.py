@@ -11,7 +11,7 @@ A ``.net`` is plain text, one fact a line, in sections::
     [arcs]         TRANSITION | PLACE | lin|der|nl | WEIGHT
     [events]       NAME | INPUTS | OUTPUTS | GUARD         ; origin
     [outputs]      NAME | EXPR                             ; origin
-    [analysis]     KIND | KEY | VALUE                       (KIND: tran or options)
+    [analysis]     KIND | KEY | VALUE                       (KIND: tran, options or ac)
 
 Transition i reads: Σ lin·I + Σ der·I' + NONLINEAR(I, t) = SOURCE(t)  (the paper's G·I = H·S;
 the arc weights are G and D, SOURCE is the row of H·S).  MODES is ``*`` (always) or the mode
@@ -130,8 +130,8 @@ class Net:
     arcs: tuple[NetArc, ...] = ()
     events: tuple[NetEvent, ...] = ()
     outputs: tuple[NetOutput, ...] = ()
-    # (kind, setting, value): eleves_cir/compiler/settings.py
-    analysis: tuple[tuple[str, str, float], ...] = ()
+    # (kind, setting, value): eleves_cir/compiler/settings.py (a str for names: .ac in=, out=)
+    analysis: tuple[tuple[str, str, float | str], ...] = ()
     source_name: str = field(default="", compare=False)
 
     def canonical(self) -> Net:
@@ -150,7 +150,7 @@ class Net:
         )
 
     @property
-    def analysis_dict(self) -> dict[str, float]:
+    def analysis_dict(self) -> dict[str, float | str]:
         """Setting name -> value (the names are unique across kinds)."""
         return {k: v for _, k, v in self.analysis}
 
@@ -196,7 +196,8 @@ def _write(n: Net, origins: bool) -> str:
     section("events", [_line([e.name, ",".join(e.inputs), ",".join(e.outputs), _fmt(e.guard)], org(e))
                        for e in n.events])
     section("outputs", [_line([o.name, _fmt(o.expr)], org(o)) for o in n.outputs])
-    section("analysis", [f"{kind} | {k} | {E.format_number(v)}" for kind, k, v in n.analysis])
+    section("analysis", [f"{kind} | {k} | {v if isinstance(v, str) else E.format_number(v)}"
+                         for kind, k, v in n.analysis])
     return "\n".join(out) + "\n"
 
 
@@ -375,12 +376,13 @@ def read_net(text: str, file: str = "<net>") -> Net:
                 from .errors import did_you_mean
                 k = 0 if version == 1 else 1
                 if kind is not None and kind not in KINDS:
-                    raise ModelError(f"[analysis]: no kind '{kind}' (tran or options)",
+                    raise ModelError(f"[analysis]: no kind '{kind}' (tran, options or ac)",
                                      Span(file, lineno, cols[0]))
                 names = [s.name for s in BY_NAME.values() if kind in (None, s.kind)]
                 raise ModelError(f"[analysis]: '{kind or 'the analysis'}' has no setting '{key}'",
                                  Span(file, lineno, cols[k]), hint=did_you_mean(key, names))
-            data[section].append((setting.kind, key, num(len(fields) - 1)))
+            value = fields[-1] if setting.type is str else num(len(fields) - 1)
+            data[section].append((setting.kind, key, value))
     tables: dict[str, tuple[list, list]] = {}
     for name, x, y, _ in data["tables"]:
         xs, ys = tables.setdefault(name, ([], []))

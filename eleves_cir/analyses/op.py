@@ -196,8 +196,11 @@ def operating_point(net, overrides: Mapping[str, float] | None = None, time: flo
     t = float(time)
     marking = np.asarray(s.marking0)
     act = s.active(marking)
-    rows = np.flatnonzero(act)
-    cols = np.arange(s.n)
+    # the held places of an augmented net (small-signal inputs, numerics.augmented_net) keep
+    # their values, and their relations der(@...) = 0 are not equations of the equilibrium
+    fixed = N.held_columns(s)
+    rows = np.setdiff1d(np.flatnonzero(act), N.hold_rows(s))
+    cols = np.setdiff1d(np.arange(s.n), fixed)
     free, over, keep_rows, loose, _ = _structure(s, rows, cols)
     if loose:
         named = ", ".join(f"'{s.names[j]}'" for j in loose[:12]) + (" ..." if len(loose) > 12 else "")
@@ -209,6 +212,7 @@ def operating_point(net, overrides: Mapping[str, float] | None = None, time: flo
     x0 = np.array(s.init, float)
     held = np.zeros(s.n, bool)
     held[free] = True
+    held[fixed] = True
     eq = N.DCEquations(ws, t, x0.copy(), keep_rows, np.flatnonzero(~held))
     count = [0]
     notes: list[str] = []
@@ -225,7 +229,7 @@ def operating_point(net, overrides: Mapping[str, float] | None = None, time: flo
         values = {nm: float(v) for nm, v in zip(s.names, x0)}
         got, stage, hnotes, iters = N.homotopy_path(
             net, overrides, marking, t, "dc", values, rtol, atol,
-            held_places=[s.names[j] for j in free],
+            held_places=[s.names[j] for j in np.concatenate([free, fixed])],
             drop_relations=[s.transition_names[r] for r in over])
         count[0] += iters
         notes += hnotes

@@ -453,9 +453,12 @@ def _read_result(read_result, path: str):
 @click.option("--summary", is_flag=True, help="print the energy summary of a drive-cycle run "
               "(distance, battery energy, Wh/km, state of charge, tracking, losses) and store it "
               "in the result's metadata; see eleves_cir/results/summary.py for the output names it reads")
+@click.option("--from-op", is_flag=True, help="start from the operating point at the start time "
+              "(every derivative zero, as SPICE without UIC; the netlist's '.tran ... start=op' "
+              "does the same) instead of the initial values")
 @click.option("-I", "--include-dir", multiple=True, help="extra folder searched by .include")
 def run_cmd(model, output, sets, stop, step, interval, backend, progress, plot_dir, include_dir,
-            summary=False):
+            summary=False, from_op=False):
     """Simulate MODEL (a .net, or a .cir compiled on the fly) and write its result."""
     from ..results.formats import SUFFIXES, write_result
     from ..stepping.solver import run_options, simulate
@@ -480,7 +483,8 @@ def run_cmd(model, output, sets, stop, step, interval, backend, progress, plot_d
         check_folder(plot_dir, "the figures")
     net = _load_net(model, include_dir)
     overrides = _parse_sets(sets, net)
-    opts = run_options(net, step=step, stop=stop, interval=interval, backend=backend)
+    opts = run_options(net, step=step, stop=stop, interval=interval, backend=backend,
+                       **({"from_op": 1} if from_op else {}))
     _check_size(net, opts)
     provenance = _provenance(model, sets, overrides, net)
     if backend == "numba":
@@ -649,6 +653,9 @@ def plot_cmd(result: str, output: str, columns: tuple[str, ...], fmt: str = "png
         return
     click.echo(f"wrote {f}")
 
+
+# the analyses' commands (op, linearize, ac) register themselves on the group
+from . import analyses as _analyses  # noqa: E402,F401
 
 if __name__ == "__main__":  # pragma: no cover
     main()

@@ -743,8 +743,9 @@ def display_dir(p: Path) -> str:
 
 
 def _analysis(ir: IR, scope: _Scope, stmt: S.Analysis) -> None:
-    """A ``.tran`` or ``.options`` statement: each setting checked against its row of
-    eleves_cir/compiler/settings.py (name, unit, type, least value)."""
+    """A ``.tran``, ``.options`` or ``.ac`` statement: each setting checked against its row of
+    eleves_cir/compiler/settings.py (name, unit, type, least value); ``.tran start=op`` sets
+    ``from_op``."""
     from .settings import of_kind
     keys = of_kind(stmt.kind)
     given: dict[str, Span] = {}
@@ -758,10 +759,25 @@ def _analysis(ir: IR, scope: _Scope, stmt: S.Analysis) -> None:
                            notes=(f"first given at {given[s.name]}",))
             continue
         given[s.name] = s.span
+        setting = keys[s.name]
+        if setting.type is str:
+            # a name or names (.ac in=V1 out=vc,il): checked against the net when the analysis runs
+            if isinstance(s.value, E.Sym):
+                ir.analysis[s.name] = s.value.name
+            elif isinstance(s.value, str) and s.value and "|" not in s.value and ";" not in s.value:
+                ir.analysis[s.name] = s.value
+            else:
+                ir.diags.error(f"'.{stmt.kind} {s.name}' takes a name (or names separated by "
+                               "commas)", s.span)
+            continue
+        if stmt.kind == "tran" and s.name == "start" and isinstance(s.value, E.Sym) \
+                and s.value.name.lower() == "op":
+            # .tran ... start=op: the run starts from the operating point (at t = 0)
+            ir.analysis["from_op"] = 1.0
+            continue
         if isinstance(s.value, str):
             ir.diags.error(f"'.{stmt.kind} {s.name}' takes a number", s.span)
             continue
-        setting = keys[s.name]
         value = _literal_value(ir, s.value, setting.unit, f"'{s.name}'")
         try:
             v = _const(ir, _resolve(ir, scope, value, f"'{s.name}'"))

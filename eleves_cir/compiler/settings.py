@@ -17,8 +17,10 @@ from dataclasses import dataclass
 
 @dataclass(frozen=True)
 class Setting:
-    """One setting: its statement (``tran`` or ``options``), unit, type, default, least value
-    (``minimum``; ``positive``: strictly above it) and the :class:`RunOptions` field it sets."""
+    """One setting: its statement (``tran``, ``options`` or ``ac``), unit, type (``str``: a name or
+    names), default, least value (``minimum``; ``positive``: strictly above it) and the field it
+    sets (:class:`RunOptions`'s for tran and options, :class:`~eleves_cir.analyses.ac.AcOptions`'s
+    for ac)."""
 
     name: str
     kind: str
@@ -46,13 +48,23 @@ SETTINGS: tuple[Setting, ...] = (
             "max_newton"),
     Setting("max_firings", "options", None, int, 50, "firings in one step at most (more is "
             "chattering)", "max_firings"),
+    Setting("from_op", "tran", None, int, 0, "1: the run starts from the operating point (written "
+            "'.tran ... start=op'), 0: from the initial values", "from_op", positive=False),
+    # the small-signal sweep (eleves_cir/analyses/ac.py, AcOptions): '.ac dec N F1 F2 in=... out=...'
+    Setting("points", "ac", None, int, 10, "points a decade of the sweep", "points"),
+    Setting("fstart", "ac", "Hz", float, None, "the sweep's first frequency", "fstart"),
+    Setting("fstop", "ac", "Hz", float, None, "the sweep's last frequency", "fstop"),
+    Setting("in", "ac", None, str, None, "the input: a source instance or a parameter", "inp"),
+    Setting("out", "ac", None, str, None, "the outputs: .output names or places, comma "
+            "separated", "out"),
 )
 
-KINDS = ("tran", "options")
+KINDS = ("tran", "options", "ac")
+RUN_KINDS = ("tran", "options")  # the kinds that fill RunOptions (the others: their analysis)
 
 
 def of_kind(kind: str) -> dict[str, Setting]:
-    """The settings of one statement (``tran`` or ``options``), by name."""
+    """The settings of one statement (``tran``, ``options`` or ``ac``), by name."""
     return {s.name: s for s in SETTINGS if s.kind == kind}
 
 

@@ -326,6 +326,52 @@ class _ToAst(Transformer_NonRecursive):
     def options(self, meta, children):
         return S.Analysis("options", tuple(children), self._span(meta))
 
+    @v_args(meta=True)
+    def ac_setting(self, meta, children):
+        key, *values = children
+        if len(values) == 1:
+            value = values[0]
+            if isinstance(value, Token):
+                value = str(value)[1:-1]
+            return S.Setting(str(key), value, self._span(meta))
+        # a comma list (out=vc,il): names only
+        bad = next((v for v in values if not isinstance(v, E.Sym)), None)
+        if bad is not None:
+            self._error(f"'.ac {key}=': a list holds names separated by commas",
+                        getattr(bad, "span", None) or self._span(meta),
+                        "for instance out=vc,il")
+            return S.Setting(str(key), values[0] if isinstance(values[0], E.Expr) else "",
+                             self._span(meta))
+        return S.Setting(str(key), ",".join(v.name for v in values), self._span(meta))
+
+    @v_args(meta=True)
+    def ac(self, meta, children):
+        values = [c for c in children if isinstance(c, tuple)]
+        settings = [c for c in children if isinstance(c, S.Setting)]
+        if values:
+            settings = self._positional_ac(values, self._span(meta)) + settings
+        return S.Analysis("ac", tuple(settings), self._span(meta))
+
+    def _positional_ac(self, written: list[tuple[E.Expr, str]], span: Span) -> list:
+        """SPICE's ``.ac dec N FSTART FSTOP`` as named settings (points, fstart, fstop); the
+        decade sweep is the only one (``lin`` and ``oct`` are refused with the form to write)."""
+        values = [v for v, _ in written]
+        first = values[0]
+        if not (isinstance(first, E.Sym) and first.name.lower() == "dec"):
+            word = first.name if isinstance(first, E.Sym) else None
+            self._error("'.ac' sweeps by decades: write '.ac dec N FSTART FSTOP'",
+                        first.span or span,
+                        f"'{word}' sweeps are not supported" if word in ("lin", "oct", "LIN", "OCT")
+                        else "for instance: .ac dec 20 1 100k in=V1 out=vc")
+            return []
+        rest = values[1:]
+        if len(rest) != 3 or any(isinstance(v, E.Sym) for v in rest):
+            self._error("'.ac dec' takes three values in order: points a decade, the first and the "
+                        "last frequency", span, "for instance: .ac dec 20 1 100k in=V1 out=vc")
+            return []
+        keys = ("points", "fstart", "fstop")
+        return [S.Setting(k, v, v.span or span) for k, v in zip(keys, rest)]
+
     def end(self, children):
         return None  # SPICE's '.end': nothing follows it (the grammar allows comments only)
 

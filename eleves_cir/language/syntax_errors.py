@@ -25,7 +25,7 @@ _WORDS = {
 _OPERAND = {"NAME", "NUMBER", "LPAR"}
 _OPERATORS = {"PLUS", "MINUS", "STAR", "SLASH", "CIRCUMFLEX", "COMPARE"}
 DIRECTIVES = (".include", ".param", ".state", ".var", ".mode", ".fire", ".in", ".component", ".ends",
-              ".output", ".table", ".tran", ".options", ".end")
+              ".output", ".table", ".tran", ".options", ".ac", ".end")
 
 
 def _terminal_word(name: str, grammar: lark.Lark) -> str:
@@ -257,7 +257,7 @@ def syntax_error(exc: lark.exceptions.UnexpectedInput, file: str, lines: list[st
             hint = "a power is written with '^': x^2"
         elif tok.type == "EQUAL" and prev and prev in "<>!=":
             hint = "comparisons are <, <=, >, >=, == and !=; they belong in conditions"
-        elif where in (".tran", ".options", ".table") and expected == {"EQUAL"}:
+        elif where in (".tran", ".options", ".ac", ".table") and expected == {"EQUAL"}:
             hint = "expected '=': settings are written name=value, for instance step=10u"
         elif where == ".include" and "STRING" in expected:
             hint = 'expected the file name in double quotes: .include "file.cir"'

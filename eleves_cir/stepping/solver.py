@@ -80,6 +80,7 @@ class RunOptions:
     max_firings: int = 50
     backend: str = "numpy"
     predictor: bool = True  # linear extrapolation as the first Newton guess (numba backend)
+    from_op: int = 0        # 1: start from the operating point at t = start (analyses/op.py)
 
 
 @dataclass(frozen=True)
@@ -1205,9 +1206,9 @@ def run_options(net: Net, step: float | None = None, stop: float | None = None,
         if interval is not None and interval < step:
             interval = None
     # every other setting of the net sets the RunOptions field its row names (settings.py)
-    from ..compiler.settings import BY_NAME
+    from ..compiler.settings import BY_NAME, RUN_KINDS
     extra = {BY_NAME[k].field: BY_NAME[k].type(v) for k, v in a.items()
-             if k not in ("step", "stop", "interval")}
+             if k not in ("step", "stop", "interval") and BY_NAME[k].kind in RUN_KINDS}
     extra.update(kw)
     return RunOptions(step=float(step), stop=float(stop), interval=interval, **extra)
 
@@ -1221,6 +1222,14 @@ def simulate(net: Net, overrides: Mapping[str, float] | None = None,
     """
     opts = options or run_options(net)
     sysm = system or build_system(net, overrides, opts.backend)
+    o = opts
+    start_note = None
+    if o.from_op:
+        # every derivative zero at t = start: the places there, then the run as from initial values
+        from ..analyses.op import operating_point
+        op = operating_point(net, overrides, o.start, system=sysm)
+        sysm = dataclasses.replace(sysm, init=np.array(op.x, float))
+        start_note = f"the operating point at t = {o.start:g} s ({op.stage})"
     # a firing may change which states the relations tie (an ideal switch closing between two
     # capacitors): the run then goes on from that point in the system reduced for the new
     # marking, its states projected onto the new constraints (the charge is shared at the
@@ -1250,8 +1259,13 @@ def simulate(net: Net, overrides: Mapping[str, float] | None = None,
         except RunError as err:
             if parts and err.partial is not None:
                 err.partial = _joined(parts + [err.partial], times)
+            if start_note and err.partial is not None:
+                err.partial.meta["initial_point"] = start_note
             raise
-        return _joined(parts + [result], times) if parts else result
+        out = _joined(parts + [result], times) if parts else result
+        if start_note:
+            out.meta["initial_point"] = start_note
+        return out
 
 
 @dataclass(frozen=True)
