@@ -139,3 +139,76 @@ def peak_error(ours: np.ndarray, ref: np.ndarray) -> float:
     ours, ref = np.asarray(ours, dtype=float), np.asarray(ref, dtype=float)
     peak = float(np.max(np.abs(ref)))
     return float(np.max(np.abs(ours - ref))) / peak if peak > 0 else float(np.max(np.abs(ours)))
+
+
+# ---------------------------------------------------------------------------------------------
+# .op and .ac (the analyses of eleves_cir/analyses: tests/validation/test_analyses_ngspice.py)
+
+def _run_deck(deck: str, out: str | None, timeout: float = 120) -> tuple[str, str | None]:
+    """Run a whole deck in a temporary folder: (the log, the text of the file ``out`` it wrote)."""
+    exe = require()
+    with tempfile.TemporaryDirectory(prefix="eleves-ngspice-") as d:
+        path = Path(d) / "deck.cir"
+        path.write_text(deck, encoding="utf-8")
+        p = subprocess.run([exe, "-b", str(path)], capture_output=True, text=True,
+                           timeout=timeout, cwd=d)
+        log = p.stdout + p.stderr
+        bad = [ln for ln in log.splitlines() if _BAD.search(ln)]
+        text = (Path(d) / out).read_text(encoding="utf-8") if out and (Path(d) / out).exists() \
+            else None
+        if p.returncode != 0 or bad or (out and text is None):
+            raise NgspiceError(f"ngspice exit {p.returncode}: " + "; ".join(bad[:5]) +
+                               f"\n--- deck\n{deck}\n--- log\n{log[-3000:]}")
+    return log, text
+
+
+OP_OPTIONS = ".options reltol=1e-9 abstol=1e-15 vntol=1e-12"
+
+
+def run_op(circuit: str, vectors: Mapping[str, str], timeout: float = 120) -> dict[str, float]:
+    """ngspice's operating point (``op``, tolerances 1e-9 relative, 1e-15 A, 1e-12 V) of
+    ``circuit``: our name -> the value of its ngspice expression, printed with 15 digits."""
+    names = list(vectors)
+    deck = "\n".join(["* eleves-cir validation deck (tests/validation/ngspice.py, op)",
+                      circuit.strip("\n"), OP_OPTIONS, ".control", "option numdgt=15", "op",
+                      "print " + " ".join(vectors[n] for n in names), "quit 0", ".endc", ".end", ""])
+    log, _ = _run_deck(deck, None, timeout)
+    out = {}
+    for n in names:
+        expr = vectors[n].lower()
+        m = re.search(r"^" + re.escape(expr) + r"\s*=\s*(\S+)\s*$", log, re.M | re.I)
+        if m is None:
+            raise NgspiceError(f"no value of {vectors[n]} in the log:\n{log[-2000:]}")
+        out[n] = float(m.group(1))
+    return out
+
+
+@dataclass(frozen=True)
+class AcWaves:
+    """ngspice's small-signal response: frequencies [Hz] and complex vectors."""
+
+    freq: np.ndarray
+    columns: dict[str, np.ndarray]
+    deck: str = field(repr=False)
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        return self.columns[name]
+
+
+def run_ac(circuit: str, vectors: Mapping[str, str], points: int, f1: float, f2: float,
+           timeout: float = 120) -> AcWaves:
+    """ngspice's ``ac dec points f1 f2`` of ``circuit`` (its AC source written ``AC 1``): the
+    complex value of each vector at ngspice's frequencies."""
+    names = list(vectors)
+    deck = "\n".join(["* eleves-cir validation deck (tests/validation/ngspice.py, ac)",
+                      circuit.strip("\n"), ".control", "set wr_singlescale", "set wr_vecnames",
+                      "option numdgt=15", f"ac dec {points} {f1:.12g} {f2:.12g}",
+                      "wrdata ac.txt " + " ".join(vectors[n] for n in names), "quit 0", ".endc",
+                      ".end", ""])
+    _, text = _run_deck(deck, "ac.txt", timeout)
+    lines = text.splitlines()
+    data = np.loadtxt(lines[1:], ndmin=2)
+    if data.shape[1] != 1 + 2 * len(names):
+        raise NgspiceError(f"unexpected wrdata layout: {lines[0]}")
+    cols = {n: data[:, 1 + 2 * k] + 1j * data[:, 2 + 2 * k] for k, n in enumerate(names)}
+    return AcWaves(data[:, 0], cols, deck)
