@@ -147,10 +147,26 @@ def _periodic_hint(s) -> str:
 def _structure(s, rows: np.ndarray, cols: np.ndarray):
     """What the equilibrium's structure determines: (free places, over-determined rows, the
     rows matched to places, places left free together)."""
-    P = N.dc_pattern(s, rows, cols)
-    counts = np.asarray(P.getnnz(axis=0)).ravel()
-    free = cols[counts == 0]
-    rest = cols[counts > 0]
+    import scipy.sparse as sp
+    # free places: those in no relation but under der() (an empty column), and the states of a
+    # relation that reads nothing else with every derivative zero (an empty row: der(th) = p·w
+    # with w held, an integrator of a constant); repeated, since holding them empties others
+    Ds = (abs(sp.csr_matrix(s.D)) > 0).tocsr()
+    free_list: list[int] = []
+    rest = np.array(cols)
+    while True:
+        P = N.dc_pattern(s, rows, rest)
+        counts = np.asarray(P.getnnz(axis=0)).ravel()
+        out = set(rest[counts == 0].tolist())
+        empty = rows[np.asarray(P.getnnz(axis=1)).ravel() == 0]
+        if len(empty):
+            integrated = set(Ds[empty].indices.tolist()) & set(rest.tolist())
+            out |= integrated
+        if not out:
+            break
+        free_list += sorted(out)
+        rest = np.array([c for c in rest if c not in out], int)
+    free = np.array(sorted(free_list), int)
     P2 = N.dc_pattern(s, rows, rest)
     match = np.asarray(maximum_bipartite_matching(P2.tocsr(), perm_type="column")) if len(rows) else \
         np.zeros(0, int)
@@ -173,7 +189,7 @@ def _structure(s, rows: np.ndarray, cols: np.ndarray):
                     work.append(c2)
         loose = sorted(int(rest[c]) for c in seen)
     keep_rows = rows[match >= 0] if len(rows) else rows
-    return free, over, keep_rows, loose, rest[matched] if len(rest) else rest
+    return free, over, keep_rows, loose
 
 
 def operating_point(net, overrides: Mapping[str, float] | None = None, time: float = 0.0,
@@ -201,7 +217,7 @@ def operating_point(net, overrides: Mapping[str, float] | None = None, time: flo
     fixed = N.held_columns(s)
     rows = np.setdiff1d(np.flatnonzero(act), N.hold_rows(s))
     cols = np.setdiff1d(np.arange(s.n), fixed)
-    free, over, keep_rows, loose, _ = _structure(s, rows, cols)
+    free, over, keep_rows, loose = _structure(s, rows, cols)
     if loose:
         named = ", ".join(f"'{s.names[j]}'" for j in loose[:12]) + (" ..." if len(loose) > 12 else "")
         raise RunError(f"no equilibrium at t = {t:g} s: the relations with every derivative zero "
@@ -247,10 +263,20 @@ def operating_point(net, overrides: Mapping[str, float] | None = None, time: flo
                for k in worst if len(F)]
         msg = (f"no equilibrium found at t = {t:g} s: Newton, damped Newton, source stepping "
                f"and gmin stepping did not converge ({count[0]} iterations)")
+        if len(free):
+            # what the structure says: these only integrate, so their relations ask that what
+            # they integrate vanish at equilibrium
+            Ds = ws.sparse()[1].tocsc()
+            rels = sorted({int(r) for j in free for r in Ds[:, j].indices})
+            msg += (":\n  " + ", ".join(sorted(f"'{s.names[j]}'" for j in free)) + " only integrate (relation"
+                    + ("s " if len(rels) > 1 else " ") + ", ".join(
+                        f"'{s.transition_names[r]}'{_origin(s, r)}" for r in rels)
+                    + "): an equilibrium needs what they integrate to be zero, and none was found "
+                    "where it is; they cannot settle otherwise")
         sing = _singular_start(s, eq, x0[~held])
         if sing:
-            msg += (":\n  the equilibrium's Jacobian is singular at the initial values: "
-                    + "\n  ".join(sing))
+            msg += ((":" if not len(free) else "") + "\n  the equilibrium's Jacobian is singular at "
+                    "the initial values: " + "\n  ".join(sing))
         raise RunError(msg, hint=_periodic_hint(s) + "; " + "; ".join(notes)
                        + ("; the largest residuals at the initial values: " + ", ".join(rel)
                           if rel else ""))
@@ -268,8 +294,8 @@ def operating_point(net, overrides: Mapping[str, float] | None = None, time: flo
             raise _no_equilibrium(s, t, over[bad], F[bad], Ds, free)
     held_names = tuple(s.names[j] for j in free)
     if held_names:
-        notes.append("held at the initial value (no relation determines it at equilibrium: it only "
-                     "integrates): " + ", ".join(held_names))
+        notes.append("held at the initial value (the equilibrium does not determine it: it only "
+                     "integrates, and what it integrates is zero there): " + ", ".join(held_names))
     # the events whose guard holds there
     if s.event_names:
         g = np.zeros(len(s.event_names))
