@@ -20,8 +20,10 @@ from __future__ import annotations
 import sys
 
 
-def battery_chain(n: int, step: str = "1m", stop: str = "1") -> str:
-    """N battery cells in series with balancing resistors, feeding a load (5N + 2 components)."""
+def battery_chain(n: int, step: str = "1m", stop: str = "1", probe: bool = False) -> str:
+    """N battery cells in series with balancing resistors, feeding a load (5N + 2 components).
+    ``probe``: one more component, a current source of 0 A across the load (``IP``), the input
+    of the small-signal analyses (the string's impedance seen by the load: out vstring)."""
     if n < 1:
         raise ValueError("n must be at least 1")
     lines = [
@@ -47,6 +49,8 @@ def battery_chain(n: int, step: str = "1m", stop: str = "1") -> str:
             f"CP{k} p{k} {hi} capacitor C=C1",
             f"RB{k} {hi} {lo} resistor R=Rbal",
         ]
+    if probe:
+        lines.append(f"IP n{n} gnd isource I=0")
     lines += [
         f"RL n{n} gnd resistor R={0.4 * n:g}",
         f".output vstring = n{n}.v",
@@ -90,6 +94,20 @@ def motor_bus(n: int, step: str = "10u", stop: str = "0.2") -> str:
         ".output ia1 = M1.ia",
         f".tran step={step} stop={stop}",
     ]
+    return "\n".join(lines) + "\n"
+
+
+def battery_chain_spice(n: int, points: int, f1: float, f2: float) -> str:
+    """The probed battery chain of :func:`battery_chain` as an ngspice deck running ``.ac dec
+    points f1 f2`` with the probe as ``AC 1`` (the benchmark's reference for the sweep)."""
+    lines = [f"* battery chain of {n} cells, probed (benchmarks/generate.py)"]
+    for k in range(1, n + 1):
+        lo = "0" if k == 1 else f"n{k - 1}"
+        hi = f"n{k}"
+        lines += [f"CB{k} m{k} {lo} 2000", f"RS{k} m{k} p{k} 2m", f"RP{k} p{k} {hi} 1m",
+                  f"CP{k} p{k} {hi} 20", f"RB{k} {hi} {lo} 100"]
+    lines += [f"IP n{n} 0 DC 0 AC 1", f"RL n{n} 0 {0.4 * n:g}",
+              ".control", f"ac dec {points} {f1:g} {f2:g}", "quit 0", ".endc", ".end"]
     return "\n".join(lines) + "\n"
 
 

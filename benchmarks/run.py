@@ -23,6 +23,9 @@ Everything is measured in this one run and printed as tables (docs/benchmarks.md
    codegen + JIT time, time per step, and the log-log least-squares exponents; then the
    compile time of a 10,000-component netlist.
 4. The targets of issue 6 next to the measured values (reported, never asserted).
+4b. The analyses (issue 18): the operating point of the 10,000-component chain and a 1,000-
+   frequency small-signal sweep of its impedance, with ngspice's .ac of the same chain, and the
+   targets of issue 18 (reported, never asserted).
 5. Start-up: the whole-process wall time (the fastest of 5, after a warm-up that fills the caches)
    of ``elevesc --help``, ``lib``, ``check`` and ``run`` on rc_step, rlc_series and the paper EV
    (its time but the stepping beside it), against ``ngspice -b`` on equivalent decks when ngspice
@@ -663,6 +666,94 @@ def big_worker(spec: dict) -> dict:
 
 
 # ---------------------------------------------------------------------------------------------
+# the analyses (issue 18): the operating point and a small-signal sweep of the large net
+
+ANALYSES_CELLS = 2000        # the 10,000-component chain (plus its probe source)
+AC_POINTS = 1000             # frequencies of the sweep, 1 mHz to 1 kHz
+AC_DECADE = 167              # ngspice's reference: .ac dec 167 1m 1k (1,003 points)
+
+
+def bench_analyses(args) -> tuple[str, dict]:
+    """``op`` of the 10,000-component battery chain (benchmarks/generate.py, with a 0 A current
+    source across the load as the small-signal input) and an ``ac`` sweep of 1,000 frequencies
+    of its impedance, numpy backend, in one process: compile, build_system, the operating
+    point's solve; the small-signal system (the augmented net's build and its operating point)
+    and the sweep (one sparse LU a frequency); ngspice's ``.ac`` of the same chain beside it."""
+    import generate
+    cells = 250 if args.quick else ANALYSES_CELLS
+    tmp = tempfile.mkdtemp(prefix="eleves-analyses-")
+    try:
+        path = os.path.join(tmp, f"chain_{cells}.cir")
+        text = generate.battery_chain(cells, probe=True)
+        Path(path).write_text(text)
+        spec = {"analyses": True, "path": path, "points": AC_POINTS}
+        print(f"  op and ac of {generate.components(text):,} components ...", end="", flush=True)
+        r = run_worker(spec, os.path.join(tmp, "cache"), timeout=3600)
+        r["components"] = generate.components(text)
+        print(f" op {r['op_solve_s']:.2f} s, sweep {r['ac_sweep_s']:.1f} s", flush=True)
+        exe = shutil.which("ngspice")
+        if exe:
+            deck = os.path.join(tmp, "chain.sp")
+            Path(deck).write_text(generate.battery_chain_spice(cells, AC_DECADE, 1e-3, 1e3))
+            t = time.perf_counter()
+            p = subprocess.run([exe, "-b", deck], capture_output=True, text=True, cwd=tmp,
+                               timeout=3600)
+            r["ngspice_ac_s"] = time.perf_counter() - t if p.returncode == 0 else None
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    rows = [["op", f"{r['compile_s']:.1f}", f"{r['build_s']:.1f}", f"{r['op_solve_s']:.2f}", "",
+             f"{r['places_solved']:,} places solved, {r['op_stage']}, {r['op_iterations']} "
+             "Newton iterations"],
+            [f"ac, {r['points']:,} frequencies", "", f"{r['ss_setup_s']:.1f}", "",
+             f"{r['ac_sweep_s']:.2f}", f"{r['ac_sweep_s'] / r['points'] * 1e3:.1f} ms a frequency "
+             f"(n = {r['ac_n']:,}, {r['ac_lu_nnz']:,} non-zeros in L + U)"]]
+    lines = [table(["analysis", "compile s", "build s", "op solve s", "sweep s", "note"], rows), ""]
+    lines.append(f"- {r['components']:,} components; 'build' of the sweep is its small-signal "
+                 "system: the augmented net's build_system (numpy backend) and its operating point")
+    if r.get("ngspice_ac_s") is not None:
+        lines.append(f"- ngspice -b, .ac dec {AC_DECADE} 1m 1k ({6 * AC_DECADE + 1:,} points) of the "
+                     f"same chain, the whole process: {r['ngspice_ac_s']:.2f} s")
+    return "\n".join(lines), r
+
+
+def analyses_worker(spec: dict) -> dict:
+    import numpy as np
+
+    from eleves_cir.analyses import ac as AC
+    from eleves_cir.analyses.linearize import small_signal
+    from eleves_cir.analyses.op import operating_point
+    from eleves_cir.compiler.passes import compile_file
+    from eleves_cir.stepping.solver import build_system
+    out: dict = {}
+    t = time.perf_counter()
+    net = compile_file(spec["path"]).net
+    out["compile_s"] = time.perf_counter() - t
+    t = time.perf_counter()
+    s = build_system(net, backend="numpy")
+    out["build_s"] = time.perf_counter() - t
+    out["places_solved"] = s.n
+    t = time.perf_counter()
+    op = operating_point(net, system=s)
+    out["op_solve_s"] = time.perf_counter() - t
+    out["op_stage"], out["op_iterations"] = op.stage, op.iterations
+    del s
+    t = time.perf_counter()
+    ss = small_signal(net, ["IP"], ["vstring"], "op")
+    out["ss_setup_s"] = time.perf_counter() - t
+    f = np.logspace(-3, 3, spec["points"])
+    t = time.perf_counter()
+    resp = AC.response(ss, f)
+    out["ac_sweep_s"] = time.perf_counter() - t
+    out["points"] = len(f)
+    out["ac_n"] = ss.M.shape[0]
+    import scipy.sparse.linalg as spla
+    lu = spla.splu((ss.M + 1j * ss.Dm).tocsc())
+    out["ac_lu_nnz"] = int(lu.L.nnz + lu.U.nnz)
+    out["impedance_1mHz_ohm"] = abs(complex(resp[0, 0]))
+    return out
+
+
+# ---------------------------------------------------------------------------------------------
 # 5. start-up: whole processes, as a user runs them
 
 
@@ -852,6 +943,26 @@ def targets(res: list[CaseResult], scaling: dict, big: dict, full: bool) -> str:
     return table(["target", "measured", "met", "note"], rows)
 
 
+def analyses_targets(a: dict) -> str:
+    """The targets of issue 18, set from a first measurement (reported, never asserted): on this
+    2-CPU machine, loaded (load average 4.5), the op's solve of the 10,000-component chain took
+    1.2-1.5 s, the 1,000-frequency sweep 10.6-13.1 s (10.6-13.1 ms a frequency), and the op after
+    the compile 41-64 s, nearly all of it build_system's dense G and D and code generation."""
+    rows = []
+    quick = a.get("components", 0) < 10000
+    note = "(--quick: 1,252 components)" if quick else ""
+    v = a["op_solve_s"]
+    rows.append(["op of the 10,000-component net: the solve < 3 s", f"{v:.2f} s",
+                 "yes" if v < 3.0 else "NO", note])
+    v = a["ac_sweep_s"]
+    rows.append(["ac of 1,000 frequencies on it: the sweep < 20 s", f"{v:.1f} s",
+                 "yes" if v < 20.0 else "NO", note])
+    v = a["build_s"] + a["op_solve_s"]
+    rows.append(["op, all after the compile (build_system + solve) < 90 s", f"{v:.1f} s",
+                 "yes" if v < 90.0 else "NO", note])
+    return table(["target", "measured", "met", "note"], rows)
+
+
 # ---------------------------------------------------------------------------------------------
 
 
@@ -894,13 +1005,14 @@ def main(argv: list[str] | None = None) -> int:
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--quick", action="store_true", help="shorter horizons, N <= 64 (about 3 min)")
     ap.add_argument("--full", action="store_true", help="hysteresis paper run over 35 s (7 M steps)")
-    ap.add_argument("--only", help="comma-separated sections: cases,refs,scaling,big,startup")
+    ap.add_argument("--only", help="comma-separated sections: cases,refs,scaling,big,analyses,startup")
     ap.add_argument("--json", help="also write the raw measurements to this JSON file")
     ap.add_argument("--worker", help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.worker:
         spec = json.loads(args.worker)
-        fn = scaling_worker if spec.get("scaling") else big_worker if spec.get("big") else worker
+        fn = (scaling_worker if spec.get("scaling") else big_worker if spec.get("big")
+              else analyses_worker if spec.get("analyses") else worker)
         try:
             out = fn(spec)
         except Exception as exc:  # reported in the table, the other cases go on
@@ -909,7 +1021,7 @@ def main(argv: list[str] | None = None) -> int:
             out = {"error": f"{type(exc).__name__}: {msg}"}
         print(json.dumps(out))
         return 0
-    sections = set((args.only or "cases,refs,scaling,big,startup").split(","))
+    sections = set((args.only or "cases,refs,scaling,big,analyses,startup").split(","))
     t_start = time.perf_counter()
     digest0 = code_digest()
     mode = "--full" if args.full else "--quick" if args.quick else "default"
@@ -938,7 +1050,15 @@ def main(argv: list[str] | None = None) -> int:
         text, big = bench_big(args)
         raw["big"] = big
         report.append("## A 10,000-component netlist\n\n" + text)
+    analyses: dict = {}
+    if "analyses" in sections:
+        print("analyses (op, ac):")
+        text, analyses = bench_analyses(args)
+        raw["analyses"] = analyses
+        report.append("## Operating point and small-signal sweep of the large net\n\n" + text)
     report.append("## Targets (issue 6)\n\n" + targets(res, scaling, big, args.full))
+    if analyses:
+        report.append("## Targets (issue 18)\n\n" + analyses_targets(analyses))
     if "startup" in sections:
         print("start-up (whole processes):")
         text, raw["startup"] = bench_startup(args)

@@ -12,7 +12,9 @@ Pipeline, a subpackage per stage (the README's "Architecture" section says the s
   derivatives), structural checks;
 - ``codegen/``: one lowering of the trees into operations, printed as Python or LLVM IR;
 - ``stepping/``: the system, the trapezoidal runs and the compiled kernel, its JIT cache, limits;
-- ``analyses/`` (to come: operating point, linearisation, frequency response, sweeps);
+- ``analyses/``: the operating point (``elevesc op``), linearisation (``linearize``) and the
+  small-signal frequency response (``ac``), on the numerics the runs share
+  (``stepping/numerics.py``: residuals and Jacobians at a point, damped Newton, homotopies);
 - ``results/``: formats (CSV + sidecar, NPZ, MAT, Parquet), summaries, plots;
 - ``cli/``: the ``elevesc`` command and its output checks;
 - :mod:`errors` and :mod:`paths` (top level): positioned diagnostics, data and cache paths.
@@ -34,12 +36,16 @@ _LAZY = {
     "ModelError": "errors", "RunError": "errors", "UsageError": "errors",
     "read_net": "net", "write_net": "net",
     "RunOptions": "stepping.solver", "simulate": "stepping.solver",
+    "operating_point": "analyses.op", "linearize": "analyses.linearize", "ac": "analyses.ac",
 }
 
 __all__ = ["compile_file", "ModelError", "RunError", "UsageError", "read_net", "write_net",
-           "RunOptions", "simulate", "__version__"]
+           "RunOptions", "simulate", "operating_point", "linearize", "ac", "__version__"]
 
 if TYPE_CHECKING:  # for type checkers and editors: the names as if imported eagerly
+    from .analyses.ac import ac
+    from .analyses.linearize import linearize
+    from .analyses.op import operating_point
     from .compiler.passes import compile_file
     from .errors import ModelError, RunError, UsageError
     from .net import read_net, write_net

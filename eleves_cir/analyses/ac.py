@@ -242,6 +242,18 @@ def ac(net, input: str, outputs: Sequence[str], f_start: float | None = None,
                              tuple(ssys.output_units), resp, ssys.at, tuple(ssys.notes))
 
 
+def ac_run(net, o: AcOptions, at: str | float = "op", overrides: Mapping[str, float] | None = None,
+           time: float = 0.0) -> FrequencyResponse:
+    """:func:`ac` with the settings of ``o`` (:func:`ac_options`: the netlist's ``.ac``, overridden
+    by the command line); a UsageError when the input or the outputs are missing."""
+    if not o.inp:
+        raise UsageError("no input: give --in NAME (or in=NAME on the netlist's .ac)")
+    outs = [p.strip() for p in (o.out or "").split(",") if p.strip()]
+    if not outs:
+        raise UsageError("no output: give --out NAME (or out=NAME on the netlist's .ac)")
+    return ac(net, o.inp, outs, o.fstart, o.fstop, o.points, at, overrides, time)
+
+
 def descriptor_matrices(ssys: SmallSignal) -> tuple[sp.csr_matrix, sp.csr_matrix]:
     """(G + ∂f/∂x, D) of the small-signal system, rows × places (for callers that solve it
     themselves)."""

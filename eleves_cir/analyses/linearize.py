@@ -61,20 +61,21 @@ class Input:
     injection: N.Injection | None = None
 
 
-def source_rows(net, instance: str) -> list[tuple[str, E.Expr]]:
-    """The relations of ``instance`` itself (not of its sub-instances) that carry a source term
-    and no nonlinear part: (name, source)."""
-    pre = instance + "."
-    return [(t.name, t.source) for t in net.transitions
-            if t.name.startswith(pre) and "." not in t.name[len(pre):]
-            and t.source != E.ZERO and t.nonlinear == E.ZERO]
+def source_rows(net) -> dict[str, list[tuple[str, E.Expr]]]:
+    """Per instance, the relations of the instance itself (not of its sub-instances) that carry
+    a source term and no nonlinear part: (name, source)."""
+    out: dict[str, list[tuple[str, E.Expr]]] = {}
+    for t in net.transitions:
+        if t.source != E.ZERO and t.nonlinear == E.ZERO and not t.name.endswith(".kcl"):
+            inst = t.name.rpartition(".")[0]
+            if inst:
+                out.setdefault(inst, []).append((t.name, t.source))
+    return out
 
 
-def _same_up_to_sign(a: E.Expr, b: E.Expr, net) -> float | None:
-    """+1 or -1 when a = ±b (compared at a few points of time and with the parameters' values),
-    else None."""
-    from ..stepping.solver import param_values
-    pv = param_values(net)
+def _same_up_to_sign(a: E.Expr, b: E.Expr, net, pv: Mapping[str, float]) -> float | None:
+    """+1 or -1 when a = ±b (compared at a few points of time and with the parameters' values
+    ``pv``), else None."""
     tables = {t.name: (t.xs, t.ys) for t in net.tables}
     ok = {1.0: True, -1.0: True}
     for t in (0.0, 0.37, 1.9, 13.0):
@@ -99,22 +100,26 @@ def _same_up_to_sign(a: E.Expr, b: E.Expr, net) -> float | None:
 def resolve_inputs(net, names: Sequence[str]) -> list[Input]:
     """Each name as an input: an instance with source relations, or a parameter.  A UsageError
     names what it is instead (a component that is not a source, an unknown name)."""
+    from ..stepping.solver import param_values
     params = {p.name: p for p in net.params}
-    instances = sorted({t.name.rpartition(".")[0] for t in net.transitions
-                        if not t.name.endswith(".kcl")})
-    sources = [i for i in instances if source_rows(net, i)]
+    instances = {t.name.rpartition(".")[0] for t in net.transitions if not t.name.endswith(".kcl")}
+    by_instance = source_rows(net)
+    sources = sorted(by_instance)
+    pv = None
     out: list[Input] = []
     seen: set[str] = set()
     for nm in names:
         if nm in seen:
             raise UsageError(f"--in {nm}: given twice")
         seen.add(nm)
-        rows = source_rows(net, nm)
+        rows = by_instance.get(nm, [])
         if rows:
             first = rows[0][1]
             weights = []
+            if pv is None and len(rows) > 1:
+                pv = param_values(net)
             for row, src in rows:
-                c = _same_up_to_sign(src, first, net)
+                c = 1.0 if src is first else _same_up_to_sign(src, first, net, pv)
                 if c is None:
                     raise UsageError(
                         f"--in {nm}: its relations carry {len(rows)} different sources ("

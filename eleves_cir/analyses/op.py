@@ -144,18 +144,17 @@ def _periodic_hint(s) -> str:
             "taken at their value at --time" if timed else ""))
 
 
-def _structure(s, rows: np.ndarray, cols: np.ndarray):
+def _structure(ws, rows: np.ndarray, cols: np.ndarray):
     """What the equilibrium's structure determines: (free places, over-determined rows, the
     rows matched to places, places left free together)."""
-    import scipy.sparse as sp
     # free places: those in no relation but under der() (an empty column), and the states of a
     # relation that reads nothing else with every derivative zero (an empty row: der(th) = p·w
     # with w held, an integrator of a constant); repeated, since holding them empties others
-    Ds = (abs(sp.csr_matrix(s.D)) > 0).tocsr()
+    Ds = (abs(ws.sparse()[1]) > 0).tocsr()
     free_list: list[int] = []
     rest = np.array(cols)
     while True:
-        P = N.dc_pattern(s, rows, rest)
+        P = N.dc_pattern(ws, rows, rest)
         counts = np.asarray(P.getnnz(axis=0)).ravel()
         out = set(rest[counts == 0].tolist())
         empty = rows[np.asarray(P.getnnz(axis=1)).ravel() == 0]
@@ -167,7 +166,7 @@ def _structure(s, rows: np.ndarray, cols: np.ndarray):
         free_list += sorted(out)
         rest = np.array([c for c in rest if c not in out], int)
     free = np.array(sorted(free_list), int)
-    P2 = N.dc_pattern(s, rows, rest)
+    P2 = N.dc_pattern(ws, rows, rest)
     match = np.asarray(maximum_bipartite_matching(P2.tocsr(), perm_type="column")) if len(rows) else \
         np.zeros(0, int)
     over = rows[match < 0] if len(rows) else rows
@@ -200,6 +199,9 @@ def operating_point(net, overrides: Mapping[str, float] | None = None, time: flo
     tolerances default to the net's ``.options`` (rtol, atol, max_newton).  Raises
     :class:`RunError` naming the places that cannot settle when there is no equilibrium."""
     from ..stepping.solver import build_system, run_options
+    if isinstance(net, str):
+        from ..compiler.passes import compile_file
+        net = compile_file(net).net
     try:
         o = run_options(net, step=1.0, stop=1.0)
     except Exception:  # noqa: BLE001 - the options only; a .net without .tran has none
@@ -217,7 +219,7 @@ def operating_point(net, overrides: Mapping[str, float] | None = None, time: flo
     fixed = N.held_columns(s)
     rows = np.setdiff1d(np.flatnonzero(act), N.hold_rows(s))
     cols = np.setdiff1d(np.arange(s.n), fixed)
-    free, over, keep_rows, loose = _structure(s, rows, cols)
+    free, over, keep_rows, loose = _structure(ws, rows, cols)
     if loose:
         named = ", ".join(f"'{s.names[j]}'" for j in loose[:12]) + (" ..." if len(loose) > 12 else "")
         raise RunError(f"no equilibrium at t = {t:g} s: the relations with every derivative zero "

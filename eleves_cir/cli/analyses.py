@@ -144,7 +144,7 @@ def linearize_cmd(model, inputs, outputs, at, sets, time, output, include_dir):
 def ac_cmd(model, inp, outputs, f_from, f_to, points, at, sets, time, output, plot_dir,
            include_dir):
     """The small-signal frequency response of MODEL's outputs to one input."""
-    from ..analyses.ac import ac, ac_options
+    from ..analyses.ac import ac_options, ac_run
     from .destination import check_file, check_folder
     out = Path(output) if output else Path(Path(model).stem + "_ac.csv")
     if out.suffix.lower() != ".csv":
@@ -161,13 +161,8 @@ def ac_cmd(model, inp, outputs, f_from, f_to, points, at, sets, time, output, pl
     net = _load_net(model, include_dir)
     o = ac_options(net, fstart=f1, fstop=f2, points=points, inp=inp,
                    out=",".join(_names(outputs)) or None)
-    if not o.inp:
-        raise UsageError("no input: give --in NAME (or in=NAME on the netlist's .ac)")
-    if not o.out:
-        raise UsageError("no output: give --out NAME (or out=NAME on the netlist's .ac)")
     overrides = _parse_sets(sets, net)
-    r = ac(net, o.inp, _names((o.out,)), o.fstart, o.fstop, o.points, point, overrides,
-           time or 0.0)
+    r = ac_run(net, o, point, overrides, time or 0.0)
     written = r.write_csv(out)
     click.echo(f"wrote {written[0]} (metadata in {written[1].name}): {len(r.freq_hz)} frequencies "
                f"from {r.freq_hz[0]:g} to {r.freq_hz[-1]:g} Hz, {len(r.outputs)} output"

@@ -192,20 +192,52 @@ class Workspace:
         return fac
 
 
-def factorise(A, growth: bool = True):
-    """LU factors of A (the run's :class:`~eleves_cir.stepping.solver._Factor`: dense up to
-    DENSE_LIMIT rows, sparse LU above, whichever form A comes in); a singular A raises numpy's
-    LinAlgError."""
-    from .solver import DENSE_LIMIT, _Factor
-    if sp.issparse(A) and A.shape[0] <= DENSE_LIMIT:
-        A = A.toarray()
-    elif not sp.issparse(A) and A.shape[0] > DENSE_LIMIT:
-        A = sp.csc_matrix(A)
-    import scipy.linalg as sla
-    try:
-        return _Factor(A, growth=growth)
-    except (RuntimeError, sla.LinAlgWarning) as exc:  # splu: "Factor is exactly singular"
-        raise np.linalg.LinAlgError(str(exc)) from None
+class LU:
+    """LU factors of a square matrix for the analyses and the fallbacks: LAPACK's partial
+    pivoting below DENSE_LIMIT rows, SuperLU above (the run's own factors, with their growth
+    checks, are :class:`~eleves_cir.stepping.solver._Factor`'s).  A pivot below 1e-13 of its
+    column's largest entry, or not finite, is a singular matrix (numpy's LinAlgError)."""
+
+    def __init__(self, A):
+        import scipy.linalg as sla
+        import scipy.sparse.linalg as spla
+
+        from .solver import DENSE_LIMIT
+        n = A.shape[0]
+        if A.shape[0] != A.shape[1]:
+            raise np.linalg.LinAlgError("not square")
+        self.dense = n <= DENSE_LIMIT
+        if self.dense:
+            M = A.toarray() if sp.issparse(A) else np.asarray(A)
+            if not np.all(np.isfinite(M)):
+                raise np.linalg.LinAlgError("not finite")
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", sla.LinAlgWarning)
+                self.lu = sla.lu_factor(M, check_finite=False)
+            if n:
+                piv = np.abs(np.diag(self.lu[0]))
+                big = np.max(np.abs(M), axis=0)
+                if np.any((piv <= 1e-13 * big) | (piv == 0)) or not np.all(np.isfinite(piv)):
+                    raise np.linalg.LinAlgError("singular")
+        else:
+            M = sp.csc_matrix(A)
+            if not np.all(np.isfinite(M.data)):
+                raise np.linalg.LinAlgError("not finite")
+            try:
+                self.lu = spla.splu(M)
+            except RuntimeError as exc:  # "Factor is exactly singular"
+                raise np.linalg.LinAlgError(str(exc)) from None
+
+    def solve(self, b: np.ndarray) -> np.ndarray:
+        import scipy.linalg as sla
+        if self.dense:
+            return sla.lu_solve(self.lu, b, check_finite=False)
+        return self.lu.solve(b)
+
+
+def factorise(A, growth: bool = True) -> LU:
+    """:class:`LU` of A (``growth`` is accepted for the run's signature and not used)."""
+    return LU(A)
 
 
 def active_rows(system, marking: np.ndarray) -> np.ndarray:
@@ -311,11 +343,12 @@ class DCEquations:
         return (sp.csr_matrix(self._G) + J[self.rows]).tocsr()
 
 
-def dc_pattern(system, rows: np.ndarray, cols: np.ndarray) -> sp.csr_matrix:
+def dc_pattern(ws: Workspace, rows: np.ndarray, cols: np.ndarray) -> sp.csr_matrix:
     """The structure of the equilibrium's Jacobian: G's entries and the nonlinear parts'
     derivatives, rows ``rows`` and columns ``cols`` (1 where an entry may be non-zero)."""
-    s = system
-    P = (sp.csr_matrix(s.G) != 0).astype(float)
+    s = ws.s
+    Gs, _ = ws.sparse()
+    P = (Gs != 0).astype(float)
     if len(s.jac_rows):
         P = P + sp.csr_matrix((np.ones(len(s.jac_rows)), (s.jac_rows, s.jac_cols)),
                               shape=P.shape)
@@ -441,6 +474,10 @@ def augmented_net(net, homotopy: bool = False, injections: Sequence[Injection] =
                 across[node] = p.name
         lam, g = E.Sym(LAMBDA), E.Sym(GMIN)
         names = {q.name for q in places}
+        nl_arcs: dict[str, set[str]] = {}
+        for a in net.arcs:
+            if a.kind == "nl":
+                nl_arcs.setdefault(a.transition, set()).add(a.place)
         for tr in net.transitions:
             nl, src = tr.nonlinear, tr.source
             extra: list[str] = []
@@ -458,7 +495,7 @@ def augmented_net(net, homotopy: bool = False, injections: Sequence[Injection] =
                     extra += [GMIN, v]
             if extra:
                 syms = E.symbols(nl)
-                have = {a.place for a in net.arcs if a.transition == tr.name and a.kind == "nl"}
+                have = nl_arcs.get(tr.name, set())
                 for pl in sorted(syms - have - {E.TIME}):
                     if pl in names or pl in (LAMBDA, GMIN):
                         arcs.append(NetArc(tr.name, pl, "nl", None))

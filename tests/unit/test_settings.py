@@ -35,18 +35,22 @@ def compile_text(tmp_path, text):
 
 
 def test_every_setting_sets_a_field_the_solver_reads():
-    fields = {f.name for f in dataclasses.fields(RunOptions)}
-    src = inspect.getsource(solver)
+    from eleves_cir.analyses import ac
+    readers = {"tran": (RunOptions, solver), "options": (RunOptions, solver),
+               "ac": (ac.AcOptions, ac)}
     for s in SETTINGS:
+        options, module = readers[s.kind]
+        fields = {f.name for f in dataclasses.fields(options)}
         assert s.field in fields, s.name
         # read by the run loops (o.step, self.o.rtol, opts.start ...), not only stored
-        assert f"o.{s.field}" in src, f"no solver code reads RunOptions.{s.field}"
+        assert f"o.{s.field}" in inspect.getsource(module), \
+            f"no code reads {options.__name__}.{s.field}"
 
 
 def test_each_setting_travels_from_the_netlist_to_the_run_options(tmp_path):
     values = {"step": 1e-4, "stop": 0.02, "start": 0.01, "interval": 2e-4, "damp_steps": 3,
-              "rtol": 1e-7, "atol": 1e-9, "max_newton": 7, "max_firings": 9}
-    assert set(values) == set(BY_NAME)
+              "rtol": 1e-7, "atol": 1e-9, "max_newton": 7, "max_firings": 9, "from_op": 1}
+    assert set(values) == {k for k, s in BY_NAME.items() if s.kind != "ac"}
     tran = " ".join(f"{k}={v}" for k, v in values.items() if BY_NAME[k].kind == "tran")
     opts = " ".join(f"{k}={v}" for k, v in values.items() if BY_NAME[k].kind == "options")
     net = compile_text(tmp_path, NET + f".tran {tran}\n.options {opts}\n")
