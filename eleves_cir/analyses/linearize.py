@@ -122,9 +122,10 @@ def resolve_inputs(net, names: Sequence[str]) -> list[Input]:
                 c = 1.0 if src is first else _same_up_to_sign(src, first, net, pv)
                 if c is None:
                     raise UsageError(
-                        f"--in {nm}: its relations carry {len(rows)} different sources ("
-                        + ", ".join(r for r, _ in rows) + "): which one the input perturbs is not "
-                        "clear", hint="give one of its parameters instead (--in " + nm + ".NAME)")
+                        f"--in {nm}: its {len(rows)} relations with a source term ("
+                        + ", ".join(r for r, _ in rows) + ") do not carry one value (up to its "
+                        "sign): which one the input perturbs is not clear",
+                        hint="give one of its parameters instead (--in " + nm + ".NAME)")
                 weights.append((row, c))
             unit = _source_unit(net, nm, rows)
             out.append(Input(nm, "source", unit, N.Injection(nm, f"{N.HELD}in.{nm}",

@@ -392,6 +392,8 @@ def damped_newton(residual: Callable, jacobian: Callable, z0: np.ndarray, rtol: 
     if not len(z):
         return z
     F = residual(z)
+    if np.all(F == 0.0):
+        return z  # a root already (the Jacobian may be singular there: a homotopy's first stage)
     w = None
     norm = math.inf
     for _ in range(max_iter):

@@ -1473,6 +1473,7 @@ class _CompiledRun(_Run):
                             stats[0] += extra
                         except RunError as exc:
                             reason = exc
+                            self.step_no, self.t = last, self._t(last)
                             break
                         marking[:] = mk_start
                         status, last, krec = call(h, o.start, done, todo, nsteps, first,
