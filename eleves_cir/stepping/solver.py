@@ -694,9 +694,10 @@ class _Run:
         self.m = m
         self.gbuf = np.zeros(len(system.event_names))
         self.obuf = np.zeros(len(system.output_names))
-        self.factors: dict[tuple, _Factor] = {}
-        # the generated functions' buffers (numerics.Workspace: shared with the analyses)
+        # the generated functions' buffers and the factorisation cache (numerics.Workspace, the
+        # analyses' too): the factors are kept by (kind, marking)
         self.ws = numerics.Workspace(system)
+        self.factors: dict[tuple, _Factor] = self.ws.factors
         self.fbuf, self.sbuf, self.jbuf = self.ws.fbuf, self.ws.sbuf, self.ws.jbuf
         self.overrides: Mapping[str, float] | None = None  # the run's, for the homotopies' net
         self.init_stages: list[str] = []  # the initialisations that needed a fallback
