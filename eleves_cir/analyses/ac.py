@@ -5,11 +5,12 @@ At each frequency f (ω = 2π·f) the descriptor system of :mod:`.linearize` at 
     (jω·D + G + ∂f/∂x)·δx = -(M_u + jω·D_u)·δu,   δy = H·δx + H_u·δu,   δu = 1,
 
 is solved directly on the full sparse system (the algebraic places are not eliminated, no
-inverse is formed): one sparse LU of the complex matrix a frequency (scipy's SuperLU; a dense LU
-below 300 places, where it is faster).  An input that enters through a derivative (a capacitor
-straight across the source) is exact here, where the state-space form would need the input's
-derivative.  The response of each output is reported as magnitude [dB], phase [degrees,
-unwrapped along the sweep], real and imaginary parts.
+inverse is formed): one sparse LU of the complex matrix a frequency, refactored in the pivot
+order of an earlier frequency while that order holds (:mod:`.sweep_lu`, as SPICE does; SuperLU
+for the first frequency and where the order fails), a dense LU below 300 places.  An input that
+enters through a derivative (a capacitor straight across the source) is exact here, where the
+state-space form would need the input's derivative.  The response of each output is reported as
+magnitude [dB], phase [degrees, unwrapped along the sweep], real and imaginary parts.
 """
 
 from __future__ import annotations
@@ -22,7 +23,6 @@ from pathlib import Path
 
 import numpy as np
 import scipy.sparse as sp
-import scipy.sparse.linalg as spla
 
 from ..errors import RunError, UsageError
 from .linearize import SmallSignal, small_signal
@@ -188,6 +188,9 @@ def response(ssys: SmallSignal, freq_hz: np.ndarray, k: int = 0) -> np.ndarray:
     dense = n < DENSE_BELOW
     if dense:
         Md, Dd = M.toarray(), Dm.toarray()
+    else:
+        from .sweep_lu import SweepLU
+        sweep = SweepLU(M, Dm)
     for i, f in enumerate(freq_hz):
         w = 2.0 * math.pi * float(f)
         b = -(mu + 1j * w * du)
@@ -200,10 +203,9 @@ def response(ssys: SmallSignal, freq_hz: np.ndarray, k: int = 0) -> np.ndarray:
                 raise _singular_at(ssys, f) from None
         else:
             try:
-                lu = spla.splu((M + (1j * w) * Dm).tocsc())
+                x = sweep.solve(w, b)
             except RuntimeError:
                 raise _singular_at(ssys, f) from None
-            x = lu.solve(b)
         if not np.all(np.isfinite(x)):
             raise _singular_at(ssys, f)
         out[i] = H @ x + hu

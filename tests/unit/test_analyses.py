@@ -331,3 +331,34 @@ def test_a_large_net_is_solved_sparsely(tmp_path):
 def test_the_public_names():
     assert eleves_cir.operating_point is operating_point
     assert eleves_cir.linearize is linearize and eleves_cir.ac is ac
+
+
+def test_the_sweep_keeps_one_pivot_order_and_renews_it_where_it_fails():
+    """eleves_cir/analyses/sweep_lu.py: a random sparse pencil over a sweep against SuperLU at each
+    frequency; a pivot that vanishes (jω on the diagonal, ω going to 0) takes a new order."""
+    import scipy.sparse as sp
+    import scipy.sparse.linalg as spla
+
+    from eleves_cir.analyses.sweep_lu import SweepLU
+    rng = np.random.default_rng(7)
+    n = 400
+    M = sp.random(n, n, density=0.01, random_state=rng, format="csc") + sp.eye(n) * 0.5
+    D = sp.random(n, n, density=0.005, random_state=rng, format="csc") + sp.eye(n) * 1e-3
+    b = rng.standard_normal(n) + 0j
+    sw = SweepLU(M, D)
+    for w in np.logspace(-2, 4, 60):
+        x = sw.solve(w, b)
+        ref = spla.splu((M + 1j * w * D).tocsc()).solve(b)
+        assert np.max(np.abs(x - ref)) <= 1e-9 * np.max(np.abs(ref))
+    assert sw.refactored + sw.fresh == 60 and sw.refactored >= 30
+    # [[jω, 1], [1, 0]] ... made larger: its first pivot is jω, chosen at high ω, too small at low ω
+    A0 = sp.csc_matrix(np.array([[0.0, 1.0], [1.0, 0.0]]))
+    D0 = sp.csc_matrix(np.array([[1.0, 0.0], [0.0, 0.0]]))
+    M2 = sp.block_diag([A0] * 200, format="csc")
+    D2 = sp.block_diag([D0] * 200, format="csc")
+    b2 = np.ones(400, complex)
+    sw = SweepLU(M2, D2)
+    for w in (1e3, 1.0, 1e-3, 1e-9, 1e-12):
+        x = sw.solve(w, b2)
+        assert np.allclose((M2 + 1j * w * D2) @ x, b2, rtol=0, atol=1e-12)
+    assert sw.fresh == 2 and sw.refactored == 3
