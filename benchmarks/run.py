@@ -710,6 +710,9 @@ def bench_analyses(args) -> tuple[str, dict]:
     lines = [table(["analysis", "compile s", "build s", "op solve s", "sweep s", "note"], rows), ""]
     lines.append(f"- {r['components']:,} components; 'build' of the sweep is its small-signal "
                  "system: the augmented net's build_system (numpy backend) and its operating point")
+    lines.append(f"- the sweep refactors in one pivot order (analyses/sweep_lu.py, numba: compiled "
+                 f"once a machine, {r['sweep_jit_s']:.1f} s here with an empty cache, not in the "
+                 "sweep's time)")
     if r.get("ngspice_ac_s") is not None:
         lines.append(f"- ngspice -b, .ac dec {AC_DECADE} 1m 1k ({6 * AC_DECADE + 1:,} points) of the "
                      f"same chain, the whole process: {r['ngspice_ac_s']:.2f} s")
@@ -741,6 +744,16 @@ def analyses_worker(spec: dict) -> dict:
     ss = small_signal(net, ["IP"], ["vstring"], "op")
     out["ss_setup_s"] = time.perf_counter() - t
     f = np.logspace(-3, 3, spec["points"])
+    # the sweep's refactorisation is numba code: compiled once a machine into numba's cache (a
+    # fresh cache here), measured apart from the sweep
+    import scipy.sparse as sp
+
+    from eleves_cir.analyses.sweep_lu import SweepLU
+    t = time.perf_counter()
+    warm = SweepLU(sp.eye(2, format="csc"), sp.eye(2, format="csc"))
+    warm.solve(1.0, np.ones(2))   # SuperLU: the order
+    warm.solve(2.0, np.ones(2))   # the refactorisation: compiled (or loaded) here
+    out["sweep_jit_s"] = time.perf_counter() - t
     t = time.perf_counter()
     resp = AC.response(ss, f)
     out["ac_sweep_s"] = time.perf_counter() - t
@@ -946,8 +959,9 @@ def targets(res: list[CaseResult], scaling: dict, big: dict, full: bool) -> str:
 def analyses_targets(a: dict) -> str:
     """The targets of issue 18, set from a first measurement (reported, never asserted): on this
     2-CPU machine, loaded (load average 4.5), the op's solve of the 10,000-component chain took
-    1.2-1.5 s, the 1,000-frequency sweep 10.6-13.1 s (10.6-13.1 ms a frequency), and the op after
-    the compile 41-64 s, nearly all of it build_system's dense G and D and code generation."""
+    1.2-1.5 s, the 1,000-frequency sweep 10.6-13.1 s with SuperLU at each frequency (10.6-13.1 ms
+    a frequency; 3.2 s since it keeps one pivot order), and the op after the compile 41-64 s,
+    nearly all of it build_system's dense G and D and code generation."""
     rows = []
     quick = a.get("components", 0) < 10000
     note = "(--quick: 1,252 components)" if quick else ""
