@@ -137,7 +137,15 @@ def _origin(s, row: int) -> str:
 
 
 def _periodic_hint(s) -> str:
+    """The hint of an equilibrium not found: a periodic steady state when the net has sources
+    that depend on time or an angle (a state inside sin or cos), else a transient's point."""
     timed = any(E.TIME in E.symbols(e) for _, e in s.src_exprs + s.nl_exprs)
+    states = {nm for nm, st in zip(s.names, s.is_state) if st}
+    angle = any(isinstance(n, E.Call) and n.fn in ("sin", "cos")
+                and E.symbols(n) & states for _, e in s.nl_exprs for n in E.walk(e))
+    if not (timed or angle):
+        return ("linearize at a time of a transient instead (elevesc linearize --at TIME), or "
+                "check the initial values the search starts from")
     return ("a net whose steady state is periodic (an abc-frame machine, sources that are sines) "
             "has no equilibrium: linearize it at a time of a transient (elevesc linearize --at "
             "TIME), or use a dq-frame model" + ("; the sources here depend on time, and are "
