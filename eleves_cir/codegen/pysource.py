@@ -32,19 +32,11 @@ import numpy as np
 def _sign(x):
     return 1.0 if x > 0 else (-1.0 if x < 0 else 0.0)
 
+# the slope of a table: the reference evaluation's own function (one definition)
+from eleves_cir.language.expr import table_slope
+
 def _slope(x, xs, ys):
-    n = xs.shape[0]
-    if n < 2 or x <= xs[0] or x >= xs[n - 1]:
-        return 0.0
-    lo = 0
-    hi = n - 1
-    while hi - lo > 1:
-        mid = (lo + hi) // 2
-        if xs[mid] <= x:
-            lo = mid
-        else:
-            hi = mid
-    return (ys[hi] - ys[lo]) / (xs[hi] - xs[lo])
+    return table_slope(xs, ys, x)
 
 def _interp(x, xs, ys):
     return np.interp(x, xs, ys)
