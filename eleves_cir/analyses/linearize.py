@@ -212,8 +212,8 @@ def _outputs_rows(net, s, outputs: Sequence[str], x: np.ndarray, t: float,
     from ..stepping.solver import param_values
     pv = param_values(net, overrides)
     pnum = {k: E.Num(v) for k, v in pv.items()}
-    elim = s.elim_exprs
-    env = {nm: float(x[j]) for j, nm in enumerate(s.names)}
+    elim = s.functions.elim_exprs
+    env = {nm: float(x[j]) for j, nm in enumerate(s.layout.names)}
     env[E.TIME] = t
     tables = {tb.name: (tb.xs, tb.ys) for tb in net.tables}
     H = np.zeros((len(outputs), len(cols)))
@@ -222,13 +222,13 @@ def _outputs_rows(net, s, outputs: Sequence[str], x: np.ndarray, t: float,
     for i, name in enumerate(outputs):
         e = E.substitute(output_expr(net, name), lambda sym: pnum.get(sym.name))
         e = E.substitute(e, lambda sym: elim.get(sym.name))
-        for nm in sorted(E.symbols(e) & s.index.keys()):
+        for nm in sorted(E.symbols(e) & s.layout.index.keys()):
             d = E.diff(e, nm)
             try:
                 v = E.evaluate(d, env, tables)
             except (E.ExprError, ArithmeticError, ValueError):
                 v = math.nan
-            j = s.index[nm]
+            j = s.layout.index[nm]
             if nm in held:
                 Hu[i, held[nm]] += v
             elif j in pos:
@@ -255,11 +255,11 @@ def _point(net, s, at, overrides, time: float):
     if T < o.start:
         raise UsageError(f"--at {T:g}: before the transient's start ({o.start:g} s)")
     ws = N.Workspace(s)
-    act = s.active(s.marking0)
+    act = s.active(s.layout.marking0)
     if T == o.start:
         Ga, Da = N.row_matrices(ws, act, sparse=True)
-        nl = bool(len(s.nl_rows) and np.any(act[s.nl_rows]))
-        residual, jacobian, z0, unpack = N.init_equations(ws, s.init.copy(), T, Ga, Da, act, nl)
+        nl = bool(len(s.layout.nl_rows) and np.any(act[s.layout.nl_rows]))
+        residual, jacobian, z0, unpack = N.init_equations(ws, s.matrices.init.copy(), T, Ga, Da, act, nl)
         z = N.damped_newton(residual, jacobian, z0, o.rtol, o.atol, N.DAMPED_ITERATIONS, ws)
         if z is None:
             raise RunError(f"the consistent initialisation at t = {T:g} s does not converge")
@@ -268,31 +268,31 @@ def _point(net, s, at, overrides, time: float):
     # the run to T, every place recorded at its end (the outputs left out: the result's columns
     # are then the places); the marking followed through the firings
     bare = dataclasses.replace(net, outputs=())
-    marking = [np.array(s.marking0, int)]
+    marking = [np.array(s.layout.marking0, int)]
 
     def on_fire(t, names, xb, xa):
         mk = marking[0].copy()
         for nm in names:
-            k = s.event_names.index(nm)
-            for i in s.event_in[k]:
+            k = s.layout.event_names.index(nm)
+            for i in s.layout.event_in[k]:
                 mk[i] -= 1
-            for i in s.event_out[k]:
+            for i in s.layout.event_out[k]:
                 mk[i] += 1
         marking[0] = mk
 
     opts = run_options(net, stop=T, interval=T - o.start, backend="numpy")
-    sb = dataclasses.replace(s, net=bare, output_names=[], f_out=s.f_out)
-    r = simulate(bare, overrides, opts, system=sb, on_fire=on_fire if s.event_names else None)
+    sb = dataclasses.replace(s, layout=dataclasses.replace(s.layout, net=bare, output_names=()))
+    r = simulate(bare, overrides, opts, system=sb, on_fire=on_fire if s.layout.event_names else None)
     if r.meta.get("restructures"):
         raise RunError(f"the structure of the net changed before t = {T:g} s (a firing tied other "
                        "states): linearize before it")
-    x = np.array([r[nm][-1] for nm in s.names])
-    if np.any(marking[0] != s.marking0):
+    x = np.array([r[nm][-1] for nm in s.layout.names])
+    if np.any(marking[0] != s.layout.marking0):
         raise RunError(f"at t = {T:g} s the net is in another marking than its initial one: "
                        "linearize before the firing", hint="an event fired during the transient")
     # the derivatives there, from the consistent equations with the states held
     Ga, Da = N.row_matrices(ws, act, sparse=True)
-    nl = bool(len(s.nl_rows) and np.any(act[s.nl_rows]))
+    nl = bool(len(s.layout.nl_rows) and np.any(act[s.layout.nl_rows]))
     residual, jacobian, z0, unpack = N.init_equations(ws, x, T, Ga, Da, act, nl)
     z = N.damped_newton(residual, jacobian, z0, o.rtol, o.atol, N.DAMPED_ITERATIONS, ws)
     if z is None:
@@ -327,15 +327,15 @@ def small_signal(net, inputs: Sequence[str], outputs: Sequence[str], at: str | f
     x, xd, where, notes = _point(aug_net, s, at, overrides, time)
     t = float(time) if at == "op" else float(at)
     ws = N.Workspace(s)
-    act = s.active(np.asarray(s.marking0))
+    act = s.active(np.asarray(s.layout.marking0))
     hold = set(N.hold_rows(s).tolist())
     rows = np.array([r for r in np.flatnonzero(act) if r not in hold], int)
     held = {i.injection.place: k for k, i in enumerate(ins) if i.injection}
-    ucol = {s.index[p]: k for p, k in held.items()}
+    ucol = {s.layout.index[p]: k for p, k in held.items()}
     cols = np.array([j for j in range(s.n) if j not in ucol], int)
     Gs, Ds = ws.sparse()
     vals = ws.jac_values(x, t)
-    J = sp.csr_matrix((vals, (s.jac_rows, s.jac_cols)), shape=(ws.m, ws.n)) if len(vals) else \
+    J = sp.csr_matrix((vals, (s.layout.jac_rows, s.layout.jac_cols)), shape=(ws.m, ws.n)) if len(vals) else \
         sp.csr_matrix((ws.m, ws.n))
     Mfull = (Gs + J).tocsr()[rows]
     Dfull = Ds[rows]
@@ -361,8 +361,9 @@ def small_signal(net, inputs: Sequence[str], outputs: Sequence[str], at: str | f
             ov = dict(overrides or {})
             ov[inp.name] = p0 + sign * h
             s2 = build_system(aug_net, ov, "numpy")
-            if (s2.names != s.names or s2.transition_names != s.transition_names
-                    or not np.array_equal(s2.is_state, s.is_state)):
+            if (s2.layout.names != s.layout.names
+                    or s2.layout.transition_names != s.layout.transition_names
+                    or not np.array_equal(s2.layout.is_state, s.layout.is_state)):
                 raise UsageError(f"--in {inp.name}: the net's structure changes with this "
                                  "parameter (a weight that is zero, an elimination that differs): "
                                  "it cannot be an input here")
@@ -374,10 +375,10 @@ def small_signal(net, inputs: Sequence[str], outputs: Sequence[str], at: str | f
             cols_H.append(_output_values(aug_net, s2, outputs, x, t, ov))
         Mu[:, k] = (cols_F[0] - cols_F[1]) / (2 * h)
         Hu[:, k] = (cols_H[0] - cols_H[1]) / (2 * h)
-    st = s.is_state[cols]
+    st = s.layout.is_state[cols]
     units = {p.name: p.unit for p in net.places}
     return SmallSignal(s, x, xd, t, where, ins, list(outputs), rows, cols, M, Dm, Mu, Du, H, Hu,
-                       [s.names[j] for j in cols], st, [units.get(s.names[j]) for j in cols],
+                       [s.layout.names[j] for j in cols], st, [units.get(s.layout.names[j]) for j in cols],
                        [i.unit for i in ins], [output_unit(net, o) for o in outputs], notes)
 
 
@@ -385,13 +386,13 @@ def _output_values(net, s, outputs, x, t, overrides) -> np.ndarray:
     from ..stepping.solver import param_values
     pv = param_values(net, overrides)
     pnum = {k: E.Num(v) for k, v in pv.items()}
-    env = {nm: float(x[j]) for j, nm in enumerate(s.names)}
+    env = {nm: float(x[j]) for j, nm in enumerate(s.layout.names)}
     env[E.TIME] = t
     tables = {tb.name: (tb.xs, tb.ys) for tb in net.tables}
     out = np.zeros(len(outputs))
     for i, name in enumerate(outputs):
         e = E.substitute(output_expr(net, name), lambda sym: pnum.get(sym.name))
-        e = E.substitute(e, lambda sym: s.elim_exprs.get(sym.name))
+        e = E.substitute(e, lambda sym: s.functions.elim_exprs.get(sym.name))
         out[i] = E.evaluate(e, env, tables)
     return out
 
@@ -557,7 +558,7 @@ def state_space(ssys: SmallSignal) -> LinearModel:
 def _singular(ssys: SmallSignal, K, order: list[str], ns: int) -> RunError:
     from ..reduction.index import singular_notes
     s = ssys.system
-    rel = [(s.transition_names[r], s.transition_origins[r]) for r in ssys.rows]
+    rel = [(s.layout.transition_names[r], s.layout.transition_origins[r]) for r in ssys.rows]
     notes = []
     if K.shape[0] <= 1000:
         notes = singular_notes(K.toarray(), rel, order, set(order[:ns]))

@@ -132,17 +132,17 @@ def groups(net, names: list[str]) -> tuple[tuple[str, tuple[int, ...]], ...]:
 
 
 def _origin(s, row: int) -> str:
-    o = s.transition_origins[row]
+    o = s.layout.transition_origins[row]
     return f" ({o})" if o else ""
 
 
 def _periodic_hint(s) -> str:
     """The hint of an equilibrium not found: a periodic steady state when the net has sources
     that depend on time or an angle (a state inside sin or cos), else a transient's point."""
-    timed = any(E.TIME in E.symbols(e) for _, e in s.src_exprs + s.nl_exprs)
-    states = {nm for nm, st in zip(s.names, s.is_state) if st}
+    timed = any(E.TIME in E.symbols(e) for _, e in s.functions.src_exprs + s.functions.nl_exprs)
+    states = {nm for nm, st in zip(s.layout.names, s.layout.is_state) if st}
     angle = any(isinstance(n, E.Call) and n.fn in ("sin", "cos")
-                and E.symbols(n) & states for _, e in s.nl_exprs for n in E.walk(e))
+                and E.symbols(n) & states for _, e in s.functions.nl_exprs for n in E.walk(e))
     if not (timed or angle):
         return ("linearize at a time of a transient instead (elevesc linearize --at TIME), or "
                 "check the initial values the search starts from")
@@ -220,7 +220,7 @@ def operating_point(net, overrides: Mapping[str, float] | None = None, time: flo
     s = system if system is not None else build_system(net, overrides, "numpy")
     ws = N.Workspace(s)
     t = float(time)
-    marking = np.asarray(s.marking0)
+    marking = np.asarray(s.layout.marking0)
     act = s.active(marking)
     # the held places of an augmented net (small-signal inputs, numerics.augmented_net) keep
     # their values, and their relations der(@...) = 0 are not equations of the equilibrium
@@ -229,13 +229,13 @@ def operating_point(net, overrides: Mapping[str, float] | None = None, time: flo
     cols = np.setdiff1d(np.arange(s.n), fixed)
     free, over, keep_rows, loose = _structure(ws, rows, cols)
     if loose:
-        named = ", ".join(f"'{s.names[j]}'" for j in loose[:12]) + (" ..." if len(loose) > 12 else "")
+        named = ", ".join(f"'{s.layout.names[j]}'" for j in loose[:12]) + (" ..." if len(loose) > 12 else "")
         raise RunError(f"no equilibrium at t = {t:g} s: the relations with every derivative zero "
                        f"do not determine {named}",
                        hint="a node that only capacitors reach (no path for a direct current), or "
                        "a shaft that only inertias hold: add a leak (a large resistor to ground, a "
                        "small damper), or linearize at a time of a transient (--at TIME)")
-    x0 = np.array(s.init, float)
+    x0 = np.array(s.matrices.init, float)
     held = np.zeros(s.n, bool)
     held[free] = True
     held[fixed] = True
@@ -252,15 +252,15 @@ def operating_point(net, overrides: Mapping[str, float] | None = None, time: flo
         stage = "damped newton"
     if z is None:
         notes.append("damped Newton did not converge either")
-        values = {nm: float(v) for nm, v in zip(s.names, x0)}
+        values = {nm: float(v) for nm, v in zip(s.layout.names, x0)}
         got, stage, hnotes, iters = N.homotopy_path(
             net, overrides, marking, t, "dc", values, rtol, atol,
-            held_places=[s.names[j] for j in np.concatenate([free, fixed])],
-            drop_relations=[s.transition_names[r] for r in over])
+            held_places=[s.layout.names[j] for j in np.concatenate([free, fixed])],
+            drop_relations=[s.layout.transition_names[r] for r in over])
         count[0] += iters
         notes += hnotes
         if got is not None:
-            z1 = np.array([got.get(nm, v) for nm, v in zip(s.names, x0)])[~held]
+            z1 = np.array([got.get(nm, v) for nm, v in zip(s.layout.names, x0)])[~held]
             z = N.damped_newton(eq.residual, eq.jacobian, z1, rtol, atol, N.DAMPED_ITERATIONS,
                                 ws, count)
             if z is None:
@@ -269,7 +269,7 @@ def operating_point(net, overrides: Mapping[str, float] | None = None, time: flo
     if z is None:
         F = eq.residual(x0[~held])
         worst = np.argsort(-np.abs(np.where(np.isfinite(F), F, np.inf)))[:3]
-        rel = [f"relation '{s.transition_names[keep_rows[k]]}'{_origin(s, keep_rows[k])}"
+        rel = [f"relation '{s.layout.transition_names[keep_rows[k]]}'{_origin(s, keep_rows[k])}"
                for k in worst if len(F)]
         msg = (f"no equilibrium found at t = {t:g} s: Newton, damped Newton, source stepping "
                f"and gmin stepping did not converge ({count[0]} iterations)")
@@ -278,9 +278,10 @@ def operating_point(net, overrides: Mapping[str, float] | None = None, time: flo
             # they integrate vanish at equilibrium
             Ds = ws.sparse()[1].tocsc()
             rels = sorted({int(r) for j in free for r in Ds[:, j].indices})
-            msg += (":\n  " + ", ".join(sorted(f"'{s.names[j]}'" for j in free)) + " only integrate (relation"
+            held_names = sorted(f"'{s.layout.names[j]}'" for j in free)
+            msg += (":\n  " + ", ".join(held_names) + " only integrate (relation"
                     + ("s " if len(rels) > 1 else " ") + ", ".join(
-                        f"'{s.transition_names[r]}'{_origin(s, r)}" for r in rels)
+                        f"'{s.layout.transition_names[r]}'{_origin(s, r)}" for r in rels)
                     + "): an equilibrium needs what they integrate to be zero, and none was found "
                     "where it is; they cannot settle otherwise")
         sing = _singular_start(s, eq, x0[~held])
@@ -302,33 +303,33 @@ def operating_point(net, overrides: Mapping[str, float] | None = None, time: flo
         bad = np.flatnonzero(~(np.abs(F) <= RESIDUAL_RTOL * terms + atol * np.maximum(scale, 1.0)))
         if len(bad):
             raise _no_equilibrium(s, t, over[bad], F[bad], Ds, free)
-    held_names = tuple(s.names[j] for j in free)
+    held_names = tuple(s.layout.names[j] for j in free)
     if held_names:
         notes.append("held at the initial value (the equilibrium does not determine it: it only "
                      "integrates, and what it integrates is zero there): " + ", ".join(held_names))
     # the events whose guard holds there
-    if s.event_names:
-        g = np.zeros(len(s.event_names))
+    if s.layout.event_names:
+        g = np.zeros(len(s.layout.event_names))
         try:
-            g = s.f_guard(x, t, g)
+            g = s.functions.f_guard(x, t, g)
         except (ArithmeticError, ValueError):
-            g = np.zeros(len(s.event_names))
-        on = [s.event_names[k] for k in range(len(g))
-              if g[k] != 0.0 and all(marking[i] > 0 for i in s.event_in[k])]
+            g = np.zeros(len(s.layout.event_names))
+        on = [s.layout.event_names[k] for k in range(len(g))
+              if g[k] != 0.0 and all(marking[i] > 0 for i in s.layout.event_in[k])]
         if on:
             notes.append("in the initial marking; these events are enabled there (a transient from "
                          "it fires them at once): " + ", ".join(on))
     full = ws.all_values(x, t)
     outs: dict[str, float] = {}
-    if s.output_names:
-        buf = np.zeros(len(s.output_names))
+    if s.layout.output_names:
+        buf = np.zeros(len(s.layout.output_names))
         try:
-            vals = s.f_out(np.ascontiguousarray(x), t, buf)
+            vals = s.functions.f_out(np.ascontiguousarray(x), t, buf)
         except (ArithmeticError, ValueError):
-            vals = np.full(len(s.output_names), np.nan)
-        outs = {nm: float(v) for nm, v in zip(s.output_names, vals)}
+            vals = np.full(len(s.layout.output_names), np.nan)
+        outs = {nm: float(v) for nm, v in zip(s.layout.output_names, vals)}
     unit = {p.name: p.unit for p in net.places}
-    names = list(s.all_names)
+    names = list(s.layout.all_names)
     for k, nm in enumerate(names):
         if not math.isfinite(full[k]):
             raise RunError(f"at the operating point the value of place '{nm}' is {full[k]}",
@@ -350,37 +351,37 @@ def _singular_start(s, eq, z0: np.ndarray) -> list[str]:
         return []
     if not np.all(np.isfinite(J)) or not singular_matrix(J):
         return []
-    rel = [(s.transition_names[r], s.transition_origins[r]) for r in eq.rows]
-    notes = singular_notes(J, rel, [s.names[j] for j in eq.cols], set())
+    rel = [(s.layout.transition_names[r], s.layout.transition_origins[r]) for r in eq.rows]
+    notes = singular_notes(J, rel, [s.layout.names[j] for j in eq.cols], set())
     return [n.replace(" (a trailing ' is the derivative of a state)", "") for n in notes]
 
 
 def _no_equilibrium(s, t: float, rows: np.ndarray, F: np.ndarray, Ds, free) -> RunError:
     """The error for relations that cannot hold at equilibrium: the states they integrate and the
     derivative they give them."""
-    unit = {p.name: p.unit for p in s.net.places}
+    unit = {p.name: p.unit for p in s.layout.net.places}
     notes = []
     settle = []
     for r, f in zip(rows, F):
         d = Ds[r].tocoo()
         states = [(int(c), float(w)) for c, w in zip(d.col, d.data) if w != 0]
-        name = f"relation '{s.transition_names[r]}'{_origin(s, r)}"
+        name = f"relation '{s.layout.transition_names[r]}'{_origin(s, r)}"
         if len(states) == 1:
             c, w = states[0]
-            nm = s.names[c]
+            nm = s.layout.names[c]
             u = unit.get(nm)
             settle.append(nm)
             notes.append(f"'{nm}' cannot settle: {name} gives der({nm}) = {-f / w:.6g}"
                          + (f" {u}/s" if u and u != "1" else " per second")
                          + " with every other derivative zero")
         elif states:
-            nms = [s.names[c] for c, _ in states]
+            nms = [s.layout.names[c] for c, _ in states]
             settle += nms
             notes.append(f"{', '.join(nms)} cannot all settle: {name} keeps a residual of {f:.6g}")
         else:
             notes.append(f"{name} cannot hold with the others at equilibrium: its residual is {f:.6g}")
     if len(free):
-        notes.append("no relation holds " + ", ".join(f"'{s.names[j]}'" for j in free)
+        notes.append("no relation holds " + ", ".join(f"'{s.layout.names[j]}'" for j in free)
                      + " at equilibrium (it only integrates)")
     who = ", ".join(f"'{n}'" for n in dict.fromkeys(settle)) or "the relations below"
     return RunError(f"no equilibrium at t = {t:g} s: {who} cannot settle:\n  " + "\n  ".join(notes),

@@ -84,11 +84,11 @@ class Workspace:
     def __init__(self, system):
         s = system
         self.s = s
-        self.m = len(s.transition_names)
+        self.m = len(s.layout.transition_names)
         self.n = s.n
         self.fbuf = np.zeros(self.m)
         self.sbuf = np.zeros(self.m)
-        self.jbuf = np.zeros(len(s.jac_rows))
+        self.jbuf = np.zeros(len(s.layout.jac_rows))
         self.factors: dict[tuple, object] = {}
         self.nfactor = 0
         self._sparse: tuple | None = None
@@ -98,7 +98,7 @@ class Workspace:
         """The nonlinear parts f(x, t) of every row (a row that fails to evaluate is NaN)."""
         self.fbuf[:] = 0.0
         try:
-            return self.s.f_nl(x, t, self.fbuf)
+            return self.s.functions.f_nl(x, t, self.fbuf)
         except (ArithmeticError, ValueError):
             # as numba's error model does: a domain error or a division by zero is a NaN/Inf,
             # which the Newton loop then reports with the relation that produced it
@@ -107,7 +107,7 @@ class Workspace:
     def _nan_rows(self, x, t):
         from .solver import codegen_eval
         out = np.zeros(self.m)
-        for k, e in self.s.nl_exprs:
+        for k, e in self.s.functions.nl_exprs:
             try:
                 out[k] = codegen_eval(e, x, t, self.s)
             except (ArithmeticError, ValueError):
@@ -120,15 +120,15 @@ class Workspace:
         from .solver import _nan_error, codegen_eval
         self.sbuf[:] = 0.0
         try:
-            return self.s.f_src(self.fbuf, t, self.sbuf)
+            return self.s.functions.f_src(self.fbuf, t, self.sbuf)
         except (ArithmeticError, ValueError):
-            for k, e in self.s.src_exprs:
+            for k, e in self.s.functions.src_exprs:
                 try:
                     self.sbuf[k] = codegen_eval(e, self.fbuf, t, self.s)
                 except (ArithmeticError, ValueError):
                     self.sbuf[k] = np.nan
             bad = int(np.flatnonzero(~np.isfinite(self.sbuf))[0])
-            name, origin = self.s.transition_names[bad], self.s.transition_origins[bad]
+            name, origin = self.s.layout.transition_names[bad], self.s.layout.transition_origins[bad]
             raise _nan_error(name, origin, t, step_no) from None
 
     def jac(self, x: np.ndarray, t: float, base, rows_active: np.ndarray):
@@ -137,14 +137,15 @@ class Workspace:
         J = base.copy()
         if len(self.jbuf):
             try:
-                vals = self.s.f_jac(x, t, self.jbuf)
+                vals = self.s.functions.f_jac(x, t, self.jbuf)
             except (ArithmeticError, ValueError):
                 vals = np.full(len(self.jbuf), np.nan)
             if sp.issparse(base):
-                full = sp.csr_matrix((vals, (self.s.jac_rows, self.s.jac_cols)), shape=(self.m, self.n))
+                lay = self.s.layout
+                full = sp.csr_matrix((vals, (lay.jac_rows, lay.jac_cols)), shape=(self.m, self.n))
                 return (J + full[rows_active]).tocsr()
             full = np.zeros((self.m, self.n))
-            np.add.at(full, (self.s.jac_rows, self.s.jac_cols), vals)
+            np.add.at(full, (self.s.layout.jac_rows, self.s.layout.jac_cols), vals)
             J += full[rows_active]
         return J
 
@@ -153,29 +154,29 @@ class Workspace:
         if not len(self.jbuf):
             return self.jbuf
         try:
-            return self.s.f_jac(x, t, self.jbuf).copy()
+            return self.s.functions.f_jac(x, t, self.jbuf).copy()
         except (ArithmeticError, ValueError):
             return np.full(len(self.jbuf), np.nan)
 
     def sparse(self) -> tuple[sp.csr_matrix, sp.csr_matrix]:
         """G and D as CSR matrices (made once)."""
         if self._sparse is None:
-            self._sparse = (sp.csr_matrix(self.s.G), sp.csr_matrix(self.s.D))
+            self._sparse = (sp.csr_matrix(self.s.matrices.G), sp.csr_matrix(self.s.matrices.D))
         return self._sparse
 
     def all_values(self, x: np.ndarray, t: float) -> np.ndarray:
         """Every place of the net (the eliminated ones computed back) at the point x."""
         s = self.s
-        out = np.zeros(len(s.all_names))
+        out = np.zeros(len(s.layout.all_names))
         x = np.ascontiguousarray(x, float)
         try:
-            return s.f_all(x, t, out)
+            return s.functions.f_all(x, t, out)
         except (ArithmeticError, ValueError):
             from .solver import codegen_eval
-            for j, nm in enumerate(s.all_names):
-                e = s.elim_exprs.get(nm)
+            for j, nm in enumerate(s.layout.all_names):
+                e = s.functions.elim_exprs.get(nm)
                 try:
-                    out[j] = x[s.index[nm]] if e is None else codegen_eval(e, x, t, s)
+                    out[j] = x[s.layout.index[nm]] if e is None else codegen_eval(e, x, t, s)
                 except (ArithmeticError, ValueError):
                     out[j] = np.nan
             return out
@@ -255,7 +256,7 @@ def row_matrices(ws: Workspace, act: np.ndarray, sparse: bool | None = None):
         Gs, Ds = ws.sparse()
         rows = np.flatnonzero(act) if act.dtype == bool else act
         return Gs[rows], Ds[rows]
-    return s.G[act], s.D[act]
+    return s.matrices.G[act], s.matrices.D[act]
 
 
 # ---------------------------------------------------------------------------------------------
@@ -267,7 +268,7 @@ def init_equations(ws: Workspace, x: np.ndarray, t: float, Ga, Da, act: np.ndarr
     z0, unpack)``; z holds the algebraic places and the states' derivatives, ``unpack(z)`` gives
     (x, x').  ``Ga``, ``Da``: the rows ``act`` of G and D (dense or sparse); ``nl_active``:
     whether any of these rows has a nonlinear part."""
-    st = ws.s.is_state
+    st = ws.s.layout.is_state
     if sp.issparse(Ga):
         keep, take = sp.diags((~st).astype(float)), sp.diags(st.astype(float))
         base = (Ga @ keep + Da @ take).tocsr()
@@ -339,7 +340,7 @@ class DCEquations:
         """∂F/∂x of the rows at the point xx, every column (CSR)."""
         s = self.ws.s
         vals = self.ws.jac_values(xx, self.t)
-        J = sp.csr_matrix((vals, (s.jac_rows, s.jac_cols)), shape=(self.ws.m, self.ws.n))
+        J = sp.csr_matrix((vals, (s.layout.jac_rows, s.layout.jac_cols)), shape=(self.ws.m, self.ws.n))
         return (sp.csr_matrix(self._G) + J[self.rows]).tocsr()
 
 
@@ -349,8 +350,8 @@ def dc_pattern(ws: Workspace, rows: np.ndarray, cols: np.ndarray) -> sp.csr_matr
     s = ws.s
     Gs, _ = ws.sparse()
     P = (Gs != 0).astype(float)
-    if len(s.jac_rows):
-        P = P + sp.csr_matrix((np.ones(len(s.jac_rows)), (s.jac_rows, s.jac_cols)),
+    if len(s.layout.jac_rows):
+        P = P + sp.csr_matrix((np.ones(len(s.layout.jac_rows)), (s.layout.jac_rows, s.layout.jac_cols)),
                               shape=P.shape)
     P = P.tocsr()[rows][:, cols]
     P.data[:] = 1.0
@@ -522,19 +523,19 @@ def augmented_net(net, homotopy: bool = False, injections: Sequence[Injection] =
 
 def held_columns(system) -> np.ndarray:
     """The columns of the held places (``@...``) of a system built from an augmented net."""
-    return np.array([j for j, nm in enumerate(system.names) if nm.startswith(HELD)], int)
+    return np.array([j for j, nm in enumerate(system.layout.names) if nm.startswith(HELD)], int)
 
 
 def hold_rows(system) -> np.ndarray:
     """The rows ``der(@...) = 0`` of the held places."""
-    return np.array([i for i, nm in enumerate(system.transition_names)
+    return np.array([i for i, nm in enumerate(system.layout.transition_names)
                      if nm.startswith(HELD) and nm.endswith(HOLD_SUFFIX)], int)
 
 
 def check_held(system, names: Sequence[str]) -> list[str]:
     """The held places that the reduction did not keep as states (it tied them to others)."""
-    idx = system.index
-    return [nm for nm in names if nm not in idx or not system.is_state[idx[nm]]]
+    idx = system.layout.index
+    return [nm for nm in names if nm not in idx or not system.layout.is_state[idx[nm]]]
 
 
 # ---------------------------------------------------------------------------------------------
@@ -555,7 +556,7 @@ class _Path:
     counter: list[int] = field(default_factory=lambda: [0])
 
     def set(self, lam: float, g: float) -> None:
-        idx = self.system.index
+        idx = self.system.layout.index
         self.x[idx[LAMBDA]] = lam
         self.x[idx[GMIN]] = g
 
@@ -612,20 +613,20 @@ def homotopy_path(net, overrides: Mapping[str, float] | None, marking: np.ndarra
     if bad:
         return None, None, ["the homotopies are not available: the reduction ties "
                             + ", ".join(bad) + " to other places"], 0
-    x0 = np.array([float(values.get(nm, v)) for nm, v in zip(aug.names, aug.init)])
+    x0 = np.array([float(values.get(nm, v)) for nm, v in zip(aug.layout.names, aug.matrices.init)])
     p = _Path(aug, Workspace(aug), np.asarray(marking), t, mode, x0, rtol, atol)
     hold = np.zeros(aug.n, bool)
     for nm in held_places:
-        if nm in aug.index:
-            hold[aug.index[nm]] = True
+        if nm in aug.layout.index:
+            hold[aug.layout.index[nm]] = True
     p.hold_mask = hold
-    p.drop_rows = np.array([i for i, nm in enumerate(aug.transition_names)
+    p.drop_rows = np.array([i for i, nm in enumerate(aug.layout.transition_names)
                             if nm in set(drop_relations)], int)
     start = p.x.copy()
 
     def values_out() -> dict[str, float]:
         full = p.ws.all_values(p.x, t)
-        return {nm: float(v) for nm, v in zip(aug.all_names, full)}
+        return {nm: float(v) for nm, v in zip(aug.layout.all_names, full)}
 
     # source stepping: λ from 0 to 1, the step halved after a failure, doubled after a success
     p.set(0.0, 0.0)
@@ -697,15 +698,15 @@ def consistent_fallback(ws: Workspace, residual, jacobian, z0: np.ndarray, x: np
     # the homotopies hold the states at their values (every place by name: an eliminated state
     # is computed from the kept ones)
     full = ws.all_values(x, t)
-    values = {nm: float(v) for nm, v in zip(s.all_names, full) if np.isfinite(v)}
-    values.update({nm: float(v) for nm, v in zip(s.names, x)})
-    got, stage, notes, iters = homotopy_path(s.net, overrides, marking, t, "init", values,
+    values = {nm: float(v) for nm, v in zip(s.layout.all_names, full) if np.isfinite(v)}
+    values.update({nm: float(v) for nm, v in zip(s.layout.names, x)})
+    got, stage, notes, iters = homotopy_path(s.layout.net, overrides, marking, t, "init", values,
                                              opts.rtol, opts.atol)
     count[0] += iters
     tried += notes
     if got is not None:
-        st = s.is_state
-        z1 = np.where(st, 0.0, np.array([got.get(nm, v) for nm, v in zip(s.names, x)]))
+        st = s.layout.is_state
+        z1 = np.where(st, 0.0, np.array([got.get(nm, v) for nm, v in zip(s.layout.names, x)]))
         z = damped_newton(residual, jacobian, z1, opts.rtol, opts.atol, DAMPED_ITERATIONS, ws, count)
         if z is not None:
             return z, Stage(stage, count[0], tuple(tried))

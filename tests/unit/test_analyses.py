@@ -192,17 +192,17 @@ def test_a_parameter_input_at_a_point_of_a_transient(tmp_path):
     net = compile_text(tmp_path, RLC)
     ssys = small_signal(net, ["R1.R"], ["vc"], at=0.5e-3)
     m = linearize(net, ["R1.R"], ["vc", "p"], at=0.5e-3)
-    x = {nm: v for nm, v in zip(ssys.system.names, ssys.x)}
+    x = {nm: v for nm, v in zip(ssys.system.layout.names, ssys.x)}
 
     def xdot(R):
         s = build_system(N.augmented_net(net), {"R1.R": R})
         ws = N.Workspace(s)
-        act = s.active(s.marking0)
-        xx = np.array([x[nm] for nm in s.names])
+        act = s.active(s.layout.marking0)
+        xx = np.array([x[nm] for nm in s.layout.names])
         Ga, Da = N.row_matrices(ws, act)
         res, jac, z0, unpack = N.init_equations(ws, xx, 0.5e-3, Ga, Da, act, False)
         _, xd = unpack(N.damped_newton(res, jac, z0, 1e-12, 1e-14, 20, ws))
-        return np.array([xd[s.index[nm]] for nm in m.states])
+        return np.array([xd[s.layout.index[nm]] for nm in m.states])
 
     fd = (xdot(10 + 1e-4) - xdot(10 - 1e-4)) / 2e-4
     assert np.allclose(m.B[:, 0], fd, rtol=1e-6)

@@ -42,15 +42,15 @@ def test_the_diode_that_failed_at_t0_now_runs(net, backend):
 def test_plain_newton_fails_and_damped_newton_converges(net):
     s = build_system(net)
     ws = N.Workspace(s)
-    act = s.active(s.marking0)
+    act = s.active(s.layout.marking0)
     Ga, Da = N.row_matrices(ws, act)
-    res, jac, z0, unpack = N.init_equations(ws, s.init.copy(), 0.0, Ga, Da, act, True)
+    res, jac, z0, unpack = N.init_equations(ws, s.matrices.init.copy(), 0.0, Ga, Da, act, True)
     assert N.damped_newton(res, jac, z0, 1e-8, 1e-8, 50, ws, damped=False) is None
     count = [0]
     z = N.damped_newton(res, jac, z0, 1e-8, 1e-8, 50, ws, count)
     assert z is not None and count[0] < 20
     x, xd = unpack(z)
-    assert x[s.index["a.v"]] == pytest.approx(VD, rel=1e-12)
+    assert x[s.layout.index["a.v"]] == pytest.approx(VD, rel=1e-12)
 
 
 @pytest.mark.parametrize("mode", ["init", "dc"])
@@ -67,7 +67,7 @@ def test_the_augmented_net_holds_lambda_and_gmin(net):
     aug = N.augmented_net(net, homotopy=True)
     s = build_system(aug)
     assert N.check_held(s, (N.LAMBDA, N.GMIN)) == []
-    assert {s.transition_names[r] for r in N.hold_rows(s)} == {"@lambda.hold", "@gmin.hold"}
+    assert {s.layout.transition_names[r] for r in N.hold_rows(s)} == {"@lambda.hold", "@gmin.hold"}
     # every source moved into the nonlinear parts, times @lambda
     assert all(t.source == E.ZERO for t in aug.transitions)
     kcl = {t.name: t for t in aug.transitions}["a.kcl"]
@@ -78,8 +78,8 @@ def test_an_injection_is_a_held_place_of_its_own(net):
     inj = N.Injection("V1", "@in.V1", (("V1.e1", 1.0),), "V")
     s = build_system(N.augmented_net(net, injections=[inj]))
     assert N.check_held(s, ["@in.V1"]) == []
-    j = s.index["@in.V1"]
-    assert s.is_state[j] and np.count_nonzero(s.D[:, j]) == 1
+    j = s.layout.index["@in.V1"]
+    assert s.layout.is_state[j] and np.count_nonzero(s.matrices.D[:, j]) == 1
 
 
 def test_a_failure_names_what_was_tried(tmp_path):
