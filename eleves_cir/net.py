@@ -12,6 +12,7 @@ A ``.net`` is plain text, one fact a line, in sections::
     [events]       NAME | INPUTS | OUTPUTS | GUARD         ; origin
     [outputs]      NAME | EXPR                             ; origin
     [analysis]     KIND | KEY | VALUE                       (KIND: tran or options)
+    [metrics]      NAME | EXPR | UNIT                      ; origin   (only when there are any)
 
 Transition i reads: Σ lin·I + Σ der·I' + NONLINEAR(I, t) = SOURCE(t)  (the paper's G·I = H·S;
 the arc weights are G and D, SOURCE is the row of H·S).  MODES is ``*`` (always) or the mode
@@ -28,6 +29,12 @@ because one output added at the top would renumber, and so change, every output 
 declared order changes one line, and moving two outputs shows as exactly that move.  Older files,
 written sorted, read as before (their columns come out sorted, as they always did).  Output names
 are unique and never ``time``.
+
+``[metrics]`` holds the ``.metric`` lines: figures of merit computed from a run's result
+(eleves_cir/analyses/metrics.py), in their declared order (the columns of a study's table, as the
+outputs are the columns of a result).  The section is written only when a net has metrics, so a
+net without any has the text it had before metrics existed, and a reader of format 2 that knows
+no metrics still reads it; the format's version is unchanged (2).
 """
 
 from __future__ import annotations
@@ -119,6 +126,16 @@ class NetOutput:
 
 
 @dataclass(frozen=True)
+class NetMetric:
+    """A ``.metric``: ``expr`` over the result's columns, with reductions (``final(vx)``)."""
+
+    name: str
+    expr: E.Expr
+    unit: str | None = None
+    origin: str | None = None
+
+
+@dataclass(frozen=True)
 class Net:
     """The global net G·I + D·I' + f(I, t) = H·S(t) with its discrete part."""
 
@@ -133,6 +150,7 @@ class Net:
     # (kind, setting, value): eleves_cir/compiler/settings.py
     analysis: tuple[tuple[str, str, float], ...] = ()
     source_name: str = field(default="", compare=False)
+    metrics: tuple[NetMetric, ...] = ()  # the declared order: a study's column order
 
     def canonical(self) -> Net:
         """The same net with every section but the outputs sorted (the form that is written)."""
@@ -147,6 +165,7 @@ class Net:
             self.outputs,  # the declared order: the result's column order (see the docstring)
             tuple(sorted(self.analysis)),
             self.source_name,
+            self.metrics,
         )
 
     @property
@@ -197,6 +216,8 @@ def _write(n: Net, origins: bool) -> str:
                        for e in n.events])
     section("outputs", [_line([o.name, _fmt(o.expr)], org(o)) for o in n.outputs])
     section("analysis", [f"{kind} | {k} | {E.format_number(v)}" for kind, k, v in n.analysis])
+    if n.metrics:
+        section("metrics", [_line([m.name, _fmt(m.expr), m.unit or "-"], org(m)) for m in n.metrics])
     return "\n".join(out) + "\n"
 
 
@@ -260,15 +281,15 @@ def atomic_files(*paths: str | Path):
 # reader
 
 _SECTIONS = ("params", "tables", "places", "modes", "transitions", "arcs", "events", "outputs",
-             "analysis")
+             "analysis", "metrics")
 _FIELDS = {"params": 3, "tables": 3, "places": 4, "modes": 2, "transitions": 4, "arcs": 4,
-           "events": 4, "outputs": 2, "analysis": 3}
+           "events": 4, "outputs": 2, "analysis": 3, "metrics": 3}
 
 
 def read_net(text: str, file: str = "<net>") -> Net:
     """Parse a ``.net``; errors are :class:`ModelError` at ``file:line:col``."""
     from .errors import SourceRegistry
-    from .language.parser import parse_expr
+    from .language.parser import parse_expr, parse_metric
     from .language.sources import normalize_source
 
     text = normalize_source(text)
@@ -320,6 +341,8 @@ def read_net(text: str, file: str = "<net>") -> Net:
             if fields[i] == "-" and allow_none:
                 return None
             try:
+                if section == "metrics":
+                    return E.fold(parse_metric(fields[i], file))
                 return E.fold(parse_expr(fields[i], file))
             except ModelError as exc:
                 d = exc.diagnostics[0]
@@ -381,6 +404,10 @@ def read_net(text: str, file: str = "<net>") -> Net:
                 raise ModelError(f"[analysis]: '{kind or 'the analysis'}' has no setting '{key}'",
                                  Span(file, lineno, cols[k]), hint=did_you_mean(key, names))
             data[section].append((setting.kind, key, num(len(fields) - 1)))
+        elif section == "metrics":
+            if fields[0] in {m.name for m in data[section]}:
+                raise ModelError(f"metric '{fields[0]}' appears twice", Span(file, lineno, cols[0]))
+            data[section].append(NetMetric(fields[0], ex(1), unit(2), origin))
     tables: dict[str, tuple[list, list]] = {}
     for name, x, y, _ in data["tables"]:
         xs, ys = tables.setdefault(name, ([], []))
@@ -394,7 +421,8 @@ def read_net(text: str, file: str = "<net>") -> Net:
     src = next((ln[len("* compiled from "):].split(" by elevesc")[0] for ln in lines[1:3]
                 if ln.startswith("* compiled from ")), "")
     return Net(*[getattr(net, f) for f in ("params", "tables", "places", "modes", "transitions",
-                                           "arcs", "events", "outputs", "analysis")], src)
+                                           "arcs", "events", "outputs", "analysis")], src,
+               tuple(data["metrics"]))
 
 
 def load_net(path: str | Path) -> Net:

@@ -508,6 +508,8 @@ def run_cmd(model, output, sets, stop, step, interval, backend, progress, plot_d
         from ..results.summary import format_summary, summarize
         try:
             result.meta["summary"] = summarize(result)
+            if net.metrics:  # the net's own figures of merit (.metric), as a sweep computes them
+                result.meta["summary"].update(_metric_summary(net, overrides, result))
         except ModelError as err:  # the result is still written, without its summary
             kept, why = ((write_result(result), None) if to_stdout
                          else _write_kept(write_result, result, out))
@@ -532,6 +534,98 @@ def run_cmd(model, output, sets, stop, step, interval, backend, progress, plot_d
         from ..results.plot import plot_result
         for f in plot_result(result, Path(plot_dir)):
             click.echo(f"wrote {f}", err=to_stdout)
+
+
+def _metric_summary(net, overrides: dict[str, float], result) -> dict:
+    """``{"metrics": name -> value, "metric_units": name -> unit}`` of the net's ``.metric``
+    lines on ``result`` (the values a sweep's row of the same parameters holds)."""
+    from ..analyses import metrics as M
+    from ..stepping.solver import _column_units, param_values
+    ms = M.from_net(net)
+    values = M.evaluate_all(ms, result, param_values(net, overrides),
+                            {t.name: (t.xs, t.ys) for t in net.tables})
+    cu = _column_units(net, result.names)
+    units = {m.name: u for m in ms if (u := M.unit_of(m, cu))}
+    return {"metrics": values, "metric_units": units}
+
+
+# ---------------------------------------------------------------------------------------------
+@main.command("sweep")
+@click.argument("models", nargs=-1, required=True, type=click.Path(dir_okay=False))
+@click.option("--grid", "grids", multiple=True, metavar="NAME=SPEC",
+              help="a full-factorial axis (repeatable; several give their product): a list "
+              "1200,1400,1600 (unit words as --set takes them: 90A,100A), a range LO:HI:N (N "
+              "values, ends included) or LO:HI:N:log")
+@click.option("--sample", "samples_", multiple=True, metavar="NAME=LO:HI",
+              help="a quasi-random axis over [LO, HI] (LO:HI:log: geometric); with --samples")
+@click.option("--samples", type=int, help="the number of --sample points")
+@click.option("--method", type=click.Choice(["sobol", "lhs", "random"]), default="sobol",
+              show_default=True, help="how the --sample points are drawn (scipy.stats.qmc)")
+@click.option("--seed", type=int, default=0, show_default=True,
+              help="the seed of the --sample points (the same seed, the same study)")
+@click.option("--metric", "metrics", multiple=True, metavar="NAME=EXPR",
+              help="a figure of merit of each run (repeatable), e.g. t5='time_to(vx, 5)' or "
+              "r_turn='mean(r, 20, 35)'; a unit may follow in brackets: 'integral(P_batt)/3.6e6 "
+              "[kWh]'.  Each model's .metric lines are added")
+@click.option("-o", "--output", required=True, help="the study's table: .parquet or .csv (with "
+              "its metadata in .csv.json); its journal STUDY.journal beside it keeps every "
+              "finished run, so the same command again runs only the missing ones")
+@click.option("--series", type=click.Path(file_okay=False),
+              help="also keep each run's full result in this folder, as RUN_ID.parquet")
+@click.option("--jobs", "-j", type=int, help="worker processes on this machine (default: every "
+              "core; 1: in this process)")
+@click.option("--dask", metavar="local|ADDRESS", help="run on Dask: 'local' starts a "
+              "LocalCluster of --jobs workers, tcp://HOST:PORT uses a running scheduler")
+@click.option("--set", "sets", multiple=True, metavar="NAME=VALUE",
+              help="a parameter fixed for every run (repeatable)")
+@click.option("--stop", type=_Seconds(), help="stop time [s] of every run (overrides .tran)")
+@click.option("--step", type=_Seconds(), help="time step [s] of every run (overrides .tran)")
+@click.option("--interval", type=_Seconds(), help="output interval [s] (overrides .tran)")
+@click.option("--backend", type=click.Choice(["numpy", "numba"]), default="numba",
+              show_default=True, help="numba: compiled kernels (cached); numpy: the reference")
+@click.option("--progress/--no-progress", default=None,
+              help="progress bar (default: on a terminal)")
+@click.option("-I", "--include-dir", multiple=True, help="extra folder searched by .include")
+def sweep_cmd(models, grids, samples_, samples, method, seed, metrics, output, series, jobs,
+              dask, sets, stop, step, interval, backend, progress, include_dir):
+    """Run MODELS over a design of parameter values; write one table, a row a run.
+
+    Columns: run_id, model, each swept parameter, each metric, status ('ok' or the run's
+    error), steps, wall_s.  Exit status 1 when a run failed (its row says why)."""
+    from ..analyses.sweep import execute, journal_path, plan
+    from .destination import check_file
+    out = Path(output)
+    if out.suffix.lower() not in (".parquet", ".csv"):
+        raise UsageError(f"-o {output}: a study's table is a .parquet or a .csv file")
+    check_file(out, "the study's table")
+    check_file(journal_path(out), "the study's journal")
+    if out.suffix.lower() == ".csv":
+        check_file(out.with_name(out.name + ".json"), "the table's metadata")
+    echo = functools.partial(click.echo, err=True)
+    p = plan(list(models), grid=list(grids), sample=list(samples_), samples=samples,
+             method=method, seed=seed, metrics=list(metrics), sets=list(sets), stop=stop,
+             step=step, interval=interval, backend=backend, include_dirs=include_dir,
+             notice=echo)
+    echo(f"{len(p.runs)} runs: {len(p.models)} model(s)"
+         + (f" x {', '.join(p.params)}" if p.params else "")
+         + (f"; metrics {', '.join(p.metrics)}" if p.metrics else "; no metrics"))
+    t0 = time.perf_counter()
+    try:
+        df = execute(p, output=out, series=series, jobs=jobs, dask=dask,
+                     progress=sys.stderr.isatty() if progress is None else progress, notice=echo)
+    except KeyboardInterrupt:
+        echo(f"interrupted: the finished runs are kept in {journal_path(out)}; the same command "
+             "again runs the others")
+        raise SystemExit(130) from None
+    failed = df.attrs["failed"]
+    side = f" (metadata in {out.name}.json)" if out.suffix.lower() == ".csv" else ""
+    click.echo(f"wrote {out}{side}: {len(df)} runs ({df.attrs['computed']} run now, "
+               f"{df.attrs['reused']} from the journal) in {time.perf_counter() - t0:.1f} s")
+    if failed:
+        first = df.loc[df["status"] != "ok", "status"].iloc[0]
+        echo(f"error: {failed} of {len(df)} runs failed (their status in the table; the first: "
+             f"{first})")
+        raise SystemExit(1)
 
 
 # ---------------------------------------------------------------------------------------------

@@ -31,7 +31,18 @@ from ..language import syntax as S
 from ..language.parser import GROUND_NODE, Program, load_program
 from ..language.sources import read_source
 from ..language.units import TABLE_UNIT, UnitError, convert, parse_unit
-from ..net import Net, NetArc, NetEvent, NetMode, NetOutput, NetParam, NetPlace, NetTable, NetTransition
+from ..net import (
+    Net,
+    NetArc,
+    NetEvent,
+    NetMetric,
+    NetMode,
+    NetOutput,
+    NetParam,
+    NetPlace,
+    NetTable,
+    NetTransition,
+)
 
 # domain -> (across name, through name, across unit, through unit); power = across x through
 DOMAINS: dict[str, tuple[str, str | None, str, str | None]] = {
@@ -102,6 +113,7 @@ class IR:
     events: list[NetEvent] = field(default_factory=list)
     outputs: list[NetOutput] = field(default_factory=list)
     analysis: dict[str, float] = field(default_factory=dict)
+    metrics: list[tuple[S.Metric, NetMetric]] = field(default_factory=list)  # checked in pass 3
     instances: list[InstanceInfo] = field(default_factory=list)
     # names left for the check pass: (global symbol, what, local name, scope it was written in)
     deferred: list[tuple[E.Sym, str, str, _Scope]] = field(default_factory=list)
@@ -316,10 +328,46 @@ def instantiate(ir: IR) -> None:
                     ir.diags.error(f"'.{stmt.kind}' belongs to the top level of a system", stmt.span)
                     continue
                 _analysis(ir, scope, stmt)
+            elif isinstance(stmt, S.Metric):
+                _declare_metric(ir, stmt, path)
             elif isinstance(stmt, S.TableDecl) and path:
                 ir.diags.error("'.table' belongs to the top level of a system", stmt.span)
         if path:
             ir.instances.append(InstanceInfo(path, comp.name, len(ports), inst_span))
+
+
+def _declare_metric(ir: IR, stmt: S.Metric, path: str) -> None:
+    """A ``.metric``: at the top level, named once; its names are checked in pass 3, once every
+    output is known."""
+    from ..analyses.metrics import RESERVED
+    if path:
+        ir.diags.error("'.metric' belongs to the top level of a system", stmt.span)
+        return
+    first = next((m.span for m, _ in ir.metrics if m.name == stmt.name), None)
+    if first is not None:
+        ir.diags.error(f"metric '{stmt.name}' is defined twice", stmt.span,
+                       "give each metric its own name", notes=(f"first defined at {first}",))
+        return
+    if stmt.name in RESERVED:
+        ir.diags.error(f"a metric cannot be named '{stmt.name}': a study's table has a column "
+                       "of that name", stmt.span, "give the metric another name")
+        return
+    _no_unit_words(ir, stmt.expr, f"metric '{stmt.name}'")
+    expr = E.fold(E.substitute(stmt.expr, lambda s: E.Num(E.CONSTANTS[s.name], span=s.span)
+                               if s.name in E.CONSTANTS else None))
+    ir.metrics.append((stmt, NetMetric(stmt.name, expr, stmt.unit, ir.origin(stmt.span))))
+
+
+def _check_metrics(ir: IR) -> None:
+    """The names of each ``.metric``: the result's columns (the outputs; every place when
+    there are none) inside reductions, the parameters anywhere."""
+    if not ir.metrics:
+        return
+    from ..analyses.metrics import check
+    columns = [o.name for o in ir.outputs] if ir.outputs else list(ir.places)
+    for stmt, m in ir.metrics:
+        for d in check(stmt.expr, columns, ir.params, ir.tables, f"metric '{m.name}'"):
+            ir.diags.error(d.message, d.span or stmt.span, d.hint)
 
 
 def _describe(path: str, comp: S.ComponentDef) -> str:
@@ -949,6 +997,7 @@ def check(ir: IR) -> None:
     floating_nodes(ir)
     one_port_nodes(ir)
     _missing_analysis(ir)
+    _check_metrics(ir)
 
 
 def one_port_nodes(ir: IR) -> None:
@@ -1211,7 +1260,8 @@ def lower(ir: IR) -> Net:
     return Net(tuple(ir.params.values()), tuple(ir.tables.values()), tuple(ir.places.values()),
                tuple(ir.modes.values()), tuple(transitions), tuple(arcs), tuple(ir.events),
                tuple(ir.outputs), analysis,
-               ir.program.origin_names.get(ir.program.root, ir.program.root)).canonical()
+               ir.program.origin_names.get(ir.program.root, ir.program.root),
+               tuple(m for _, m in ir.metrics)).canonical()
 
 
 def square_check(ir: IR, net: Net) -> None:

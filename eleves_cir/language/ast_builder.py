@@ -51,6 +51,8 @@ class _ToAst(Transformer_NonRecursive):
         self.file = file
         self.shift = shift  # parse_text puts a newline in front of the text
         self.diags: list[Diagnostic] = []
+        # id of a reduction's call -> the error it is outside a metric (see _reduction)
+        self.reductions: dict[int, Diagnostic] = {}
 
     def _error(self, message: str, span: Span, hint: str | None = None) -> None:
         self.diags.append(Diagnostic(message, span, hint))
@@ -102,9 +104,13 @@ class _ToAst(Transformer_NonRecursive):
         fn, *args = children
         args = tuple(a for a in args if a is not None)
         span = self._span(meta)
+        if str(fn) in E.REDUCTIONS:
+            node = E.Call(str(fn), args, span=span)
+            if E.is_reduction(node):
+                return self._reduction(node, self._tok(fn))
         if str(fn) not in E.FUNCTIONS:
             self._error(f"unknown function '{fn}'", self._tok(fn),
-                        did_you_mean(str(fn), E.FUNCTIONS)
+                        did_you_mean(str(fn), [*E.FUNCTIONS, *E.REDUCTIONS])
                         or "functions: " + ", ".join(sorted(E.FUNCTIONS)))
             return E.Call(str(fn), args, span=span)
         lo, hi = E.FUNCTIONS[str(fn)]
@@ -113,6 +119,37 @@ class _ToAst(Transformer_NonRecursive):
             self._error(f"{fn}() takes {want} argument{'s' if hi > 1 else ''}, "
                         f"{len(args)} given", span)
         return E.Call(str(fn), args, span=span)
+
+    def _reduction(self, node: E.Call, at: Span) -> E.Call:
+        """A reduction (``final(vx)``, ``max(x, t0, t1)``): its number of arguments is checked
+        now; that it stands in a metric, by the statement that holds it (:meth:`metric`: the
+        error kept here for it is dropped; :func:`_build` reports the others)."""
+        counts = E.REDUCTIONS[node.fn]
+        if len(node.args) not in counts:
+            self._error(f"{node.fn}() takes {_counts(node.fn, counts)}, {len(node.args)} given",
+                        node.span)
+            return node
+        arity = E.FUNCTIONS.get(node.fn)
+        if arity is not None:  # max, min: the functions of two values outside a metric
+            msg = f"{node.fn}() takes {arity[0]} arguments, {len(node.args)} given"
+        else:
+            msg = f"{node.fn}() is a reduction of a result's column over time"
+        self.reductions[id(node)] = Diagnostic(
+            msg, at, f"{node.fn}({'x' if len(node.args) == 1 else 'x, ...'}) reduces a series "
+            "to a number: it is allowed only in a '.metric' (or elevesc sweep --metric)")
+        return node
+
+    @v_args(meta=True)
+    def metric(self, meta, children):
+        name, expr = children[0], children[1]
+        self.accept_reductions(expr)
+        return S.Metric(str(name), expr, self._unit(children), self._doc(children),
+                        self._span(meta))
+
+    def accept_reductions(self, expr: E.Expr) -> None:
+        """The reductions of ``expr`` stand in a metric, where they are allowed."""
+        for n in E.walk(expr):
+            self.reductions.pop(id(n), None)
 
     def _bin(op):  # noqa: N805 - a factory of methods
         @v_args(meta=True)
@@ -349,7 +386,15 @@ def written_suffix(num: E.Num) -> str:
     return getattr(num, "written", None) or num.unit or ""
 
 
-def _build(tree, file: str, shift: int):
+def _counts(fn: str, counts: tuple[int, ...]) -> str:
+    """``1 or 3 arguments (the series, or the series and a window t0, t1)``."""
+    words = {"at": "the series and the time", "time_to": "the series and the level"}
+    first = words.get(fn, "the series")
+    window = ", then optionally a window t0, t1" if len(counts) > 1 else ""
+    return f"{' or '.join(map(str, counts))} arguments ({first}{window})"
+
+
+def _build(tree, file: str, shift: int, metric: bool = False):
     t = _ToAst(file, shift)
     try:
         out = t.transform(tree)
@@ -357,6 +402,10 @@ def _build(tree, file: str, shift: int):
         if isinstance(exc.orig_exc, ModelError):
             raise ModelError(t.diags + list(exc.orig_exc.diagnostics)) from None
         raise
+    if metric:
+        t.accept_reductions(out)
+    if t.reductions:  # reductions outside a metric, in the order of their positions
+        t.diags.extend(sorted(t.reductions.values(), key=lambda d: (d.span.line, d.span.col)))
     if t.diags:
         raise ModelError(t.diags)
     return out
@@ -374,9 +423,10 @@ def statements(tree, file: str, text: str) -> list:
     return out
 
 
-def expression(tree, file: str) -> E.Expr:
-    """One expression parsed from its text as it is (no newline in front)."""
-    return _build(tree, file, 0)
+def expression(tree, file: str, metric: bool = False) -> E.Expr:
+    """One expression parsed from its text as it is (no newline in front); ``metric``: a
+    metric's, where the reductions (``final(vx)``) are allowed."""
+    return _build(tree, file, 0, metric)
 
 
 def doc_after(lines: list[str], header_line: int) -> str:

@@ -304,6 +304,25 @@ TABLE_FUNCTIONS = tuple(f.name for f in TABLE.values() if f.table)
 # Pure-number implementations, used by constant folding and the reference evaluator.
 NUMERIC: dict[str, Callable[..., float]] = {f.name: f.value for f in TABLE.values()
                                             if f.kind == "function" and f.value is not None}
+# The reductions of a metric (``.metric``, ``elevesc sweep --metric``): a result's column (a
+# series over time) to one number.  Name -> the numbers of arguments it takes: the series alone,
+# or with a time window ``t0, t1`` [s] (``at``: the series and the time; ``time_to``: the series
+# and the level, then the window).  They are not functions of values: the parser accepts them in
+# a metric only, and eleves_cir/analyses/metrics.py gives them their values.  ``max`` and ``min``
+# of two arguments stay the functions of two values above (hence no window of one bound).
+REDUCTIONS: dict[str, tuple[int, ...]] = {
+    "final": (1, 3), "initial": (1, 3), "max": (1, 3), "min": (1, 3), "mean": (1, 3),
+    "rms": (1, 3), "integral": (1, 3), "at": (2,), "time_to": (2, 4)}
+
+
+def is_reduction(e: Expr) -> bool:
+    """``e`` is a call of a reduction (``max(x)``, ``max(x, t0, t1)``; not ``max(a, b)``)."""
+    if not isinstance(e, Call) or e.fn not in REDUCTIONS:
+        return False
+    arity = FUNCTIONS.get(e.fn)
+    return arity is None or not arity[0] <= len(e.args) <= arity[1]
+
+
 BINARY: dict[str, Callable[[float, float], float]] = {
     f.name: f.value for f in TABLE.values() if f.kind == "operator" and f.arity == 2}  # type: ignore[misc]
 _NEG = TABLE["neg"]
@@ -502,7 +521,8 @@ def call(fn: str, args: tuple[Expr, ...], span: Span | None = None) -> Expr:
         if a == b:
             return a
         return Call(fn, args, span)
-    if fn in NUMERIC and all(isinstance(a, Num) for a in args):
+    # of its own arity only: max(x) and max(x, t0, t1) are a metric's reductions (REDUCTIONS)
+    if fn in NUMERIC and len(args) == TABLE[fn].arity and all(isinstance(a, Num) for a in args):
         try:
             return _num(NUMERIC[fn](*(a.value for a in args)), span)  # type: ignore[union-attr]
         except (ValueError, OverflowError, ZeroDivisionError) as exc:

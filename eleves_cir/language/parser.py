@@ -38,7 +38,8 @@ from .syntax_errors import blank_statement, statement_start, syntax_error
 
 # names other modules import from here
 __all__ = ["GROUND_NODE", "Program", "build_parser", "default_search_path", "display_path",
-           "grammar_text", "load_program", "parse_expr", "parse_text", "parser_cache_key"]
+           "grammar_text", "load_program", "parse_expr", "parse_metric", "parse_text",
+           "parser_cache_key"]
 
 # The parser's options.  The grammar is LALR and conflict-free: tests/unit/test_grammar.py builds
 # it with strict=True (a shift/reduce conflict is an error, and so are two terminals that can match
@@ -308,3 +309,17 @@ def parse_expr(text: str, file: str = "<expr>") -> E.Expr:
         lines = [ln.rstrip("\r") for ln in text.split("\n")]
         raise ModelError(syntax_error(exc, file, lines, grammar, shift=0)[0]) from None
     return ast_builder.expression(tree, file)
+
+
+def parse_metric(text: str, file: str = "<metric>") -> E.Expr:
+    """Parse a metric's expression: the language's, with the reductions (``final(vx)``,
+    ``mean(r, 20, 35)``: :data:`~eleves_cir.language.expr.REDUCTIONS`) allowed."""
+    if _PLAIN_NAME.fullmatch(text) or _PLAIN_NUMBER.fullmatch(text):
+        return parse_expr(text, file)
+    grammar = _lark()
+    try:
+        tree = grammar.parse(text, start="expr")
+    except lark.exceptions.UnexpectedInput as exc:
+        lines = [ln.rstrip("\r") for ln in text.split("\n")]
+        raise ModelError(syntax_error(exc, file, lines, grammar, shift=0)[0]) from None
+    return ast_builder.expression(tree, file, metric=True)

@@ -124,6 +124,18 @@ class Output:
 
 
 @dataclass(frozen=True)
+class Metric:
+    """``.metric NAME = EXPR [UNIT] "doc"``: a figure of merit of a run, computed from its result
+    (an expression with reductions such as ``final(vx)``; eleves_cir/analyses/metrics.py)."""
+
+    name: str
+    expr: Expr
+    unit: str | None
+    doc: str | None
+    span: Span
+
+
+@dataclass(frozen=True)
 class Setting:
     name: str
     value: Expr | str
@@ -150,7 +162,7 @@ class Analysis:
 
 
 Statement = (Include | ParamDecl | StateDecl | VarDecl | Instance | Equation | ModeDecl | Fire
-             | Output | TableDecl | Analysis)
+             | Output | TableDecl | Analysis | Metric)
 
 
 @dataclass(frozen=True)

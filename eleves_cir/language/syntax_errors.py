@@ -25,7 +25,7 @@ _WORDS = {
 _OPERAND = {"NAME", "NUMBER", "LPAR"}
 _OPERATORS = {"PLUS", "MINUS", "STAR", "SLASH", "CIRCUMFLEX", "COMPARE"}
 DIRECTIVES = (".include", ".param", ".state", ".var", ".mode", ".fire", ".in", ".component", ".ends",
-              ".output", ".table", ".tran", ".options", ".end")
+              ".output", ".table", ".tran", ".options", ".end", ".metric")
 
 
 def _terminal_word(name: str, grammar: lark.Lark) -> str:

@@ -194,4 +194,10 @@ def format_summary(s: dict[str, Any], title: str | None = None) -> str:
             f"({100 * s['balance_residual_rel']:.4f} % of battery out)")
     for what, how in s.get("sources", {}).items():
         row(f"{what} energies", how)
+    if s.get("metrics"):  # the net's .metric lines (eleves_cir/analyses/metrics.py)
+        lines.append("  metrics")
+        units = s.get("metric_units", {})
+        for name, v in s["metrics"].items():
+            u = units.get(name)
+            lines.append(f"    {name:<30} {v:.6g}" + (f" {u}" if u else ""))
     return "\n".join(lines)
