@@ -12,7 +12,7 @@ Pipeline, a subpackage per stage (the README's "Architecture" section says the s
   derivatives), structural checks;
 - ``codegen/``: one lowering of the trees into operations, printed as Python or LLVM IR;
 - ``stepping/``: the system, the trapezoidal runs and the compiled kernel, its JIT cache, limits;
-- ``analyses/`` (to come: operating point, linearisation, frequency response, sweeps);
+- ``analyses/``: figures of merit of a result (``metrics``) and design-space sweeps (``sweep``);
 - ``results/``: formats (CSV + sidecar, NPZ, MAT, Parquet), summaries, plots;
 - ``cli/``: the ``elevesc`` command and its output checks;
 - :mod:`errors` and :mod:`paths` (top level): positioned diagnostics, data and cache paths.
@@ -34,12 +34,14 @@ _LAZY = {
     "ModelError": "errors", "RunError": "errors", "UsageError": "errors",
     "read_net": "net", "write_net": "net",
     "RunOptions": "stepping.solver", "simulate": "stepping.solver",
+    "sweep": "analyses.sweep",
 }
 
 __all__ = ["compile_file", "ModelError", "RunError", "UsageError", "read_net", "write_net",
-           "RunOptions", "simulate", "__version__"]
+           "RunOptions", "simulate", "sweep", "__version__"]
 
 if TYPE_CHECKING:  # for type checkers and editors: the names as if imported eagerly
+    from .analyses.sweep import sweep
     from .compiler.passes import compile_file
     from .errors import ModelError, RunError, UsageError
     from .net import read_net, write_net

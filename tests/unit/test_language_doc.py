@@ -71,6 +71,10 @@ def undocumented(doc: str) -> list[str]:
         cells = [c.strip() for c in row.group(0).strip("|").split("|")] if row else []
         if len(cells) < 3 or not cells[2].startswith("`") or f"{fn}(" not in cells[2]:
             missing.append(f"function {fn}: no table row '| `{fn}(...)` | value | `example` |'")
+    for fn in E.REDUCTIONS:
+        if not re.search(rf"^\| `{re.escape(fn)}\(.*\| `\.metric [^`]*{fn}\(", doc, re.M):
+            missing.append(f"reduction {fn}: no table row '| `{fn}(...)` | value | "
+                           "`.metric ...` |'")
     # inline code spans (the fenced blocks taken out first: their backticks do not pair)
     words = set(re.findall(r"`([^`\n]+)`", re.sub(r"^```.*?^```", "", doc, flags=re.M | re.S)))
     for name in (*E.CONSTANTS, E.TIME, *DOMAINS, "in", "out", *(st.name for st in SETTINGS),
@@ -101,6 +105,7 @@ def test_everything_is_documented():
     ("### `.fire`", "directive .fire"),
     ("`meg`", "name meg"),
     ("`max_firings`", "name max_firings"),
+    ("| `time_to(x, level)`", "reduction time_to"),
 ])
 def test_the_check_finds_what_is_missing(cut):
     text, what = cut
