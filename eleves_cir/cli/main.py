@@ -710,8 +710,23 @@ def lib_cmd(name: str | None) -> None:
               "without -y: every column, stacked in one file or one figure each in a folder")
 @click.option("--format", "fmt", type=click.Choice(["png", "svg", "pdf"]), default="png",
               show_default=True, help="the figures' format in a folder")
-def plot_cmd(result: str, output: str, columns: tuple[str, ...], fmt: str = "png") -> None:
-    """Draw columns of a result file (CSV, NPZ, MAT or Parquet), in the result's column order."""
+@click.option("-x", "x", help="a study's table (elevesc sweep): the column along x (a swept "
+              "parameter), -y a metric; -z METRIC with -y a second parameter: a contour map")
+@click.option("-z", "z", help="a study's table: the metric of a contour map over -x and -y")
+@click.option("--hue", help="a study's table: one line a value of this column (default: model, "
+              "when there are several)")
+def plot_cmd(result: str, output: str, columns: tuple[str, ...], fmt: str = "png",
+             x: str | None = None, z: str | None = None, hue: str | None = None) -> None:
+    """Draw columns of a result file (CSV, NPZ, MAT or Parquet), in the result's column order;
+    or a study's table (elevesc sweep): -y METRIC against -x PARAM, or a contour map of -z
+    METRIC over -x PARAM and -y PARAM."""
+    from ..analyses.sweep import study_file_meta
+    if study_file_meta(result) is not None:
+        _plot_study(result, output, columns, x, z, hue)
+        return
+    if x or z or hue:
+        raise UsageError(f"-x, -z and --hue draw a study's table; '{result}' is a run's result",
+                         hint="draw its columns against time with -y")
     from ..results.formats import read_result
     from ..results.plot import (
         FIGURE_SUFFIXES,
@@ -742,6 +757,21 @@ def plot_cmd(result: str, output: str, columns: tuple[str, ...], fmt: str = "png
             click.echo(f"wrote {f}")
         return
     click.echo(f"wrote {f}")
+
+
+def _plot_study(result: str, output: str, columns: tuple[str, ...], x, z, hue) -> None:
+    from ..analyses.sweep import read_study
+    from ..results.plot import is_figure, plot_study
+    from .destination import check_file
+    if x is None or len(columns) != 1:
+        raise UsageError(f"'{result}' is a study's table: draw it with -x PARAM -y METRIC (or "
+                         "-x PARAM -y PARAM -z METRIC for a contour map)")
+    out = Path(output)
+    if not is_figure(out):
+        raise UsageError(f"cannot draw '{output}': a figure's name ends in .png, .svg or .pdf")
+    check_file(out, "the figure")
+    df, meta = read_study(result)
+    click.echo(f"wrote {plot_study(df, meta, x, columns[0], out, hue=hue, z=z)}")
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -11,6 +11,8 @@ from __future__ import annotations
 import io
 from pathlib import Path
 
+import numpy as np
+
 from ..errors import UsageError, did_you_mean
 from ..net import atomic_write
 from ..stepping.solver import Result
@@ -179,3 +181,82 @@ def plot_result(result: Result, folder: Path, fmt: str = "png") -> list[Path]:
         safe = "".join(ch if ch.isalnum() or ch in "._-" else "_" for ch in c)
         out.append(plot_columns(result, [c], folder / f"{k:0{width}d}_{safe}{ext}", c, c))
     return out
+
+
+# ---------------------------------------------------------------------------------------------
+# a study's table (elevesc sweep)
+
+def _study_label(meta: dict, column: str) -> str:
+    u = (meta.get("units") or {}).get(column)
+    return f"{column} [{u}]" if u else column
+
+
+def _study_column(df, meta: dict, name: str, what: str) -> None:
+    if name not in df.columns:
+        cols = [c for c in df.columns if c not in ("run_id", "status")]
+        raise UsageError(f"the study has no column '{name}' ({what})",
+                         hint=did_you_mean(name, cols) or "its columns: " + ", ".join(cols))
+
+
+def plot_study(df, meta: dict, x: str, y: str, path: Path, hue: str | None = None,
+               z: str | None = None) -> Path:
+    """A figure of a study's table (:func:`eleves_cir.analyses.sweep.read_study`).
+
+    Without ``z``: ``y`` against ``x``, one line a group of runs that share ``hue`` (``model``
+    by default when there are several) and the values of the other swept parameters.  With
+    ``z``: a contour map of ``z`` over the swept parameters ``x`` and ``y``, one panel a model
+    (filled contours through the runs' points, which are marked).  Failed runs (NaN) are left
+    out."""
+    _check_figure_name(path)
+    for name, what in ((x, "-x"), (y, "-y"), (z, "-z"), (hue, "--hue")):
+        if name is not None:
+            _study_column(df, meta, name, what)
+    ok = df[df["status"] == "ok"] if "status" in df.columns else df
+    if ok.empty:
+        raise UsageError("the study has no successful run to draw (every status is an error)")
+    params = [p for p in meta.get("parameters", []) if p in df.columns]
+    plt = _plt()
+    if z is not None:
+        for name, opt in ((x, "-x"), (y, "-y")):
+            if name not in params:
+                raise UsageError(f"a contour map is drawn over two swept parameters: {opt} "
+                                 f"{name} is not one (the swept ones: {', '.join(params) or 'none'})")
+        groups = list(ok.groupby("model", sort=False)) if "model" in ok.columns else [("", ok)]
+        fig, axes = plt.subplots(1, len(groups), figsize=(5.2 * len(groups), 4.2), squeeze=False)
+        for ax, (label, g) in zip(axes[0], groups):
+            g = g[np.isfinite(g[z].to_numpy(float))]
+            xs, ys, zs = (g[c].to_numpy(float) for c in (x, y, z))
+            if len(set(xs)) < 2 or len(set(ys)) < 2 or len(g) < 3:
+                raise UsageError(f"a contour map needs at least two values of {x} and of {y} "
+                                 f"with results{f' (model {label})' if label else ''}")
+            cs = ax.tricontourf(xs, ys, zs, levels=12, cmap="viridis")
+            ax.tricontour(xs, ys, zs, levels=12, colors="k", linewidths=0.4)
+            ax.plot(xs, ys, "k.", ms=3)
+            fig.colorbar(cs, ax=ax, label=_study_label(meta, z))
+            ax.set_xlabel(_study_label(meta, x))
+            ax.set_ylabel(_study_label(meta, y))
+            if label:
+                ax.set_title(str(label))
+    else:
+        if hue is None and "model" in ok.columns and ok["model"].nunique() > 1:
+            hue = "model"
+        keys = ([hue] if hue else []) + [p for p in params if p not in (x, hue)]
+        fig, ax = plt.subplots(figsize=(7, 4.2))
+        groups = list(ok.groupby(keys, sort=False)) if keys else [((), ok)]
+        for key, g in groups:
+            key = key if isinstance(key, tuple) else (key,)
+            g = g.sort_values(x)
+            label = ", ".join(f"{k}={v:g}" if isinstance(v, float) else f"{v}"
+                              for k, v in zip(keys, key))
+            ax.plot(g[x].to_numpy(float), g[y].to_numpy(float), "o-", lw=1, ms=3,
+                    label=label or None)
+        ax.set_xlabel(_study_label(meta, x))
+        ax.set_ylabel(_study_label(meta, y))
+        ax.grid(alpha=0.3)
+        if keys and len(groups) <= 24:
+            ax.legend(fontsize=7, ncol=2 if len(groups) > 8 else 1)
+    fig.tight_layout()
+    try:
+        return _save(fig, path)
+    finally:
+        plt.close(fig)
