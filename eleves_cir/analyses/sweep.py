@@ -519,7 +519,7 @@ def run_task(task: Task, text: str | None = None) -> dict:
     except RunError as err:
         rec["status"] = _one_line(err)
         if err.partial is not None:
-            rec["steps"] = int(err.partial.meta.get("steps", 0))
+            rec["steps"] = _steps_made(err.partial.meta, task.options)
             result = err.partial
     except ModelError as err:  # a parameter that does not evaluate, a usage problem of the run
         rec["status"] = _one_line(err)
@@ -532,6 +532,15 @@ def run_task(task: Task, text: str | None = None) -> dict:
     if task.series and result is not None:
         rec["series"] = ({k: np.asarray(v) for k, v in result.columns.items()}, dict(result.meta))
     return rec
+
+
+def _steps_made(meta: dict, options) -> int:
+    """The steps a failed run made: up to its last good point (its ``steps`` are those it was
+    to make)."""
+    try:
+        return max(0, int(round((float(meta["t_end"]) - options.start) / float(meta["step"]))))
+    except (KeyError, TypeError, ValueError, ZeroDivisionError):
+        return 0
 
 
 def _one_line(err: ModelError) -> str:
