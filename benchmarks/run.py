@@ -27,6 +27,10 @@ Everything is measured in this one run and printed as tables (docs/benchmarks.md
    of ``elevesc --help``, ``lib``, ``check`` and ``run`` on rc_step, rlc_series and the paper EV
    (its time but the stepping beside it), against ``ngspice -b`` on equivalent decks when ngspice
    is on PATH; and the targets of issue 13 (reported, never asserted).
+6. Sweeps: the paper EV (35 s; 7 s with --quick), 64 values of Iref: one warm run after the
+   other in one process, then ``elevesc sweep``'s engine with 2 worker processes and with a
+   Dask LocalCluster of 2 workers; the speed-up, the per-run overhead, and the targets of
+   issue 16 (reported, never asserted).
 """
 
 from __future__ import annotations
@@ -809,6 +813,106 @@ def _startup_targets(data: dict) -> str:
 
 
 # ---------------------------------------------------------------------------------------------
+# 6. sweeps (issue 16)
+
+SWEEP_RUNS = 64
+
+
+def sweep_worker(spec: dict) -> dict:
+    """In a fresh process: the paper EV, SWEEP_RUNS values of Iref, (a) one warm run after the
+    other in this process (the baseline: simulate() in a loop, nothing of a sweep), then the
+    same runs as sweeps (b) with --jobs 2 and (c) on a LocalCluster of 2 Dask workers, each
+    from its plan to its table, the worker processes' start included."""
+    import statistics
+    import tempfile as _tf
+
+    from eleves_cir.analyses.sweep import execute, plan
+    from eleves_cir.compiler.passes import compile_file
+    from eleves_cir.stepping.solver import run_options, simulate
+    cir = str(ROOT / "netlists" / "ev4wd_paper.cir")
+    stop = spec["stop"]
+    values = [60.0 + 60.0 * k / (SWEEP_RUNS - 1) for k in range(SWEEP_RUNS)]
+    net = compile_file(cir).net
+    opts = run_options(net, stop=stop, backend="numba")
+    simulate(net, {"Iref": 100.0}, opts)  # warm: the net's code compiled and cached
+    out: dict = {"runs": SWEEP_RUNS, "stop": stop}
+    t = time.perf_counter()
+    stepping = []
+    for v in values:
+        stepping.append(simulate(net, {"Iref": v}, opts).meta["wall_time_s"])
+    out["serial_s"] = time.perf_counter() - t
+    out["serial_stepping_s"] = sum(stepping)
+    p = plan([cir], grid={"Iref": values}, metrics=["v=final(vx)"], stop=stop, backend="numba")
+    for label, kw in (("jobs2", {"jobs": 2}), ("dask_local", {"dask": "local", "jobs": 2})):
+        if label == "dask_local":
+            try:
+                import distributed  # noqa: F401
+            except ImportError:
+                out[label] = None
+                continue
+        with _tf.TemporaryDirectory() as d:
+            t = time.perf_counter()
+            df = execute(p, output=Path(d) / "s.parquet", **kw)
+            wall = time.perf_counter() - t
+        st = [df.attrs["stepping_s"][r] for r in df["run_id"]]
+        # per run in the worker: simulate() (the build and the stepping) and the metrics,
+        # against its stepping; the first run of each worker (its imports, the net read, the
+        # kernel loaded) apart from the others
+        over = [(w - s_) / s_ for w, s_ in zip(df["wall_s"], st)]
+        out[label] = {"wall_s": wall, "stepping_s": sum(st), "failed": df.attrs["failed"],
+                      "overhead_median": statistics.median(over),
+                      "overhead_cached": statistics.median(sorted(over)[:-2]),
+                      "worker_s": float(df["wall_s"].sum())}
+    return out
+
+
+def bench_sweep(args) -> tuple[str, dict]:
+    stop = 7.0 if args.quick else None
+    tmp = tempfile.mkdtemp(prefix="eleves-sweep-")
+    try:
+        d = run_worker({"sweep": True, "stop": stop}, os.path.join(tmp, "cache"),
+                       timeout=3600)
+    except (RuntimeError, subprocess.TimeoutExpired) as exc:
+        return f"failed: {exc}", {}
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    n, serial = d["runs"], d["serial_s"]
+    rows = [[f"{n} x one warm run (simulate() in a loop, one process)", fmt_s(serial),
+             fmt_s(d["serial_stepping_s"]), "1", "-"]]
+    for label, name in (("jobs2", "sweep --jobs 2"), ("dask_local", "sweep --dask local (2 workers)")):
+        r = d.get(label)
+        if not r:
+            rows.append([name, "-", "-", "-", "dask.distributed not installed"])
+            continue
+        rows.append([name, fmt_s(r["wall_s"]), fmt_s(r["stepping_s"]), f"{serial / r['wall_s']:.2f}",
+                     f"{100 * r['overhead_median']:.1f} % (median run; "
+                     f"{100 * (2 * r['wall_s'] - r['stepping_s']) / r['stepping_s']:.0f} % whole sweep)"])
+    head = ["what", "wall s", "stepping s (sum)", "speed-up", "per-run overhead"]
+    lines = [table(head, rows), ""]
+    horizon = f"{d['stop']:g} s" if d["stop"] else "35 s"
+    lines.append(f"- the paper EV over {horizon}, Iref from 60 to 120 A ({n} values); the sweeps "
+                 "from their plan to their table, the worker processes' start included")
+    lines.append("- per-run overhead: in the worker, (run time - stepping) / stepping, where the "
+                 "run time is simulate() (the system's build: code generation, loaded from the "
+                 "cache) and the metrics; whole sweep: (2 x wall - stepping) / stepping")
+    j, k = d.get("jobs2"), d.get("dask_local")
+    trows = []
+    if j:
+        sp = serial / j["wall_s"]
+        trows.append(["--jobs 2 at least 1.8x faster than one warm run after the other",
+                      f"{sp:.2f}x", "yes" if sp >= 1.8 else "NO"])
+        ov = j["overhead_median"]
+        trows.append(["per-run overhead < 5 % of the stepping (net's code cached)",
+                      f"{100 * ov:.1f} %", "yes" if ov < 0.05 else "NO"])
+    if j and k:
+        ratio = k["wall_s"] / j["wall_s"]
+        trows.append(["--dask local within 10 % of --jobs 2", f"{ratio:.3f}",
+                      "yes" if ratio <= 1.10 else "NO"])
+    lines += ["", "Targets (issue 16)", "", table(["target", "measured", "met"], trows)]
+    return "\n".join(lines), d
+
+
+# ---------------------------------------------------------------------------------------------
 # 4. targets
 
 
@@ -894,13 +998,14 @@ def main(argv: list[str] | None = None) -> int:
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--quick", action="store_true", help="shorter horizons, N <= 64 (about 3 min)")
     ap.add_argument("--full", action="store_true", help="hysteresis paper run over 35 s (7 M steps)")
-    ap.add_argument("--only", help="comma-separated sections: cases,refs,scaling,big,startup")
+    ap.add_argument("--only", help="comma-separated sections: cases,refs,scaling,big,startup,sweep")
     ap.add_argument("--json", help="also write the raw measurements to this JSON file")
     ap.add_argument("--worker", help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.worker:
         spec = json.loads(args.worker)
-        fn = scaling_worker if spec.get("scaling") else big_worker if spec.get("big") else worker
+        fn = (scaling_worker if spec.get("scaling") else big_worker if spec.get("big")
+              else sweep_worker if spec.get("sweep") else worker)
         try:
             out = fn(spec)
         except Exception as exc:  # reported in the table, the other cases go on
@@ -909,7 +1014,7 @@ def main(argv: list[str] | None = None) -> int:
             out = {"error": f"{type(exc).__name__}: {msg}"}
         print(json.dumps(out))
         return 0
-    sections = set((args.only or "cases,refs,scaling,big,startup").split(","))
+    sections = set((args.only or "cases,refs,scaling,big,startup,sweep").split(","))
     t_start = time.perf_counter()
     digest0 = code_digest()
     mode = "--full" if args.full else "--quick" if args.quick else "default"
@@ -943,6 +1048,10 @@ def main(argv: list[str] | None = None) -> int:
         print("start-up (whole processes):")
         text, raw["startup"] = bench_startup(args)
         report.append("## Start-up (whole processes)\n\n" + text)
+    if "sweep" in sections:
+        print("sweeps (the paper EV, 64 runs):")
+        text, raw["sweep"] = bench_sweep(args)
+        report.append("## Sweeps (issue 16)\n\n" + text)
     elapsed = time.perf_counter() - t_start
     if code_digest() != digest0:
         report.append(f"WARNING: the code changed during the run (now at {code_state()}): the figures "

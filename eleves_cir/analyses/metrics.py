@@ -29,6 +29,13 @@ the level from the side it started on, and interpolates linearly between it and 
 before.  A metric that a run does not define is NaN, never an error: a level never reached, a
 window outside the run's time span (a run stopped early), a NaN sample, a division by zero.
 
+A reduction sees the recorded samples only, so ``integral`` and ``mean`` of a column that varies
+faster than the output interval are only as good as that interval: on the traction EV
+(netlists/ev_traction.cir) the energy ``integral(P_batt)`` over 35 s is 4 % off with the
+netlist's 10 ms interval and within 0.2 % of the 0.1 ms samples with ``--interval 1m`` (the
+stepping is the same).  An energy that must be exact is best integrated by the net as a state
+(``.state e = 0``, ``der(e) = P``) and read with ``final(e)``, as eleves_cir/results/summary.py advises.
+
 The values are those of NumPy's float64 operations on the columns, in the same order in every
 process: a sweep's row and ``elevesc run --summary`` of the same values give the same bits.
 """

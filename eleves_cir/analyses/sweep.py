@@ -513,6 +513,7 @@ def run_task(task: Task, text: str | None = None) -> dict:
         over = dict(task.overrides)
         result = simulate(net, over, task.options)
         rec["steps"] = int(result.meta.get("steps", 0))
+        rec["stepping_s"] = float(result.meta.get("wall_time_s", math.nan))
         params = param_values(net, over)
         tables = {t.name: (t.xs, t.ys) for t in net.tables}
         values = M.evaluate_all(task.metrics, result, params, tables)
@@ -859,7 +860,9 @@ def execute(p: Plan, output: str | Path | None = None, series: str | Path | None
         if out is not None:
             write_table(df, out, meta)
         df.attrs.update(failed=int((df["status"] != "ok").sum()), computed=len(todo),
-                        reused=reused, meta=meta)
+                        reused=reused, meta=meta,
+                        stepping_s={r.run_id: journal.records[r.run_id].get("stepping_s")
+                                    for r in p.runs})
         return df
     finally:
         journal.close()

@@ -316,3 +316,25 @@ def test_a_paper_ev_row_is_its_run(tmp_path):
             assert np.array_equal(res[c], kept[c]), c
         assert row["v1"] == res["vx"][-1]
     assert df["t2"][1] < df["t2"][0]  # more current, a faster start
+
+
+def test_run_summary_prints_the_nets_metrics(rc, tmp_path):
+    r = CliRunner().invoke(main, ["run", str(rc), "-o", str(tmp_path / "r.csv"), "--summary"])
+    assert r.exit_code == 0, r.output
+    lines = r.output.splitlines()
+    k = lines.index("  metrics")
+    assert lines[k + 1].split()[0] == "v_end" and lines[k + 1].endswith(" V")
+    assert lines[k + 2].split()[0] == "t63" and lines[k + 2].endswith(" s")
+    meta = read_result(tmp_path / "r.csv").meta["summary"]
+    assert meta["metric_units"] == {"v_end": "V", "t63": "s"}
+
+
+def test_a_compiled_net_carries_its_metrics_to_the_sweep(study, rc, tmp_path):
+    net = tmp_path / "rc.net"
+    r = CliRunner().invoke(main, ["compile", str(rc), "-o", str(net)])
+    assert r.exit_code == 0, r.output
+    assert "[metrics]" in net.read_text()
+    out = tmp_path / "n.parquet"
+    _sweep([net, *GRID, *sum((["--metric", m] for m in METRICS), []), "-o", out, "--jobs", "1"])
+    df = read_study(out)[0]
+    _same(df, study[0])  # the same run ids too: the .net is the model, not its file
