@@ -243,12 +243,26 @@ def plot_study(df, meta: dict, x: str, y: str, path: Path, hue: str | None = Non
         keys = ([hue] if hue else []) + [p for p in params if p not in (x, hue)]
         fig, ax = plt.subplots(figsize=(7, 4.2))
         groups = list(ok.groupby(keys, sort=False)) if keys else [((), ok)]
-        for key, g in groups:
+        # a colour a value of the hue, a line style and marker a value of the other parameters
+        hues = list(dict.fromkeys(k[0] if isinstance(k, tuple) else k for k, _ in groups)) \
+            if hue else []
+        rest = list(dict.fromkeys((k if isinstance(k, tuple) else (k,))[1 if hue else 0:]
+                                  for k, _ in groups))
+        styles = ("-", "--", ":", "-.")
+        markers = ("o", "s", "^", "D", "v", "P", "X", "*")
+        colours = plt.rcParams["axes.prop_cycle"].by_key().get("color", ["C0"])
+        for n, (key, g) in enumerate(groups):
             key = key if isinstance(key, tuple) else (key,)
             g = g.sort_values(x)
             label = ", ".join(f"{k}={v:g}" if isinstance(v, float) else f"{v}"
                               for k, v in zip(keys, key))
-            ax.plot(g[x].to_numpy(float), g[y].to_numpy(float), "o-", lw=1, ms=3,
+            if hue:
+                colour = colours[hues.index(key[0]) % len(colours)]
+                r = rest.index(key[1:])
+            else:
+                colour, r = colours[n % len(colours)], n // len(colours)
+            ax.plot(g[x].to_numpy(float), g[y].to_numpy(float), lw=1, ms=3.5, color=colour,
+                    ls=styles[r % len(styles)], marker=markers[r % len(markers)],
                     label=label or None)
         ax.set_xlabel(_study_label(meta, x))
         ax.set_ylabel(_study_label(meta, y))
