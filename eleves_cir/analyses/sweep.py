@@ -518,6 +518,8 @@ def run_task(task: Task, text: str | None = None) -> dict:
         tables = {t.name: (t.xs, t.ys) for t in net.tables}
         values = M.evaluate_all(task.metrics, result, params, tables)
     except RunError as err:
+        if _interrupted(err):  # Ctrl-C in this process: the sweep stops, the run is not recorded
+            raise KeyboardInterrupt from None
         rec["status"] = _one_line(err)
         if err.partial is not None:
             rec["steps"] = _steps_made(err.partial.meta, task.options)
@@ -533,6 +535,11 @@ def run_task(task: Task, text: str | None = None) -> dict:
     if task.series and result is not None:
         rec["series"] = ({k: np.asarray(v) for k, v in result.columns.items()}, dict(result.meta))
     return rec
+
+
+def _interrupted(err: RunError) -> bool:
+    """The solver's error for a Ctrl-C during a run (it ends the run with its partial result)."""
+    return bool(err.diagnostics) and err.diagnostics[0].message.startswith("interrupted at t = ")
 
 
 def _steps_made(meta: dict, options) -> int:

@@ -202,3 +202,29 @@ def test_a_local_dask_cluster_gives_the_same_table(net, reference, tmp_path):
     assert p.returncode == 0, p.stderr
     assert "dask: 2 worker(s)" in p.stderr and "dashboard" in p.stderr
     _same(read_study(out)[0], reference)
+
+
+@pytest.mark.parametrize("jobs", ["1", "2"])
+def test_ctrl_c_stops_the_sweep_and_records_no_interrupted_run(net, reference, tmp_path, jobs):
+    out = tmp_path / "c.parquet"
+    p = subprocess.Popen(_cmd(net, *ARGS, "-o", out, "--jobs", jobs), env=_env(),
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                         start_new_session=True)
+    try:
+        deadline = time.monotonic() + 300
+        while _records(out) < 2 and p.poll() is None and time.monotonic() < deadline:
+            time.sleep(0.02)
+        assert p.poll() is None, "the sweep ended before it could be interrupted"
+        os.killpg(p.pid, signal.SIGINT)  # Ctrl-C: the terminal signals the whole group
+        _, stderr = p.communicate(timeout=60)
+    finally:
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(p.pid, signal.SIGKILL)
+    assert p.returncode == 130, stderr
+    assert "interrupted: the finished runs are kept in" in stderr and "Traceback" not in stderr
+    text = journal_path(out).read_text()
+    assert "interrupted at t" not in text  # the run cut short is not a row
+    again = subprocess.run(_cmd(net, *ARGS, "-o", out, "--jobs", jobs), env=_env(),
+                           capture_output=True, text=True, timeout=600)
+    assert again.returncode == 0, again.stderr
+    _same(read_study(out)[0], reference)
