@@ -347,12 +347,8 @@ def plan(models: Sequence[str], grid=None, sample=None, samples: int | None = No
 
     axes = [(name, grid_values(spec, units[name], f"--grid {name}")) for name, spec in grid_items]
     boxes = [(name, sample_box(spec, units[name], f"--sample {name}")) for name, spec in sample_items]
-    fixed = tuple((name, grid_values([spec] if not isinstance(spec, str) else spec,
-                                     units[name], f"--set {name}")) for name, spec in set_items)
-    for name, vals in fixed:
-        if len(vals) != 1:
-            raise UsageError(f"--set {name}: one value (a list or a range is a --grid)")
-    fixed_vals = tuple((name, vals[0]) for name, vals in fixed)
+    fixed_vals = tuple((name, _value(spec, units[name], f"--set {name}") if isinstance(spec, str)
+                        else float(spec)) for name, spec in set_items)
 
     # the metrics: the sweep's, then each model's own (a sweep's metric of the same name wins)
     sweep_metrics = [m if isinstance(m, M.Metric) else M.parse_option(m) for m in
@@ -983,10 +979,10 @@ def read_study(path: str | Path):
         import pyarrow.parquet as pq
         df = pq.read_table(path).to_pandas()
     else:
-        df = pd.read_csv(path, dtype={"run_id": str, "model": str, "status": str},
-                         keep_default_na=False, na_values={c: ["nan", "NaN", ""] for c in
-                                                            meta.get("columns", [])
-                                                            if c not in ("run_id", "model", "status")})
+        text_cols = ("run_id", "model", "status")
+        na = {c: ["nan", "NaN", ""] for c in meta.get("columns", []) if c not in text_cols}
+        df = pd.read_csv(path, dtype=dict.fromkeys(text_cols, str), float_precision="round_trip",
+                         keep_default_na=False, na_values=na)
     return df, meta
 
 
