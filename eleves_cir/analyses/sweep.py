@@ -981,8 +981,10 @@ def read_study(path: str | Path):
     else:
         text_cols = ("run_id", "model", "status")
         na = {c: ["nan", "NaN", ""] for c in meta.get("columns", []) if c not in text_cols}
-        df = pd.read_csv(path, dtype=dict.fromkeys(text_cols, str), float_precision="round_trip",
-                         keep_default_na=False, na_values=na)
+        # exact floats: pandas 3 parses them so by default (and deprecates the option)
+        exact = {"float_precision": "round_trip"} if int(pd.__version__.split(".")[0]) < 3 else {}
+        df = pd.read_csv(path, dtype=dict.fromkeys(text_cols, str), keep_default_na=False,
+                         na_values=na, **exact)
     return df, meta
 
 
