@@ -15,6 +15,7 @@ Pipeline, a subpackage per stage (the README's "Architecture" section says the s
 - ``analyses/``: the operating point (``elevesc op``), linearisation (``linearize``) and the
   small-signal frequency response (``ac``), on the numerics the runs share
   (``stepping/numerics.py``: residuals and Jacobians at a point, damped Newton, homotopies);
+  figures of merit of a result (``metrics``) and design-space sweeps (``sweep``);
 - ``results/``: formats (CSV + sidecar, NPZ, MAT, Parquet), summaries, plots;
 - ``cli/``: the ``elevesc`` command and its output checks;
 - :mod:`errors` and :mod:`paths` (top level): positioned diagnostics, data and cache paths.
@@ -37,15 +38,17 @@ _LAZY = {
     "read_net": "net", "write_net": "net",
     "RunOptions": "stepping.solver", "simulate": "stepping.solver",
     "operating_point": "analyses.op", "linearize": "analyses.linearize", "ac": "analyses.ac",
+    "sweep": "analyses.sweep",
 }
 
 __all__ = ["compile_file", "ModelError", "RunError", "UsageError", "read_net", "write_net",
-           "RunOptions", "simulate", "operating_point", "linearize", "ac", "__version__"]
+           "RunOptions", "simulate", "operating_point", "linearize", "ac", "sweep", "__version__"]
 
 if TYPE_CHECKING:  # for type checkers and editors: the names as if imported eagerly
     from .analyses.ac import ac
     from .analyses.linearize import linearize
     from .analyses.op import operating_point
+    from .analyses.sweep import sweep
     from .compiler.passes import compile_file
     from .errors import ModelError, RunError, UsageError
     from .net import read_net, write_net

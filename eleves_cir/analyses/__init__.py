@@ -13,4 +13,9 @@ Jacobians as the run (:mod:`eleves_cir.stepping.numerics`).
 The inputs of the last two are an independent source's value or a signal source's output (a
 held place ``@in.NAME`` added to its relations, :func:`eleves_cir.stepping.numerics.augmented_net`)
 or a parameter (central differences of the relations); the outputs any ``.output`` or place.
+
+- :mod:`.metrics`: figures of merit of a result (``--metric``, ``.metric``), in the netlist's
+  expression language with reductions (final, max, mean, rms, integral, time_to, ...).
+- :mod:`.sweep`: design-space sweeps over parameters and models, ``elevesc sweep``, on the cores
+  of this machine or a Dask cluster, resumable from a journal.
 """
