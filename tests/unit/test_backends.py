@@ -22,6 +22,11 @@ CASES = {"rc_step": None, "rl_step": None, "rlc_series": None, "dc_motor": 0.1,
 NONLINEAR = {"ev4wd_paper.net": 0.05, "ev4wd_paper_hysteresis.net": 2e-3,
              **{f"examples/validation/{p.name}": 0.02
                 for p in sorted((NETLISTS / "examples" / "validation").glob("*.net"))}}
+# a three-phase hysteresis controller with its switching instants located: the instants depend
+# on the state continuously, and the phases' interplay amplifies a difference of rounding about
+# 4.4 times a millisecond (measured: 1e-13 of the peak at 10 ms, 1.3e-7 at 20 ms between the
+# backends; before, firing on the grid absorbed it until a decision flipped): 10 ms here
+NONLINEAR["examples/validation/motor_hysteresis.net"] = 0.01
 
 
 def _compare(net, stop, **kw):

@@ -2,11 +2,12 @@
 the switched buck and its averaged twin, hysteresis current control, a fault on a DC motor with the
 damped steps after a firing, chattering, and the factorisation cache.
 
-Semantics used throughout (eleves_cir/stepping/solver.py): the guards are evaluated on the point of each
-accepted step, the enabled transitions fire, the algebraic places are re-solved with the states
-held, and the recorded sample at that time holds the values after the firings; the new marking
-holds from the next step.  So for a purely algebraic circuit the recorded sample n is the circuit
-in the mode that the guards choose at t(n): the sample-wise comparisons below are exact.
+Semantics used throughout (eleves_cir/stepping/solver.py): a guard that turns true within a step
+fires at its instant, located within the step (test_events.py); the enabled transitions fire,
+the algebraic places are re-solved with the states held, and a recorded sample at a firing
+instant holds the values after the firings.  So for a purely algebraic circuit the recorded
+sample n is the circuit in the mode that the guards choose at t(n): the sample-wise comparisons
+below are exact.
 """
 
 from __future__ import annotations
@@ -320,17 +321,18 @@ def _back_voltage_amplitude():
 
 
 def test_hysteresis_current_stays_in_the_band(hysteresis_rl):
-    """After the first 2 ms, |i - iref| <= ΔI + h·s_max, s_max = (Vdc + E + R·2ΔI)/L the largest
-    slope of the error: the guard sees the band crossed at the end of a step and the new voltage
-    acts from the next one."""
+    """After the first 2 ms, |i - iref| <= ΔI at every sample (to 1e-9 A): the band crossings
+    are located within the step and the voltage reverses there (test_events.py holds the
+    instants themselves); and the band is reached, within a step's travel of the error
+    (h·s_max, s_max = (Vdc + E + R·2ΔI)/L its largest slope)."""
     r = hysteresis_rl
     t = r["time"]
     m = t >= 2e-3
     err = np.abs(r["i"] - r["iref"])[m]
     h = r.meta["step"]
     slope = (HYST["Vdc"] + _back_voltage_amplitude() + HYST["R"] * 2 * HYST["dI"]) / HYST["L"]
-    assert err.max() <= HYST["dI"] + h * slope
-    assert err.max() >= HYST["dI"]  # the band is reached: the controller switches
+    assert err.max() <= HYST["dI"] + 1e-9
+    assert err.max() >= HYST["dI"] - h * slope  # the band is reached: the controller switches
     assert np.allclose(r["iref"], HYST["Ipk"] * np.sin(2 * math.pi * HYST["f"] * t), atol=1e-12)
 
 
@@ -346,8 +348,9 @@ def test_hysteresis_switching_count(hysteresis_rl):
     (comparator firings) a period:  N = ∫ 2·f_sw dt = ∫ (Vdc² - e²)/(2·ΔI·L·Vdc) dt.
     e = E·sin(ωt + φ), E = Ipk·√(R² + (ωL)²) = 32.97 V; over whole periods of the reference
     the mean of e² is E²/2, so N = T·(Vdc² - E²/2)/(2·ΔI·L·Vdc) = 378.3 for T = 40 ms.
-    The issue asks 10 %; we hold 3 %: the only expected difference is the discrete-time overshoot
-    of the band (about one step's slope, 1.3 % of the band)."""
+    The issue asked 10 %; with the crossings located (no overshoot of the band) the count is
+    378, within 0.1 % of the formula: held to 1 % (the formula neglects R·δ and the change of e
+    over a switching period)."""
     r = hysteresis_rl
     E = _back_voltage_amplitude()
     Vdc, dI, L = HYST["Vdc"], HYST["dI"], HYST["L"]
@@ -358,7 +361,7 @@ def test_hysteresis_switching_count(hysteresis_rl):
     e = HYST["Ipk"] * (HYST["R"] * np.sin(w * t) + w * L * np.cos(w * t))
     n_integral = np.trapezoid(2 * (Vdc**2 - e**2) / (4 * dI * L * Vdc), t)
     assert n_integral == pytest.approx(n_formula, rel=1e-6)
-    assert r.meta["firings"] == pytest.approx(n_formula, rel=0.03)
+    assert r.meta["firings"] == pytest.approx(n_formula, rel=0.01)
 
 
 # ---------------------------------------------------------------------------------------------
