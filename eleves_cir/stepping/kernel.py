@@ -123,10 +123,10 @@ INFO_LOCATE, INFO_STEP = 8, 9
 # step, steps taken as parts of a step]
 STATS_LEN = 6
 # event location (solver.py's _Run._to_grid is the reference, and the reasons): the snap,
-# relative to the step and in roundings of the time; the shortest rest of a step stepped
+# relative to the step and in roundings of the time; the located crossings that fire nothing in
+# one step at most
 EVENT_SNAP = 1e-9
 EVENT_ROUNDING = 16 * 2.220446049250313e-16
-EVENT_REST_MIN = 1e-3
 EVENT_MISSES = 4
 
 # first-class function arguments are what let one compiled kernel serve every net
@@ -934,6 +934,7 @@ def kernel(f_src, f_nl, f_jac, f_guard, f_res, f_fac, f_sol, gen_perm, gen_act, 
     J = np.zeros((n, n))
     F = np.zeros(n)
     hist = np.zeros(n)
+    hist_b = np.zeros(n)  # a part step's: beta·D·xd (its residual is in increments from x)
     z = np.zeros(n)
     z0 = np.zeros(n)
     xprev = np.zeros(n)   # the point one step back
@@ -1057,10 +1058,13 @@ def kernel(f_src, f_nl, f_jac, f_guard, f_res, f_fac, f_sol, gen_perm, gen_act, 
             for k in range(n):
                 r = act[k]
                 acc = 0.0
+                acc_b = 0.0
                 for q in range(Dp[r], Dp[r + 1]):
                     c = Dc[q]
                     acc += Dv[q] * (alpha * x[c] + beta * xd[c])
+                    acc_b += Dv[q] * xd[c]
                 hist[k] = acc
+                hist_b[k] = beta * acc_b
         # the factorisation slot of this marking and step kind; without one, borrow the last
         # slot of this step kind as a chord approximation (a marking change often leaves the
         # matrix nearly the same), and factorise anew only if Newton then contracts slowly
@@ -1135,9 +1139,19 @@ def kernel(f_src, f_nl, f_jac, f_guard, f_res, f_fac, f_sol, gen_perm, gen_act, 
             else:
                 # the step's residual from the generated code (the matrices' numbers inlined)
                 f_res(z.ctypes.data, t, rbuf.ctypes.data)
-                for k in range(n):
-                    r = act[k]
-                    F[k] = sbuf[r] + hist[k] - rbuf[r] - alpha * rbuf[m + r]
+                if kind == 3:
+                    # a part step, in increments from x (it may be a few roundings of t long:
+                    # alpha·D·z - alpha·D·x would leave alpha times the rounding of D·x)
+                    for k in range(n):
+                        r = act[k]
+                        acc = 0.0
+                        for q in range(Dp[r], Dp[r + 1]):
+                            acc += Dv[q] * (z[Dc[q]] - x[Dc[q]])
+                        F[k] = sbuf[r] + hist_b[k] - rbuf[r] - alpha * acc
+                else:
+                    for k in range(n):
+                        r = act[k]
+                        F[k] = sbuf[r] + hist[k] - rbuf[r] - alpha * rbuf[m + r]
             if slot_gen[slot]:
                 f_sol(F.ctypes.data, 0.0, LUv[slot].ctypes.data)
             else:
@@ -1419,21 +1433,8 @@ def kernel(f_src, f_nl, f_jac, f_guard, f_res, f_fac, f_sol, gen_perm, gen_act, 
             # after a firing within the step (and its re-solve): the rest of the step follows
             phase = 1
             at_located = False
-            t_grid = tstart + step * h
-            if t_grid - t >= EVENT_REST_MIN * href:
-                t_next = t_grid
-                sub = True
-            else:
-                # a rest too short to be a step: the states move by one Euler step, and the
-                # other places are solved at the grid point (it counts as a step)
-                for j in range(n):
-                    if is_state[j]:
-                        x[j] += (t_grid - t) * xd[j]
-                t = t_grid
-                t_x = t_grid
-                phase = 0
-                if damp > 0:
-                    damp -= 1
+            t_next = tstart + step * h
+            sub = True
             continue
         if phase == 0:
             phase = 1

@@ -81,11 +81,6 @@ KERNEL_LIMIT = 1000  # the kernel finds a row order by a dense LU (once a markin
 # time puts a few ulps off the grid point fires there
 EVENT_SNAP = 1e-9
 EVENT_ROUNDING = 16 * 2.220446049250313e-16  # (16 roundings of t, in units of |t|)
-# the rest of a step after a located firing, when shorter than this fraction of the step, is not
-# a step: its states move by one Euler step and the other places are solved at the grid point
-# (measured: a trapezoidal step of 1e-9 of 5 us leaves the paper EV's Newton at the rounding of
-# its vehicle relations, 2/h times the states, and fails; the Euler step errs by (r·h)²·x''/2)
-EVENT_REST_MIN = 1e-3
 # located crossings in one grid step that fire nothing (narrower than a snap) at most; the rest
 # of the step's events then fire at its end
 EVENT_MISSES = 4
@@ -493,11 +488,20 @@ class _Run:
             A = Ga + alpha * Da
             if not part:
                 self.step_matrix[alpha] = A
-        hist = Da @ (alpha * x + beta * xd)
         s_t = self.src(t1)[act]
+        if part:
+            # in increments from x: a part may be a few roundings of t long, and alpha·D·z -
+            # alpha·D·x would leave alpha times the rounding of D·x (1e-9 of a 5 us step left the
+            # paper EV's vehicle relations at 4e14 times it); z - x is exact near x
+            hist = beta * (Da @ xd)
 
-        def residual(z):
-            return A @ z - hist + self.f(z, t1)[act] - s_t
+            def residual(z):
+                return Ga @ z + alpha * (Da @ (z - x)) - hist + self.f(z, t1)[act] - s_t
+        else:
+            hist = Da @ (alpha * x + beta * xd)
+
+            def residual(z):
+                return A @ z - hist + self.f(z, t1)[act] - s_t
 
         def jacobian(z):
             return self.jac(z, t1, A, act)
@@ -581,9 +585,8 @@ class _Run:
         grid point, on the interpolant a snap after ts (events that cross within a snap of each
         other fire together: the rounding of mathematically simultaneous crossings, four
         symmetric inverters, must not split them), and the rest of the grid step follows,
-        damped if damp_steps asks (it counts as a step), located in its turn. A rest shorter
-        than EVENT_REST_MIN of the step is an Euler step of the states and a solve of the
-        others, and an event within it fires at the grid point."""
+        damped if damp_steps asks (it counts as a step), located in its turn (it may be a few
+        roundings of t long: :meth:`step` takes a part in increments)."""
         o = self.o
         x1, xd1 = self.step(x, xd, t1, h1, damp > 0)
         if not o.locate_events or not self.s.layout.event_names:
@@ -612,12 +615,6 @@ class _Run:
                 xs[:], self.xd = self.consistent(xs, ts)
                 damp = max(damp - 1, 0)
             x, xd, t0 = xs, self.xd, ts
-            if t1 - t0 < EVENT_REST_MIN * o.step:
-                x1 = x.copy()
-                st = self.s.layout.is_state
-                x1[st] += (t1 - t0) * xd[st]
-                x1, xd1 = self.consistent(x1, t1)
-                return x1, xd1, damp
             x1, xd1 = self.step(x, xd, t1, t1 - t0, damp > 0, part=True)
             self._finite(x1, t1, n)
 

@@ -66,15 +66,17 @@ def test_pwm_edges_are_located_exactly(tmp_path):
     net = _compile(tmp_path, "pwm", PWM.format(D=D, f=f, extra="", stop="2m"))
     r, _, log = _fired(net)
     assert np.array_equal(r["time"], np.arange(2001) * 1e-6)
-    assert r.meta["events_located"] == len(log) - 1  # all but the firing at t = 0
+    # all but the firing at t = 0, and an edge that falls within a snap of a grid point
+    assert len(log) - 3 <= r.meta["events_located"] <= len(log) - 1
     for t, names, _, _ in log[1:]:
         k = math.floor(t * f + 0.5)
         edge = k / f if names == ("P1.f1",) else (math.floor(t * f) + D) / f
         assert names in (("P1.f1",), ("P1.f2",))
         assert abs(t - edge) <= 16 * 2.2e-16 * t
-    # the samples: y is high exactly where the carrier is below the duty
+    # the samples: y is high exactly where the carrier is below the duty (its right limit: at
+    # t = 100 us the carrier is 2.37 periods, the edge falls on the grid point, y is low there)
     c = np.mod(r["time"] * f, 1.0)
-    assert np.array_equal(r["y"], np.where(c < D, 1.0, 0.0))
+    assert np.array_equal(r["y"], np.where(c < D - 1e-12, 1.0, 0.0))
 
 
 def test_simultaneous_edges_fire_together_and_in_time_order(tmp_path):
@@ -148,7 +150,7 @@ def _hysteresis_exact(ts, stop):
         t1, t = None, t0
         while t < stop:
             if g(t + 1e-6) * g(t) <= 0:
-                t1 = brentq(g, t, t + 1e-6, xtol=1e-16, rtol=4e-16)
+                t1 = brentq(g, t, t + 1e-6, xtol=1e-16, rtol=1e-15)
                 break
             t += 1e-6
         end = t1 if t1 is not None else np.inf
@@ -179,6 +181,15 @@ def test_second_order_with_located_events():
         assert all(3.5 < q < 4.5 for q in ratios), (damp, e)
         if damp == 0:
             assert e[0] < 1e-5
+
+
+def test_hysteresis_at_ten_times_the_step_against_the_exact_solution():
+    """hysteresis_rl.cir (damp_steps = 0) at 10 us over its 40 ms: within 1e-4 A of the exact
+    solution everywhere (measured 5.0e-5 A; ngspice at 10 ns: 2.3e-3 A, its switchings late by
+    up to its step)."""
+    net = compile_file(EXAMPLES / "hysteresis_rl.cir").net
+    r = simulate(net, options=run_options(net, step=10e-6, backend="numba"))
+    assert np.max(np.abs(r["i"] - _hysteresis_exact(r["time"], 40e-3))) < 1e-4
 
 
 def test_grid_firing_is_not_second_order():

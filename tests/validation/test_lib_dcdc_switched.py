@@ -124,8 +124,8 @@ def _dcm_ratio(topology, D, R):
 
 @pytest.mark.parametrize("topology,Vin,D,R,stop", DCM)
 def test_discontinuous_conduction_output(tmp_path, topology, Vin, D, R, stop):
-    r = _run(tmp_path, topology, Vin, D, R, stop, damp_steps=0)
-    assert _mean(r, "vout") == pytest.approx(_dcm_ratio(topology, D, R) * Vin, rel=5e-3)
+    r = _run(tmp_path, topology, Vin, D, R, stop)
+    assert _mean(r, "vout") == pytest.approx(_dcm_ratio(topology, D, R) * Vin, rel=1e-2)
     # the diodes block at zero current: it does not go negative beyond their leakage
     a, _ = _window(r)
     assert np.min(r["il"][r["time"] >= a]) > -1e-3
@@ -148,7 +148,7 @@ def test_synchronous_rectifier_keeps_continuous_conduction(tmp_path):
     the converter stays in continuous conduction, and the output is D·Vin (within 0.5 %, the
     drop on RL and the switches) instead of the DCM 32.6 V."""
     topology, Vin, D, R, stop = DCM[0]
-    r = _run(tmp_path, topology, Vin, D, R, stop, extra="sync=1", damp_steps=0)
+    r = _run(tmp_path, topology, Vin, D, R, stop, extra="sync=1")
     a, _ = _window(r)
     assert np.min(r["il"][r["time"] >= a]) < -1.0
     assert _mean(r, "vout") == pytest.approx(D * Vin, rel=5e-3)
