@@ -12,7 +12,8 @@ For each step, against a reference run at 1 us with located events:
 
     python benchmarks/hysteresis_step.py [--steps 5,10,20,25,40,50] [--stop 35] [--grid]
 
-``--grid`` adds the runs that fire on the step grid (locate_events = 0), the netlist's old way.
+``--grid`` adds the run that fires on the step grid (locate_events = 0) at 5 us, the netlist's old
+way.
 Not a test: a table (README, *Speed*; the netlist's step).
 """
 
@@ -67,8 +68,9 @@ def main() -> None:
           f"{ref.meta['events_located']} located")
     print("| step | events | Tm1 mean | Tm1 p-p | vx | r | stepping, 35 s | firings, located |")
     print("| --- | --- | --- | --- | --- | --- | --- | --- |")
-    for locate in ([1, 0] if a.grid else [1]):
-        for h in steps:
+    runs = [(h, 1) for h in steps] + ([(5e-6, 0)] if a.grid else [])
+    for h, locate in runs:
+        if True:
             every = max(5e-6, h)
             r2, _ = run(net, h, 2.0, every, locate)
             r, wall = run(net, h, a.stop, 10e-3, locate)

@@ -11,8 +11,8 @@ A guard that turns true within a step fires at its instant: exactly for a guard 
   the half band to 1e-9 A (measured 1e-13), and every sample within the band to 1e-6 A.
 - order: the same net at 8, 4, 2 us against its exact solution (piecewise exponentials between
   switching instants found by root finding): with located events the error falls 4 times a
-  halving (measured 3.96, 3.98, 3.99 with damp_steps = 0; 3.90, 4.12, 3.98 with the default 2,
-  700 times larger: the backward-Euler steps after each firing); on the step grid it stays near
+  halving (measured 3.97, 3.98, 3.99 with damp_steps = 0; 3.80, 4.26, 3.89 with the default 2,
+  720 times larger: the backward-Euler steps after each firing); on the step grid it stays near
   1 A (the switchings fall on the wrong steps; the sequence drifts).
 - several events in one step fire in time order; simultaneous ones together; the grid, the
   sample at a firing instant, chattering, the count of located instants in the results.

@@ -9,16 +9,18 @@ located there). Continuous conduction (CCM), R = 2 ohm (buck) or 10 ohm, 30 ms:
 - the mean output over the last 40 periods within 0.5 % of dcdc_avg's steady state (same L, RL;
   the switched cell adds the switches' 1 mohm: measured -0.10 %, -0.15 %, -0.28 %);
 - the inductor's peak-to-peak ripple within 1 % of (Vin - Vo)·D/(L·fs) (buck) or Vin·D/(L·fs)
-  (boost, buck-boost), Vo the measured mean (measured +0.02 %, -0.30 %, -0.38 %: the drop on
-  RL and the switches). The peaks are at the switching instants k/fs and (k + D)/fs, between
+  (boost, buck-boost), Vo the measured mean (measured within 0.01 %, -0.34 %, -0.45 %: the drop
+  on RL and the switches). The peaks are at the switching instants k/fs and (k + D)/fs, between
   samples: each is the line through the two samples before it, extended to it.
 
 Discontinuous conduction (DCM), light load, 40-100 ms, with K = 2·L/(R·T) below its critical
 value: the diodes block when the current returns to zero (a state guard, located within the
 step), and the output follows M(K, D) of the textbook (buck 2/(1 + sqrt(1 + 4K/D²)), boost
-(1 + sqrt(1 + 4D²/K))/2, buck-boost D/sqrt(K)), which neglects the losses: within 0.5 %
-with damp_steps = 0 (measured -0.05 %, -0.2 %, -0.16 %; the default backward-Euler steps after
-each firing take energy out of the LC: -0.55 % on the buck-boost, see test_damped_steps_cost).
+(1 + sqrt(1 + 4D²/K))/2, buck-boost D/sqrt(K)), which neglects the losses: within 1 %
+(measured -0.40 %, -0.46 %, -0.55 %). Here the default damped steps are needed: while the
+switches and diodes all block, the inductor meets their 1 Mohm paths, a mode of 1e-10 s, and
+the trapezoidal rule alone rings on it until the diodes chatter (the run diverges with
+damp_steps = 0); they also take energy out of the LC at each firing (test_damped_steps_cost).
 With sync = 1 the same light load stays in continuous conduction (the current reverses through
 the synchronous switch) and the buck's output is D·Vin again.
 """
@@ -132,15 +134,15 @@ def test_discontinuous_conduction_output(tmp_path, topology, Vin, D, R, stop):
 
 
 def test_damped_steps_cost(tmp_path):
-    """The default damp_steps = 2 (backward Euler after each firing) takes energy out of the LC
-    at each of the 3 firings a period: the DCM buck-boost's output is lower than with 0, by
-    more than the losses' 0.2 % (measured -0.55 % against -0.16 %), still within 1 %."""
+    """Each backward-Euler step after a firing takes energy out of the LC: the DCM buck-boost's
+    output with damp_steps = 2 is lower than with 1 by more than 0.2 % (measured -0.55 %
+    against -0.26 % of the analytic value), both within 1 %."""
     topology, Vin, D, R, stop = DCM[2]
-    damped = _mean(_run(tmp_path, topology, Vin, D, R, stop), "vout")
-    plain = _mean(_run(tmp_path, topology, Vin, D, R, stop, damp_steps=0), "vout")
     m = _dcm_ratio(topology, D, R) * Vin
-    assert damped / m - 1 < plain / m - 1 - 2e-3
-    assert damped == pytest.approx(m, rel=1e-2)
+    two = _mean(_run(tmp_path, topology, Vin, D, R, stop), "vout") / m - 1
+    one = _mean(_run(tmp_path, topology, Vin, D, R, stop, damp_steps=1), "vout") / m - 1
+    assert two < one - 2e-3
+    assert abs(two) < 1e-2 and abs(one) < 1e-2
 
 
 def test_synchronous_rectifier_keeps_continuous_conduction(tmp_path):
