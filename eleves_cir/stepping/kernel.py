@@ -1058,13 +1058,15 @@ def kernel(f_src, f_nl, f_jac, f_guard, f_res, f_fac, f_sol, gen_perm, gen_act, 
             for k in range(n):
                 r = act[k]
                 acc = 0.0
-                acc_b = 0.0
                 for q in range(Dp[r], Dp[r + 1]):
                     c = Dc[q]
                     acc += Dv[q] * (alpha * x[c] + beta * xd[c])
-                    acc_b += Dv[q] * xd[c]
                 hist[k] = acc
-                hist_b[k] = beta * acc_b
+                if kind == 3:
+                    acc = 0.0
+                    for q in range(Dp[r], Dp[r + 1]):
+                        acc += Dv[q] * xd[Dc[q]]
+                    hist_b[k] = beta * acc
         # the factorisation slot of this marking and step kind; without one, borrow the last
         # slot of this step kind as a chord approximation (a marking change often leaves the
         # matrix nearly the same), and factorise anew only if Newton then contracts slowly
