@@ -37,7 +37,8 @@ import os
 import struct
 import threading
 import weakref
-from collections.abc import Collection, Mapping, Sequence
+from collections.abc import Callable, Collection, Mapping, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 
 import llvmlite
@@ -62,6 +63,9 @@ _C_LIBRARY = (*sorted({c for f in E.TABLE.values() for c in f.c_library}),
 
 ONE = "0x3FF0000000000000"
 ZERO = "0x0000000000000000"
+# the global array of a module's run-time numbers (reduction/params.py): external, so that the
+# optimiser does not take its zero initialiser for its value; written once the module is loaded
+PARAMS = "params"
 
 
 def _hex(v: float) -> str:
@@ -88,6 +92,20 @@ _ready = False
 # by IR digest; a module lives as long as one of its NativeFunctions does (a parameter sweep in
 # one process does not keep every net it compiled)
 _cache: weakref.WeakValueDictionary[str, _Module] = weakref.WeakValueDictionary()
+# the machine code of the modules made last (by _disk_key), so that a module with run-time
+# numbers, which each set of values loads afresh, is never compiled twice in a process (6 ms to
+# load the paper EV's functions, against 0.1 s to compile them)
+_objects: dict[str, bytes] = {}
+OBJECTS_KEPT = 64
+
+
+def _keep_object(key: str, obj: bytes | None) -> None:
+    if obj is None:
+        return
+    _objects.pop(key, None)
+    _objects[key] = obj
+    while len(_objects) > OBJECTS_KEPT:
+        del _objects[next(iter(_objects))]
 
 
 def _init() -> None:
@@ -107,12 +125,22 @@ def _init() -> None:
     _ready = True
 
 
+_HOST: list[tuple[str, str]] = []
+
+
+def _host() -> tuple[str, str]:
+    """The host CPU's name and features (asked once: 2.5 ms each time)."""
+    if not _HOST:
+        _HOST.append((llvm.get_host_cpu_name(), llvm.get_host_cpu_features().flatten()))
+    return _HOST[0]
+
+
 def _target_machine(opt: int = CODEGEN_OPT) -> llvm.TargetMachine:
     """A target machine for the host CPU (each execution engine owns its own)."""
     target = llvm.Target.from_default_triple()
-    return target.create_target_machine(cpu=llvm.get_host_cpu_name(),
-                                        features=llvm.get_host_cpu_features().flatten(),
-                                        opt=opt, codemodel="jitdefault")
+    cpu, features = _host()
+    return target.create_target_machine(cpu=cpu, features=features, opt=opt,
+                                        codemodel="jitdefault")
 
 
 # the on-disk cache of machine code: at most this many objects are kept (the oldest go first)
@@ -121,7 +149,7 @@ DISK_CACHE_ENTRIES = 512
 
 def _disk_key(ir_text: str, optimize: bool, codegen_opt: int) -> str:
     """What the machine code depends on: the IR, the pipeline, the code generator and the CPU."""
-    cpu = f"{llvm.get_host_cpu_name()} {llvm.get_host_cpu_features().flatten()}"
+    cpu = " ".join(_host())
     head = f"eleves-native 1\n{llvmlite.__version__}\n{cpu}\n{codegen_opt} {optimize:d}\n"
     return hashlib.sha256((head + ir_text).encode()).hexdigest()
 
@@ -172,12 +200,20 @@ class _Module:
     def __init__(self, ir_text: str, names: Sequence[str], optimize: bool = True,
                  codegen_opt: int = CODEGEN_OPT):
         tm = _target_machine(codegen_opt)
-        mod = llvm.parse_assembly(ir_text)
-        mod.verify()
+        key = _disk_key(ir_text, optimize, codegen_opt)
         folder = _disk_dir()
-        path = (folder / f"{_disk_key(ir_text, optimize, codegen_opt)}.o"
-                if folder is not None else None)
-        cached = _disk_read(path) if path is not None else None
+        path = folder / f"{key}.o" if folder is not None else None
+        cached = _objects.get(key)
+        if cached is not None:
+            # machine code made in this process from this very IR: the execution engine loads
+            # it in place of the module's (the object cache's answer), so a stand-in module
+            # will do (parsing the paper EV's IR again took 10 ms of the 24 of a load)
+            mod = llvm.parse_assembly("")
+        else:
+            mod = llvm.parse_assembly(ir_text)
+            mod.verify()
+            if path is not None:
+                cached = _disk_read(path)
         if optimize and cached is None:
             pto = llvm.create_pipeline_tuning_options(speed_level=2)
             pb = llvm.create_pass_builder(tm, pto)
@@ -190,10 +226,27 @@ class _Module:
         self.from_disk = cached is not None
         if compiled and path is not None:
             _disk_write(path, compiled[0])
+        _keep_object(key, compiled[0] if compiled else cached)
         self.ir = ir_text
         self.addresses = [self.engine.get_function_address(nm) for nm in names]
         if not all(self.addresses):
             raise CodegenError("the native module lacks a generated function")
+        self.n_params = 0
+        self.params_address = 0
+        head = f"@{PARAMS} = global ["
+        at = ir_text.find(head)
+        if at >= 0:
+            self.n_params = int(ir_text[at + len(head):ir_text.index(" ", at + len(head))])
+            self.params_address = self.engine.get_global_value_address(PARAMS)
+
+    def set_params(self, values: Sequence[float]) -> None:
+        """Write the module's run-time numbers (its global ``@params``): the first entries of
+        ``values``, whose indices are those of a vector shared by several modules."""
+        if len(values) < self.n_params:
+            raise CodegenError(f"{len(values)} run-time numbers for a vector of {self.n_params}")
+        if self.n_params:
+            (ctypes.c_double * self.n_params).from_address(self.params_address)[:] = [
+                float(v) for v in values[:self.n_params]]
 
 
 # ---------------------------------------------------------------------------------------------
@@ -300,6 +353,10 @@ class _Printer:
             return _hex(op.value)  # type: ignore[arg-type]
         if code == L.TIME:
             return "%t"
+        if code == L.PARAM:
+            k = int(op.value)  # type: ignore[arg-type]
+            p = self.op(f"getelementptr inbounds double, ptr @{PARAMS}, i64 {k}")
+            return self.op(f"load double, ptr {p}, align 8")
         if code == L.LOAD:
             j = int(op.value)  # type: ignore[arg-type]
             p = self.op(f"getelementptr inbounds double, ptr %x, i64 {j}")
@@ -508,33 +565,47 @@ def _table_ir(k: int, xs: Sequence[float], ys: Sequence[float]) -> str:
 def native_ir(functions: Sequence[tuple[str, Sequence[tuple[int, E.Expr]]]],
               places: Mapping[str, int],
               tables: Sequence[tuple[Sequence[float], Sequence[float]]],
-              table_index: Mapping[str, int]) -> tuple[str, list[tuple[int, int]]]:
+              table_index: Mapping[str, int],
+              params: Callable[[E.Num], int] | None = None,
+              n_params: int = 0) -> tuple[str, list[tuple[int, int]]]:
     """The LLVM IR text of :func:`compile_native`'s module, with (x length, out length) needed
-    by each function."""
+    by each function.  ``params``: the index of a run-time number in the parameter vector (a
+    number with a ``tree``, see :func:`eleves_cir.codegen.lowering.lower`); the module then holds
+    the vector as the global array ``@params`` of ``n_params`` entries (at least what the
+    functions read)."""
     decls: set[str] = set()
     used: set[int] = set()
     bodies: list[str] = []
     sizes: list[tuple[int, int]] = []
+    p_len = 0
     for i, (_, assignments) in enumerate(functions):
         # both branches of an if() are computed (no FP op traps), so no regions
-        prog = L.lower(assignments, places, table_index, lazy=False)
+        prog = L.lower(assignments, places, table_index, lazy=False, params=params)
+        p_len = max(p_len, prog.p_len)
         text, x_len, out_len = _function_ir(i, prog, len(tables), used, decls)
         bodies.append(text)
         sizes.append((x_len, out_len))
     parts = sorted(decls)
+    n_params = max(n_params, p_len) if params is not None else 0
+    if n_params:
+        parts.append(f"@{PARAMS} = global [{n_params} x double] zeroinitializer, align 8")
     parts += [_table_ir(k, tables[k][0], tables[k][1]) for k in sorted(used)]
     parts += bodies
     return "\n\n".join(parts) + "\n", sizes
 
 
 def _module_for(ir_text: str, names: Sequence[str], optimize: bool = True,
-                codegen_opt: int = CODEGEN_OPT) -> _Module:
+                codegen_opt: int = CODEGEN_OPT, private: bool = False) -> _Module:
     """The compiled module of this IR text: from the cache, or compiled now (once per process);
     ``optimize``: run LLVM's O2 pipeline on the IR before code generation; ``codegen_opt``: the
-    code generator's level (0: fast instruction selection and register allocation)."""
+    code generator's level (0: fast instruction selection and register allocation).
+    ``private``: a module of its own (its run-time numbers are its own), loaded from the machine
+    code compiled before when there is some."""
     digest = hashlib.sha256(f"{optimize:d} {codegen_opt}\n{ir_text}".encode()).hexdigest()
     with _lock:
         _init()
+        if private:
+            return _Module(ir_text, names, optimize, codegen_opt)
         module = _cache.get(digest)
         if module is None:
             module = _Module(ir_text, names, optimize, codegen_opt)
@@ -542,11 +613,68 @@ def _module_for(ir_text: str, names: Sequence[str], optimize: bool = True,
     return module
 
 
+@dataclass(frozen=True)
+class NativeCode:
+    """The generated functions of :func:`native_code` as IR, one module per group (``groups``:
+    (IR text, function names, (x length, out length) of each, the O2 pipeline or not, the code
+    generator's level)); ``n_params``: the length of their vector of run-time numbers.  The
+    machine code is made once per process (and kept on disk); :meth:`functions` gives callable
+    functions for given values of the run-time numbers."""
+
+    groups: tuple[tuple[str, tuple[str, ...], tuple[tuple[int, int], ...], bool, int], ...]
+    n_params: int = 0
+
+    def functions(self, values: Sequence[float] = ()) -> dict[str, NativeFunction]:
+        """name -> NativeFunction; with run-time numbers, in modules of their own that hold
+        ``values`` (about 6 ms a module once its machine code is made)."""
+        out: dict[str, NativeFunction] = {}
+        for ir_text, names, sizes, optimize, level in self.groups:
+            private = f"@{PARAMS} = global" in ir_text
+            module = _module_for(ir_text, [f"fn{i}" for i in range(len(names))], optimize, level,
+                                 private)
+            if private:
+                module.set_params(values)
+            for i, name in enumerate(names):
+                out[name] = NativeFunction(name, module, module.addresses[i], *sizes[i])
+        return out
+
+
+def native_code(functions: Sequence[tuple[str, Sequence[tuple[int, E.Expr]]]],
+                places: Mapping[str, int],
+                tables: Sequence[tuple[Sequence[float], Sequence[float]]],
+                table_index: Mapping[str, int],
+                cold: Collection[str] = (),
+                params: Callable[[E.Num], int] | None = None,
+                n_params: int = 0) -> NativeCode:
+    """The IR of :func:`compile_native`'s modules, not compiled yet (see there); ``params``: the
+    index of a run-time number in the parameter vector (``n_params`` entries), which each module
+    then holds (:func:`native_ir`)."""
+    names = [name for name, _ in functions]
+    if len(set(names)) != len(names):
+        raise CodegenError("two generated functions with the same name")
+    groups = []
+    for group, optimize, level in (([f for f in functions if f[0] not in cold], True, CODEGEN_OPT),
+                                   ([f for f in functions if f[0] in cold], False, 0)):
+        if not group:
+            continue
+        ir_text, sizes = native_ir(group, places, tables, table_index, params, n_params)
+        groups.append((ir_text, tuple(name for name, _ in group), tuple(sizes), optimize, level))
+    n = 0
+    for ir_text, *_ in groups:
+        head = f"@{PARAMS} = global ["
+        at = ir_text.find(head)
+        if at >= 0:
+            n = max(n, int(ir_text[at + len(head):ir_text.index(" ", at + len(head))]))
+    return NativeCode(tuple(groups), n)
+
+
 def compile_native(functions: Sequence[tuple[str, Sequence[tuple[int, E.Expr]]]],
                    places: Mapping[str, int],
                    tables: Sequence[tuple[Sequence[float], Sequence[float]]],
                    table_index: Mapping[str, int],
-                   cold: Collection[str] = ()) -> dict[str, NativeFunction]:
+                   cold: Collection[str] = (),
+                   params: Callable[[E.Num], int] | None = None,
+                   values: Sequence[float] = ()) -> dict[str, NativeFunction]:
     """Compile ``[(name, [(k, expr), ...]), ...]`` to native functions ``out[k] = expr(x, t)``.
 
     ``places`` maps a place name to its index in x (``time`` is t; any other name is a
@@ -557,21 +685,14 @@ def compile_native(functions: Sequence[tuple[str, Sequence[tuple[int, E.Expr]]]]
     at the recorded samples) go into a second module compiled without the pipeline and with
     fast code generation: the full state of a 256-cell battery chain compiles in 0.1 s instead
     of 2.5 s. Without fast-math flags the levels compute the same numbers, bit for bit.
+    ``params``: the index of a number that depends on parameters (one with a ``tree``) in the
+    vector of run-time numbers, whose ``values`` the modules then hold (their own modules, so
+    that other values make other functions from the same machine code).
     Returns name -> NativeFunction.
     """
-    names = [name for name, _ in functions]
-    if len(set(names)) != len(names):
-        raise CodegenError("two generated functions with the same name")
-    out: dict[str, NativeFunction] = {}
-    for group, optimize, level in (([f for f in functions if f[0] not in cold], True, CODEGEN_OPT),
-                                   ([f for f in functions if f[0] in cold], False, 0)):
-        if not group:
-            continue
-        ir_text, sizes = native_ir(group, places, tables, table_index)
-        module = _module_for(ir_text, [f"fn{i}" for i in range(len(group))], optimize, level)
-        for i, (name, _) in enumerate(group):
-            out[name] = NativeFunction(name, module, module.addresses[i], *sizes[i])
-    return {name: out[name] for name in names}
+    code = native_code(functions, places, tables, table_index, cold, params, len(values))
+    out = code.functions(values)
+    return {name: out[name] for name, _ in functions}
 
 
 # ---------------------------------------------------------------------------------------------
@@ -678,7 +799,7 @@ class _Lines:
 
 
 def _factor_ir(n: int, rows: Sequence[_Row], L: list[list[int]], U: list[list[int]],
-               lp: list[int], small: float) -> tuple[str, int]:
+               lp: list[int], small: float, n_values: int = 0) -> tuple[str, int]:
     """IR of ``lufactor(jbuf, alpha, out)``: kernel._refactor unrolled; returns (text, entries
     of jbuf read).
 
@@ -707,6 +828,13 @@ def _factor_ir(n: int, rows: Sequence[_Row], L: list[list[int]], U: list[list[in
                 t = _const(value)
             elif kind == 1:
                 t = em.op(f"fmul double %alpha, {_const(value)}")
+            elif kind in (3, 4):
+                j = int(value)
+                if j != value or not 0 <= j < n_values:
+                    raise CodegenError(f"LU: run-time number {value!r} out of range")
+                t = em.load(f"@{PARAMS}", j)
+                if kind == 4:
+                    t = em.op(f"fmul double %alpha, {t}")
             elif kind == 2:
                 j = int(value)
                 if j != value or j < 0:
@@ -793,28 +921,33 @@ def _solve_ir(n: int, perm: list[int], L: list[list[int]], U: list[list[int]],
 
 
 def lu_ir(n: int, perm: _Ints, rows: Sequence[_Row], Lptr: _Ints, Uptr: _Ints, LUc: _Ints,
-          small: float = 1e-9) -> tuple[str, int, int]:
+          small: float = 1e-9, n_values: int = 0) -> tuple[str, int, int]:
     """The LLVM IR text of :func:`compile_lu`'s module, with the entries of jbuf f_factor reads
-    and the pattern's non-zeros."""
+    and the pattern's non-zeros; ``n_values``: the length of its vector of run-time numbers."""
     pr = [int(v) for v in np.asarray(perm).ravel()]
     if sorted(pr) != list(range(n)):
         raise CodegenError(f"LU: perm is not a permutation of range({n})")
     if len(rows) != n:
         raise CodegenError(f"LU: {len(rows)} rows for n = {n}")
     L, U, lp = _lu_rows(n, Lptr, Uptr, LUc)
-    factor, x_len = _factor_ir(n, rows, L, U, lp, small)
-    text = "\n\n".join(["declare double @llvm.fabs.f64(double)", factor,
-                        _solve_ir(n, pr, L, U, lp)]) + "\n"
+    factor, x_len = _factor_ir(n, rows, L, U, lp, small, n_values)
+    parts = ["declare double @llvm.fabs.f64(double)"]
+    if n_values:
+        parts.append(f"@{PARAMS} = global [{n_values} x double] zeroinitializer, align 8")
+    text = "\n\n".join(parts + [factor, _solve_ir(n, pr, L, U, lp)]) + "\n"
     return text, x_len, lp[n]
 
 
 def compile_lu(n: int, perm: _Ints, rows: Sequence[_Row], Lptr: _Ints, Uptr: _Ints, LUc: _Ints,
-               small: float = 1e-9) -> tuple[NativeFunction, NativeFunction]:
+               small: float = 1e-9,
+               values: Sequence[float] = ()) -> tuple[NativeFunction, NativeFunction]:
     """(f_factor, f_solve) for the matrix A = P·J in row order perm, of pattern (Lptr, Uptr, LUc).
 
     ``perm[i]`` is the row of J that is row i of A; ``rows[i]`` lists the terms of row i of A as
     ``(col, kind, value)``: kind 0 the constant value, kind 1 ``alpha * value``, kind 2
-    ``jbuf[int(value)]``; A(i, col) is the sum of its column's terms in the order given, from
+    ``jbuf[int(value)]``, kind 3 ``values[int(value)]`` and kind 4 ``alpha * values[int(value)]``
+    (run-time numbers: the module holds ``values``, so that the same code serves other values
+    of the net's parameters); A(i, col) is the sum of its column's terms in the order given, from
     +0.0 (the kernel's ``_scatter_row``: G, then D, then the Jacobian entries).  ``Lptr``,
     ``Uptr``, ``LUc`` are one slot's pattern from kernel._symbolic (nnz = Lptr[n] positions); an
     entry of A outside it and off the diagonal is a CodegenError.
@@ -832,10 +965,12 @@ def compile_lu(n: int, perm: _Ints, rows: Sequence[_Row], Lptr: _Ints, Uptr: _In
 
     Both live in one module, compiled once per process for given pattern, terms and small.
     """
-    ir_text, x_len, nnz = lu_ir(n, perm, rows, Lptr, Uptr, LUc, small)
+    ir_text, x_len, nnz = lu_ir(n, perm, rows, Lptr, Uptr, LUc, small, len(values))
     # no IR pipeline: the code is already what it should be (each operation the kernel's, once),
     # GVN would put the U values back into registers, and the pipeline costs a third of the
     # compile time; instruction selection still folds the constant operations (exactly)
-    module = _module_for(ir_text, ["lufactor", "lusolve"], optimize=False)
+    module = _module_for(ir_text, ["lufactor", "lusolve"], optimize=False, private=bool(values))
+    if values:
+        module.set_params(values)
     return (NativeFunction("lu_factor", module, module.addresses[0], x_len, nnz + n + 1),
             NativeFunction("lu_solve", module, module.addresses[1], n, nnz + n))

@@ -9,8 +9,11 @@ The list is SSA-like: operation ``i`` computes one value from the values of earl
 (``args``, indices into the list); an operation's code is the name of its row (``"+"``,
 ``"sin"``, ``"if"``, ``"neg"``, ``"square"``...) or one of
 
-- ``const`` (``value``: the number), ``x`` (``value``: the index j of x[j]), ``t``: the leaves.
-  They have no position: a backend writes them where it likes (inline, or loaded once);
+- ``const`` (``value``: the number), ``x`` (``value``: the index j of x[j]), ``t``, and
+  ``param`` (``value``: the index k of a run-time number, the k-th entry of the parameter
+  vector of the generated code: a number that depends on the net's parameters, see
+  :mod:`eleves_cir.reduction.params`): the leaves.  They have no position: a backend writes
+  them where it likes (inline, or loaded once);
 - ``store`` (``value``: k): out[k] = the value of ``args[0]``, in the order of the assignments
   (the last store to an entry wins);
 - ``when`` (``value``: True or False) ... ``end``: a region, whose operations are evaluated only
@@ -47,16 +50,24 @@ never reach a backend.
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import NamedTuple
 
 from ..language import expr as E
 
 CONST, LOAD, TIME, STORE, WHEN, END = "const", "x", "t", "store", "when", "end"
-LEAVES = (CONST, LOAD, TIME)
+PARAM = "param"
+LEAVES = (CONST, LOAD, TIME, PARAM)
 SQUARE = "square"
 _INF = math.inf
+_TWO = E.Num(2.0)
+
+
+def _is_two(b: E.Expr) -> bool:
+    """Whether ``a ^ b`` is a square (b the number 2): compared as numbers, so that a run-time
+    number's value 2 is a decision of the build (:mod:`eleves_cir.reduction.params`)."""
+    return type(b) is E.Num and b == _TWO
 
 
 class CodegenError(ValueError):
@@ -74,11 +85,13 @@ class Op(NamedTuple):
 class Program:
     """The operations of one generated function ``f(x, t, out)``, in the order of evaluation.
 
-    ``x_len``: entries of x read (1 + the largest index), ``out_len``: entries of out written."""
+    ``x_len``: entries of x read (1 + the largest index), ``out_len``: entries of out written,
+    ``p_len``: entries of the parameter vector read."""
 
     ops: tuple[Op, ...]
     x_len: int
     out_len: int
+    p_len: int = 0
 
     @property
     def stores(self) -> list[tuple[int, int]]:
@@ -109,12 +122,16 @@ class Program:
 
 
 def lower(assignments: Sequence[tuple[int, E.Expr]], places: Mapping[str, int],
-          tables: Mapping[str, int] | None = None, lazy: bool = True) -> Program:
+          tables: Mapping[str, int] | None = None, lazy: bool = True,
+          params: Callable[[E.Num], int] | None = None) -> Program:
     """The :class:`Program` of ``out[k] = expr`` for each (k, expr), in order.
 
     ``places`` maps a place's name to its index in x (``time`` is t; another name is a
     :class:`CodegenError`), ``tables`` a table's name to its index.  Iterative throughout;
     sub-trees shared by several parents (as substitution shares them) are walked once.
+
+    ``params``: the index in the parameter vector of a number that depends on parameters (one
+    with a ``tree``); without it such a number is a constant like the others.
 
     ``lazy=False`` is for a backend whose arithmetic does not trap (LLVM's IEEE operations): no
     regions, every operand of ``if``, ``and``, ``or`` computed, every sub-expression once.  It
@@ -137,15 +154,20 @@ def lower(assignments: Sequence[tuple[int, E.Expr]], places: Mapping[str, int],
     # the open regions: [condition, when, index of its ``when`` or None, mark in added]; a
     # region is written at its first operation that is not a leaf, so an empty one leaves none
     regions: list[list] = []
-    x_len = out_len = 0
+    x_len = out_len = p_len = 0
 
     def new_leaf(n: E.Expr, key) -> int:
-        nonlocal x_len
+        nonlocal x_len, p_len
         if type(n) is Num:
             v = float(n.value)
             if v - v != 0.0:
                 raise CodegenError(f"non-finite constant {v}")
-            op = Op(CONST, (), v, classes.setdefault((CONST, v, copysign(1.0, v)), len(classes)))
+            if type(key) is tuple and key[0] == PARAM:
+                k = key[1]
+                p_len = max(p_len, k + 1)
+                op = Op(PARAM, (), k, classes.setdefault(key, len(classes)))
+            else:
+                op = Op(CONST, (), v, classes.setdefault((CONST, v, copysign(1.0, v)), len(classes)))
         elif type(n) is not Sym:
             raise CodegenError(f"cannot generate code for {n!r}")
         elif n.name == E.TIME:
@@ -191,6 +213,11 @@ def lower(assignments: Sequence[tuple[int, E.Expr]], places: Mapping[str, int],
                 if tn is Sym or tn is Num:
                     if tn is Sym:
                         key = n.name
+                    elif params is not None and n.tree is not None:
+                        slot = int(params(n))
+                        if slot < 0:
+                            raise CodegenError(f"negative parameter index {slot}")
+                        key = (PARAM, slot)
                     else:
                         v = n.value
                         key = v if v else (v, copysign(1.0, v))  # 0.0 and -0.0 differ
@@ -207,7 +234,7 @@ def lower(assignments: Sequence[tuple[int, E.Expr]], places: Mapping[str, int],
                         raise CodegenError(f"cannot generate code for the operator '{n.op}'")
                     stack.append((n, 1, None))
                     b = n.b
-                    if not (n.op == "^" and type(b) is Num and b.value == 2):
+                    if not (n.op == "^" and _is_two(b)):
                         stack.append((b, 0, None))
                     stack.append((n.a, 0, None))
                 elif tn is Neg:
@@ -240,7 +267,7 @@ def lower(assignments: Sequence[tuple[int, E.Expr]], places: Mapping[str, int],
             value = None
             if tn is Bin:
                 code = n.op
-                if code == "^" and type(n.b) is Num and n.b.value == 2:
+                if code == "^" and _is_two(n.b):
                     code, args = SQUARE, (vals.pop(),)
                 else:
                     b = vals.pop()
@@ -312,4 +339,4 @@ def lower(assignments: Sequence[tuple[int, E.Expr]], places: Mapping[str, int],
         ops.append(Op(STORE, (vals.pop(),), k, -1))
         vns.append(-1)
         out_len = max(out_len, k + 1)
-    return Program(tuple(ops), x_len, out_len)
+    return Program(tuple(ops), x_len, out_len, p_len)

@@ -18,7 +18,7 @@ import importlib.util
 import math
 import os
 import sys
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 
 from ..language import expr as E
@@ -82,6 +82,8 @@ def program_source(name: str, prog: L.Program) -> str:
     for i, op in enumerate(ops):
         if op.code == L.CONST:
             ref[i] = _const(op.value)  # type: ignore[arg-type]
+        elif op.code == L.PARAM:
+            ref[i] = f"p{int(op.value)}"  # type: ignore[arg-type]
         elif op.code == L.TIME:
             ref[i] = "t"
         elif op.code == L.LOAD:
@@ -128,10 +130,39 @@ def program_source(name: str, prog: L.Program) -> str:
 
 
 def function_source(name: str, assignments: Sequence[tuple[int, E.Expr]],
-                    places: Mapping[str, int], tables: Mapping[str, int]) -> str:
+                    places: Mapping[str, int], tables: Mapping[str, int],
+                    params: Callable[[E.Num], int] | None = None) -> str:
     """``def name(x, t, out):`` assigning ``out[k] = expr`` for each (k, expr), from their
-    lowering (:func:`eleves_cir.codegen.lowering.lower`)."""
-    return program_source(name, L.lower(assignments, places, tables))
+    lowering (:func:`eleves_cir.codegen.lowering.lower`); ``params``: the index of a run-time
+    number in the parameter vector (it reads the variable ``p<k>``, see :func:`module_source`)."""
+    return program_source(name, L.lower(assignments, places, tables, params=params))
+
+
+def module_source(functions: Sequence[tuple[str, Sequence[tuple[int, E.Expr]]]],
+                  places: Mapping[str, int],
+                  tables: Sequence[tuple[Sequence[float], Sequence[float]]],
+                  table_index: Mapping[str, int],
+                  params: Callable[[E.Num], int] | None = None) -> tuple[str, int]:
+    """The source of a module of generated functions, and the length of its parameter vector.
+
+    Without run-time numbers the functions are defined at module level.  With them (``params``),
+    the module defines ``_bind(P)``, which returns the functions (name -> function) reading the
+    numbers of the vector P (floats) as closure variables ``p<k>``: one module serves every value
+    of the parameters, each call of ``_bind`` a set of functions of its own values."""
+    src = HELPERS + table_source(tables)
+    progs = [(name, L.lower(assign, places, table_index, params=params)) for name, assign in functions]
+    n_params = max([prog.p_len for _, prog in progs] + [0])
+    if not n_params:
+        for name, prog in progs:
+            src += "\n" + program_source(name, prog)
+        return src, 0
+    used = sorted({int(op.value) for _, prog in progs for op in prog.ops  # type: ignore[arg-type]
+                   if op.code == L.PARAM})
+    body = ["", "def _bind(P):"] + [f"    p{k} = P[{k}]" for k in used]
+    for name, prog in progs:
+        body += ["    " + line if line else line for line in program_source(name, prog).splitlines()]
+    body.append("    return {" + ", ".join(f"{name!r}: {name}" for name, _ in progs) + "}")
+    return src + "\n".join(body) + "\n", n_params
 
 
 def table_source(tables: Sequence[tuple[Sequence[float], Sequence[float]]]) -> str:

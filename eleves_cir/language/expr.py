@@ -22,9 +22,28 @@ class Expr:
 
 @dataclass(frozen=True)
 class Num(Expr):
+    """A number.  ``tree``: where it came from, when it depends on the net's parameters (a tree
+    of parameter names and numbers, the folding operations that made ``value``, in their
+    order): the solver builds a net once with the parameters as numbers and writes each such
+    number into the generated code as a run-time value, computed again from its tree for other
+    values of the parameters (:mod:`eleves_cir.reduction.params`).  None: a literal."""
+
     value: float
     unit: str | None = field(default=None, compare=False)  # a unit word written after a literal
     span: Span | None = field(default=None, compare=False, repr=False)
+    tree: Expr | None = field(default=None, compare=False, repr=False)
+
+    def __eq__(self, other: object) -> bool:
+        if other.__class__ is not Num:
+            return NotImplemented
+        same = self.value == other.value  # type: ignore[attr-defined]
+        if _RECORDER and (self.tree is not None or other.tree is not None):  # type: ignore[attr-defined]
+            # a choice the build made on a parameter's value: kept, to be checked for others
+            _RECORDER[-1].compared(self, other, same)  # type: ignore[arg-type]
+        return same
+
+    def __hash__(self) -> int:
+        return hash(self.value)
 
 
 @dataclass(frozen=True)
@@ -310,6 +329,8 @@ _NEG = TABLE["neg"]
 
 ZERO = Num(0.0)
 ONE = Num(1.0)
+# the recorders of the value comparisons that parameters decide (innermost last; empty: none)
+_RECORDER: list = []
 
 
 class ExprError(ValueError):
@@ -430,15 +451,20 @@ def rename(e: Expr, mapping: Mapping[str, str]) -> Expr:
 # ---------------------------------------------------------------------------------------------
 # smart constructors: constant folding and the simplifications that keep Jacobians small
 
-def _num(v: float, span: Span | None = None) -> Num:
+def _num(v: float, span: Span | None = None, tree: Expr | None = None) -> Num:
     if v != v or v in (math.inf, -math.inf):
         raise ExprError(f"the expression evaluates to {v}", span)
-    return Num(0.0 if v == 0 else float(v), span=span)
+    return Num(0.0 if v == 0 else float(v), span=span, tree=tree)
+
+
+def _leaf(a: Num) -> Expr:
+    """The tree of a number: its own, or the number itself (a literal, without unit or span)."""
+    return a.tree if a.tree is not None else (a if a.unit is None and a.span is None else Num(a.value))
 
 
 def neg(a: Expr, span: Span | None = None) -> Expr:
     if isinstance(a, Num):
-        return _num(-a.value, span)
+        return _num(-a.value, span, None if a.tree is None else Neg(a.tree))
     if isinstance(a, Neg):
         return a.a
     return Neg(a, span)
@@ -448,8 +474,10 @@ def binop(op: str, a: Expr, b: Expr, span: Span | None = None) -> Expr:
     if isinstance(a, Num) and isinstance(b, Num):
         if op == "/" and b.value == 0:
             raise ExprError("division by zero", span)
+        tree = (None if a.tree is None and b.tree is None
+                else Bin(op, _leaf(a), _leaf(b)))
         try:
-            return _num(BINARY[op](a.value, b.value), span)
+            return _num(BINARY[op](a.value, b.value), span, tree)
         except (OverflowError, ZeroDivisionError, TypeError) as exc:
             raise ExprError(f"cannot evaluate {a.value} {op} {b.value}: {exc}", span) from None
     if op == "+":
@@ -498,13 +526,15 @@ def call(fn: str, args: tuple[Expr, ...], span: Span | None = None) -> Expr:
     if fn == "if":
         c, a, b = args
         if isinstance(c, Num):
-            return a if c.value != 0 else b
+            return a if c != ZERO else b  # (a comparison that a parameter's value decides is kept)
         if a == b:
             return a
         return Call(fn, args, span)
     if fn in NUMERIC and all(isinstance(a, Num) for a in args):
+        tree = (None if all(a.tree is None for a in args)  # type: ignore[union-attr]
+                else Call(fn, tuple(_leaf(a) for a in args)))  # type: ignore[arg-type]
         try:
-            return _num(NUMERIC[fn](*(a.value for a in args)), span)  # type: ignore[union-attr]
+            return _num(NUMERIC[fn](*(a.value for a in args)), span, tree)  # type: ignore[union-attr]
         except (ValueError, OverflowError, ZeroDivisionError) as exc:
             vals = ", ".join(f"{a.value:g}" for a in args)  # type: ignore[union-attr]
             raise ExprError(f"cannot evaluate {fn}({vals}): {exc}", span) from None
@@ -746,8 +776,58 @@ def _sep(op: str) -> str:
     return op if op in "*/^" else f" {op} "
 
 
-def evaluate(e: Expr, env: Mapping[str, float], tables: Mapping[str, tuple] | None = None) -> float:
-    """Reference (slow) evaluation of a tree, for elaboration and tests.
+def tree_value(tree: Expr, params: Mapping[str, float], memo: dict[int, float] | None = None) -> float:
+    """The value of a number's ``tree`` (:class:`Num`) for the parameter values ``params``: the
+    folding operations that made it, the same float operations in the same order (so the
+    parameters' own values give the number's value to the bit, -0.0 folded to 0.0 as folding
+    does).  ``memo`` (by node identity; the trees must outlive it) shares the work of common
+    sub-trees.  A division by zero, or a value that is not finite, is an :class:`ExprError`."""
+    memo = {} if memo is None else memo
+    stack: list[tuple[Expr, bool]] = [(tree, False)]
+    while stack:
+        n, ready = stack.pop()
+        key = id(n)
+        if key in memo:
+            continue
+        t = type(n)
+        if t is Num:
+            memo[key] = n.value  # type: ignore[attr-defined]
+            continue
+        if t is Sym:
+            if n.name not in params:  # type: ignore[attr-defined]
+                raise ExprError(f"unknown parameter '{n.name}'")  # type: ignore[attr-defined]
+            memo[key] = params[n.name]  # type: ignore[attr-defined]
+            continue
+        kids = (n.a,) if t is Neg else (n.a, n.b) if t is Bin else n.args  # type: ignore[attr-defined]
+        if not ready:
+            stack.append((n, True))
+            stack.extend((k, False) for k in kids if id(k) not in memo)
+            continue
+        vals = [memo[id(k)] for k in kids]
+        try:
+            if t is Neg:
+                v = -vals[0]
+            elif t is Bin:
+                if n.op == "/" and vals[1] == 0:  # type: ignore[attr-defined]
+                    raise ExprError("division by zero")
+                v = BINARY[n.op](vals[0], vals[1])  # type: ignore[attr-defined]
+            else:
+                v = NUMERIC[n.fn](*vals)  # type: ignore[attr-defined]
+            if v != v or v in (math.inf, -math.inf):
+                raise ExprError(f"{to_text(n)} evaluates to {v}")
+            memo[key] = 0.0 if v == 0 else float(v)  # as _num folds
+        except (ArithmeticError, ValueError, TypeError) as exc:
+            if isinstance(exc, ExprError):
+                raise
+            raise ExprError(f"cannot evaluate {to_text(n)}: {exc}") from None
+    return memo[id(tree)]
+
+
+def evaluate(e: Expr, env: Mapping[str, float], tables: Mapping[str, tuple] | None = None,
+             nums: Callable[[Num], float] | None = None) -> float:
+    """Reference (slow) evaluation of a tree, for elaboration and tests.  ``nums``: the value of
+    each number that depends on parameters (one with a ``tree``), where the parameters take
+    other values than those the tree was built with.
 
     Iterative, and lazy where the generated code is (the ``lazy`` operands of :data:`TABLE`:
     the branches of ``if()``, the second operand of ``and()`` and ``or()``).  Every failure (an
@@ -759,7 +839,7 @@ def evaluate(e: Expr, env: Mapping[str, float], tables: Mapping[str, tuple] | No
     while stack:
         n, phase = stack.pop()
         if isinstance(n, Num):
-            vals.append(n.value)
+            vals.append(n.value if nums is None or n.tree is None else nums(n))
         elif isinstance(n, Sym):
             if n.name not in env:
                 raise ExprError(f"unknown name '{n.name}'", n.span)

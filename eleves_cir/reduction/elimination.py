@@ -15,19 +15,46 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from ..language import expr as E
+from . import params as P
 
 
 @dataclass
 class Row:
-    """One relation with numbers in: Σ lin·p + Σ der·p' + nonlinear = source (paper G·I = H·S)."""
+    """One relation with numbers in: Σ lin·p + Σ der·p' + nonlinear = source (paper G·I = H·S).
+
+    The coefficients are numbers (:class:`~eleves_cir.language.expr.Num`, with the tree of the
+    parameters they come from) or plain floats (rows made by hand)."""
 
     name: str
     modes: tuple[str, ...]
-    lin: dict[str, float]
-    der: dict[str, float]
+    lin: dict[str, E.Num | float]
+    der: dict[str, E.Num | float]
     nonlinear: E.Expr
     source: E.Expr
     origin: str | None = None
+
+
+def coef(w: E.Num | float) -> E.Num:
+    """A coefficient as a number."""
+    return w if isinstance(w, E.Num) else E.Num(float(w))
+
+
+def value(w: E.Num | float) -> float:
+    """A coefficient's value (for the parameters' values the build is made for)."""
+    return w.value if isinstance(w, E.Num) else float(w)
+
+
+def constant(w: E.Expr) -> E.Num:
+    """A constant coefficient of a split relation as a number.  One that folding did not make a
+    number is evaluated (an error names what it reads); if parameters reach it, its value is
+    fixed for the build (a new value of those parameters needs a new build)."""
+    if isinstance(w, E.Num):
+        return w
+    v = E.Num(E.evaluate(w, {}))
+    rec = P.current()
+    if rec is not None and P.tree_params([w]):
+        rec.fixed(f"the coefficient {E.to_text(w)} is evaluated once", P.tree_params([w]))
+    return v
 
 
 @dataclass(frozen=True)
@@ -41,29 +68,39 @@ class Reduction:
 def _residual(row: Row) -> E.Expr:
     e: E.Expr = E.ZERO
     for p, w in sorted(row.lin.items()):
-        e = E.binop("+", e, E.binop("*", E.Num(w), E.Sym(p)))
+        e = E.binop("+", e, E.binop("*", coef(w), E.Sym(p)))
     for p, w in sorted(row.der.items()):
-        e = E.binop("+", e, E.binop("*", E.Num(w), E.Call("der", (E.Sym(p),))))
+        e = E.binop("+", e, E.binop("*", coef(w), E.Call("der", (E.Sym(p),))))
     e = E.binop("+", e, row.nonlinear)
     return E.binop("-", e, row.source)
 
 
-def _numeric(split: E.Split) -> tuple[dict[str, float], dict[str, float]]:
-    lin = {p: E.evaluate(w, {}) for p, w in split.lin.items()}
-    der = {p: E.evaluate(w, {}) for p, w in split.der.items()}
-    return {p: w for p, w in lin.items() if w != 0}, {p: w for p, w in der.items() if w != 0}
+def _numeric(split: E.Split) -> tuple[dict[str, E.Num], dict[str, E.Num]]:
+    lin = {p: constant(w) for p, w in split.lin.items()}
+    der = {p: constant(w) for p, w in split.der.items()}
+    return ({p: w for p, w in lin.items() if w != E.ZERO},
+            {p: w for p, w in der.items() if w != E.ZERO})
 
 
-def _solve_for(candidates: list[str], lin: dict[str, float], rest: E.Expr,
+def _solve_for(candidates: list[str], lin: dict[str, E.Num | float], rest: E.Expr,
                prefer: frozenset[str] = frozenset()) -> tuple[str, E.Expr]:
     """The place to eliminate from a relation ``Σ lin·p = rest`` (one of ``prefer`` if any, then
     the candidate of largest coefficient: the better-conditioned solve; ties by name) and its
     definition ``(rest - Σ others) / coefficient``, the other terms taken in lin's order."""
-    target = max(candidates, key=lambda p: (p in prefer, abs(lin[p]), p))
+    target = max(candidates, key=lambda p: (p in prefer, abs(value(lin[p])), p))
+    rec = P.current()
+    if rec is not None and len(candidates) > 1:
+        nums = {p: coef(lin[p]) for p in candidates}
+        names = P.tree_params(nums.values())
+        if names:
+            def same(b: P.Binding, nums=nums, target=target) -> bool:
+                return max(nums, key=lambda p: (p in prefer, abs(b.num(nums[p])), p)) == target
+            rec.choice(f"'{target}' is solved for, of the largest coefficient among "
+                       + ", ".join(f"'{p}'" for p in candidates), names, same)
     for p, w in lin.items():
         if p != target:
-            rest = E.binop("-", rest, E.binop("*", E.Num(w), E.Sym(p)))
-    return target, E.binop("/", rest, E.Num(lin[target]))
+            rest = E.binop("-", rest, E.binop("*", coef(w), E.Sym(p)))
+    return target, E.binop("/", rest, coef(lin[target]))
 
 
 def eliminate_aliases(rows: list[Row], places: list[str], states: set[str],

@@ -58,7 +58,8 @@ from scipy.sparse.csgraph import maximum_bipartite_matching
 
 from ..errors import RunError
 from ..language import expr as E
-from .elimination import Row
+from . import params as P
+from .elimination import Row, coef, constant, value
 
 
 def der_name(place: str, order: int = 1) -> str:
@@ -306,9 +307,9 @@ def residual_expr(row) -> E.Expr:
     """Σ lin·p + Σ der·der(p) + nonlinear - source, with der(p) a symbol ``der(p)``."""
     e: E.Expr = E.ZERO
     for p, w in sorted(row.lin.items()):
-        e = E.binop("+", e, E.binop("*", E.Num(w), E.Sym(p)))
+        e = E.binop("+", e, E.binop("*", coef(w), E.Sym(p)))
     for p, w in sorted(row.der.items()):
-        e = E.binop("+", e, E.binop("*", E.Num(w), E.Sym(der_name(p))))
+        e = E.binop("+", e, E.binop("*", coef(w), E.Sym(der_name(p))))
     e = E.binop("+", e, row.nonlinear)
     return E.binop("-", e, row.source)
 
@@ -425,7 +426,25 @@ def _pantelides_reduction(rows, places, states, active, init, weights, t0, table
         for o in range(1, n + 1):
             e = time_derivative(e, order_of)
             exprs[(k, o)] = e
-    dummies = _select_dummies(g, rows, times, exprs, order_of, states, init, weights, t0, tables)
+    wv = {p: value(w) for p, w in weights.items()}
+    dummies = _select_dummies(g, rows, times, exprs, order_of, states, init, wv, t0, tables)
+    rec = P.current()
+    if rec is not None:
+        # the choice is made on numbers: the Jacobian of the differentiated relations at the
+        # start, and the derivative weights; replayed for other values of what they read
+        names = (P.tree_params(exprs.values()) | P.tree_params(weights.values())
+                 | getattr(rec, "start_params", frozenset()))
+        if names:
+            def same(b: P.Binding) -> bool:
+                try:
+                    return _select_dummies(g, rows, times, exprs, order_of, states, b.start,
+                                           {p: b.coef(w) for p, w in weights.items()}, t0,
+                                           tables, b.num) == dummies
+                except RunError:
+                    return False
+            rec.choice("the dummy derivatives " + ", ".join(sorted(der_name(p, o) for p, o in dummies))
+                       + " are chosen on the Jacobian at the start and on the derivative weights",
+                       names, same)
     return _rebuild(rows, places, states, times, exprs, order_of, dummies, marking, origins, init)
 
 
@@ -450,10 +469,10 @@ def init_jacobian(rows: list, active: list[bool], places: list[str], states: set
         row = rows[k]
         for p, w in row.lin.items():
             if p in col and p not in states:
-                J[i, col[p]] += w
+                J[i, col[p]] += value(w)
         for p, w in row.der.items():
             if p in col:
-                J[i, col[p]] += w
+                J[i, col[p]] += value(w)
         if row.nonlinear != E.ZERO:
             for p in sorted(E.symbols(row.nonlinear) & col.keys()):
                 if p in states:
@@ -547,6 +566,14 @@ def hidden_constraints(rows: list, active: list[bool], places: list[str], states
         out[cand[p]] = Row(base.name, (), row.lin, row.der, row.nonlinear, row.source,
                                 base.origin)
         combined[base.name] = tuple(rows[k].name for k, _ in used)
+        rec = P.current()
+        if rec is not None:
+            names = P.tree_params(x for k in cand for x in (
+                *rows[k].lin.values(), *rows[k].der.values(), rows[k].nonlinear, rows[k].source))
+            if names:
+                rec.fixed(f"relation {base.name} is replaced by a combination of "
+                          + ", ".join(combined[base.name]) + " whose weights (a null space of "
+                          "the initialisation's Jacobian) are computed from the values", names)
         if not row.lin and row.nonlinear == E.ZERO:
             # no place left: the relations contradict each other (0 = s) or repeat one another
             names = [rows[k] for k, _ in used]
@@ -610,11 +637,11 @@ def _combination(rows: list, used: list[tuple[int, float]], algebraic: set[str])
     for k, w in used:
         r = rows[k]
         for p, c in r.lin.items():
-            lin[p] = lin.get(p, 0.0) + w * c
-            size[p] = max(size.get(p, 0.0), abs(w * c))
+            lin[p] = lin.get(p, 0.0) + w * value(c)
+            size[p] = max(size.get(p, 0.0), abs(w * value(c)))
         for p, c in r.der.items():
-            der[p] = der.get(p, 0.0) + w * c
-            dsize[p] = max(dsize.get(p, 0.0), abs(w * c))
+            der[p] = der.get(p, 0.0) + w * value(c)
+            dsize[p] = max(dsize.get(p, 0.0), abs(w * value(c)))
         if r.nonlinear != E.ZERO:
             nl = E.binop("+", nl, E.binop("*", E.Num(w), r.nonlinear))
         if r.source != E.ZERO:
@@ -674,7 +701,7 @@ def _numeric_singular_error(J, rows: list, cols: list[str], states: set[str]) ->
 
 
 def _select_dummies(g: _Graph, rows, times, exprs, order_of, states, init, weights, t0,
-                    tables) -> set[tuple[str, int]]:
+                    tables, nums=None) -> set[tuple[str, int]]:
     """Mattsson-Söderlind: level by level, a non-singular square block of the Jacobian of the
     differentiated relations with respect to their highest derivatives; its columns become
     dummy derivatives.  Candidates are taken in the order of preference described above."""
@@ -690,7 +717,8 @@ def _select_dummies(g: _Graph, rows, times, exprs, order_of, states, init, weigh
                     if o >= 1 and o == highest_order[p]})
     dummies: set[tuple[str, int]] = set()
     while level:
-        chosen = _independent_columns(level, cands, exprs, order_of, env, states, weights, tables)
+        chosen = _independent_columns(level, cands, exprs, order_of, env, states, weights, tables,
+                                      nums)
         if chosen is None:
             names = [rows[k].name for k, _ in level]
             raise RunError(
@@ -709,9 +737,11 @@ def _vars_in(e: E.Expr, order_of) -> list[tuple[str, int]]:
     return [order_of[s] for s in E.symbols(e) if s in order_of]
 
 
-def _independent_columns(level, cands, exprs, order_of, env, states, weights, tables):
+def _independent_columns(level, cands, exprs, order_of, env, states, weights, tables, nums=None):
     """As many candidates as relations in ``level`` whose Jacobian block is non-singular,
-    chosen greedily in order of preference (None when the block is rank-deficient)."""
+    chosen greedily in order of preference (None when the block is rank-deficient).
+    ``nums``: the values of the numbers that depend on parameters (other values than those the
+    trees were built with; :func:`eleves_cir.language.expr.evaluate`)."""
     # ∂(d^n R / dt^n)/∂x^(o) equals ∂R/∂x^(o-n): the Jacobian of the differentiated relation
     # in its highest derivatives; evaluated on the relation at its own order
     J = np.zeros((len(level), len(cands)))
@@ -720,7 +750,7 @@ def _independent_columns(level, cands, exprs, order_of, env, states, weights, ta
         for j, (p, o) in enumerate(cands):
             d = E.diff(e, der_name(p, o) if o else p)
             if d != E.ZERO:
-                J[i, j] = E.evaluate(d, env, tables)
+                J[i, j] = E.evaluate(d, env, tables, nums)
 
     def preference(j: int):
         p, o = cands[j]
@@ -769,27 +799,27 @@ def _rebuild(rows, places, states, times, exprs, order_of, dummies, marking, ori
             below = place_for(p, o - 1)
             place_set.add(name)
             new_places.append(name)
-            link_rows.append(Row(f"link({name})", (), {name: 1.0}, {below: -1.0}, E.ZERO,
-                                      E.ZERO, None))
+            link_rows.append(Row(f"link({name})", (), {name: E.ONE}, {below: E.Num(-1.0)},
+                                 E.ZERO, E.ZERO, None))
             derived.add(below)
         return name
 
     def as_row(base, name: str, e: E.Expr) -> Row:
         known = set(order_of)
         sp = E.split_relation(e, known.__contains__)
-        lin: dict[str, float] = {}
-        der: dict[str, float] = {}
+        lin: dict[str, E.Num] = {}
+        der: dict[str, E.Num] = {}
         for s, w in sp.lin.items():
-            c = E.evaluate(w, {})
-            if c == 0:
+            c = constant(w)
+            if c == E.ZERO:
                 continue
             p, o = order_of[s]
             if o == 0 or (p, o) in dummies:
                 tgt = place_for(p, o)
-                lin[tgt] = lin.get(tgt, 0.0) + c
+                lin[tgt] = E.binop("+", lin.get(tgt, E.ZERO), c)  # type: ignore[assignment]
             else:
                 below = place_for(p, o - 1)
-                der[below] = der.get(below, 0.0) + c
+                der[below] = E.binop("+", der.get(below, E.ZERO), c)  # type: ignore[assignment]
                 if o >= 2 or below not in states:
                     derived.add(below)
         ren = {}
@@ -840,13 +870,17 @@ def _singular_error(rows, row_ids: list[int], places: list[str]) -> RunError:
 # ---------------------------------------------------------------------------------------------
 # initial values of tied states
 
-def consistent_start(red: Reduced, init: dict[str, float], weights: dict[str, float],
+def consistent_start(red: Reduced, init: dict[str, float], weights: dict,
                      declared: set[str], t0: float = 0.0, tables: dict | None = None,
-                     origin_of: dict[str, str] | None = None) -> tuple[dict[str, float], list[str]]:
+                     origin_of: dict[str, str] | None = None,
+                     binding: P.Binding | None = None) -> tuple[dict[str, float], list[str]]:
     """The initial values projected onto the constraints that tie states (module docstring):
     minimise Σ w·(x - x0)² subject to the constraint relations at t0, by Newton on the
     Lagrange (KKT) system.  Places of the constraints that are not declared states weigh
-    nothing (the constraints set them).  Returns the new values and the warnings."""
+    nothing (the constraints set them).  Returns the new values and the warnings.
+    ``binding``: other values of the parameters than those the rows were built with."""
+    nums = binding.num if binding is not None else None
+    weights = {p: (binding.coef(w) if binding is not None else value(w)) for p, w in weights.items()}
     cons = [red.rows[i] for i in red.constraints]
     if not cons:
         return {}, []
@@ -864,8 +898,9 @@ def consistent_start(red: Reduced, init: dict[str, float], weights: dict[str, fl
     for _ in range(20):
         env = dict(zip(names, x))
         env[E.TIME] = t0
-        r = np.array([E.evaluate(e, env, tables) for e in exprs])
-        J = np.array([[E.evaluate(d, env, tables) if d != E.ZERO else 0.0 for d in row] for row in jac])
+        r = np.array([E.evaluate(e, env, tables, nums) for e in exprs])
+        J = np.array([[E.evaluate(d, env, tables, nums) if d != E.ZERO else 0.0 for d in row]
+                      for row in jac])
         n, m = len(names), len(exprs)
         K = np.zeros((n + m, n + m))
         K[:n, :n] = np.diag(w)

@@ -40,7 +40,6 @@ number of steps; ``meta['markings']`` counts the distinct markings met.
 
 from __future__ import annotations
 
-import dataclasses
 import math
 import time as _time
 import warnings
@@ -53,7 +52,6 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 from scipy.sparse.csgraph import maximum_bipartite_matching
 
-from ..codegen import pysource as codegen
 from ..errors import RunError, UsageError, did_you_mean
 from ..language import expr as E
 from ..net import Net
@@ -62,6 +60,9 @@ from ..reduction.index import IndexReduction
 LAST_STEP_MERGE = 1e-3  # a remainder below this fraction of a step lengthens the step before it
 DENSE_LIMIT = 300  # below this many places dense LU is faster than sparse
 KERNEL_LIMIT = 1000  # the kernel finds a row order by a dense LU (once a marking) and keeps n² per slot
+# what a result's metadata says of the build it ran (System.build_info; no wall times: the
+# metadata of two identical runs stays the same)
+BUILD_META = ("reused", "structural", "conditional", "runtime_numbers", "rebuilt_because")
 
 
 @dataclass(frozen=True)
@@ -180,6 +181,12 @@ class System:
     # constraints that tie states: a restart where a firing changed the structure
     start_from: Callable[[Mapping[str, float]], np.ndarray] | None = None
     reduced_for: tuple[int, ...] = ()    # the marking the index reduction was made for
+    # the value of each number that depends on parameters (a Num with a tree) for the values the
+    # system is bound to (the expressions above keep the values of the build they come from)
+    nums: Callable[[E.Num], float] | None = None
+    # (G, D) masks: the entries that are run-time numbers (they depend on parameters)
+    runtime: tuple[np.ndarray, np.ndarray] | None = None
+    build_info: dict = field(default_factory=dict)  # reused or not, structural parameters
 
     def index1(self, marking: np.ndarray) -> bool:
         """Whether the active rows of ``marking`` determine the algebraic places and the state
@@ -229,41 +236,6 @@ class System:
         return np.array([not m or any(marking[k] > 0 for k in m) for m in self.row_modes], bool)
 
 
-def _numeric_rows(net: Net, overrides: Mapping[str, float] | None):
-    """The net's relations with the parameter values in, as rows (Σ lin·p + Σ der·p' + f = s),
-    with the states, the declared states and every place's initial value."""
-    from ..reduction.elimination import Row
-    pv = param_values(net, overrides)
-    pnum = {k: E.Num(v) for k, v in pv.items()}
-
-    def num(e: E.Expr) -> E.Expr:
-        return E.substitute(e, lambda s: pnum.get(s.name))
-
-    all_names = [p.name for p in net.places]
-    states = {p.name for p in net.places if p.kind == "state"}
-    rows_by_name: dict[str, Row] = {}
-    rows: list[Row] = []
-    for t in net.transitions:
-        row = Row(t.name, t.modes, {}, {}, num(t.nonlinear), num(t.source), t.origin)
-        rows_by_name[t.name] = row
-        rows.append(row)
-    for a in net.arcs:
-        if a.kind == "nl":
-            continue
-        w = E.evaluate(num(a.weight), {}) if a.weight is not None else 0.0
-        bucket = rows_by_name[a.transition].lin if a.kind == "lin" else rows_by_name[a.transition].der
-        bucket[a.place] = bucket.get(a.place, 0.0) + w
-    # a derivative of weight zero (a rotor inertia Jm = 0) is no derivative: the place is a
-    # state only where some relation keeps a non-zero weight on its derivative
-    for row in rows:
-        if any(w == 0 for w in row.der.values()):
-            row.der = {p: w for p, w in row.der.items() if w != 0}
-    declared = states
-    states = {p for row in rows for p in row.der}
-    start = {p.name: E.evaluate(num(p.init), {}) for p in net.places}
-    return num, all_names, rows, states, declared, start
-
-
 def index_analysis(net: Net, overrides: Mapping[str, float] | None = None,
                    markings: list[Mapping[str, int]] | None = None,
                    numeric: bool = True) -> list[tuple[IndexReduction, list[str]]]:
@@ -273,14 +245,15 @@ def index_analysis(net: Net, overrides: Mapping[str, float] | None = None,
     singular starts) for the first marking; the others get the structural analysis.  Raises
     :class:`RunError` for a singular net."""
     from ..reduction.elimination import eliminate_aliases
-    _, all_names, rows, states, declared, start = _numeric_rows(net, overrides)
+    from .build import numeric_rows, reduce_index
+    _, all_names, rows, states, declared, start, _ = numeric_rows(net, param_values(net, overrides))
     red = eliminate_aliases(rows, all_names, states, frozenset(declared - states))
     if markings is None:
         markings = [{md.name: md.tokens for md in net.modes}]
     out = []
     for k, mk in enumerate(markings):
-        res = _reduce_index(net, red.rows, red.kept, states, declared, start, mk,
-                            numeric and k == 0)
+        res = reduce_index(net, red.rows, red.kept, states, declared, start, mk,
+                           numeric and k == 0)
         out.append((res[3], res[4]))
     return out
 
@@ -312,200 +285,21 @@ def reachable_markings(net: Net, limit: int = 64) -> tuple[list[dict[str, int]],
 
 def build_system(net: Net, overrides: Mapping[str, float] | None = None,
                  backend: str = "numpy", reduce: bool = True, explicit: bool = True,
-                 marking: Mapping[str, int] | None = None, numeric: bool = False) -> System:
+                 marking: Mapping[str, int] | None = None, numeric: bool = False,
+                 reuse: bool = False) -> System:
     """Substitute parameter values, reduce (alias elimination, index reduction for ``marking``,
-    the initial one by default), build matrices, generate code.
+    the initial one by default), build matrices, generate code: a new build
+    (:func:`eleves_cir.stepping.build.build`).  ``reuse``: from a build of this process that
+    serves these values when there is one (:func:`eleves_cir.stepping.build.system_for`, what
+    :func:`simulate` does; ``reduce``, ``explicit`` and ``numeric`` then take their defaults).
 
     The initialisation's matrix of the result is checked at its starting point (one dense LU
     of the solved places); only when it is singular does the build run again with the numeric
     part of the index reduction (``numeric=True``: hidden constraints, or the named error)."""
-    from ..reduction.elimination import Reduction, eliminate_aliases, eliminate_explicit, eliminate_terminal
-    num, all_names, rows, states, declared, start = _numeric_rows(net, overrides)
-    if reduce:
-        red = eliminate_aliases(rows, all_names, states, frozenset(declared - states))
-        rows, names = red.rows, red.kept
-    else:
-        names = all_names
-    if marking is None:
-        marking = {md.name: md.tokens for md in net.modes}
-    rows, names, states, index_report, warnings, start, restart = _reduce_index(
-        net, rows, names, states, declared, start, marking, numeric)
-    if reduce:
-        if index_report.changed:
-            # the states made algebraic are often aliases now (C2.v = C1.v): a second pass
-            red2 = eliminate_aliases(rows, names, states)
-            first = red.eliminated
-            composed = {p: E.substitute(e, lambda s: red2.eliminated.get(s.name))
-                        for p, e in first.items()}
-            composed.update(red2.eliminated)
-            red = Reduction(red2.rows, red2.kept, composed, red.removed_rows + red2.removed_rows)
-        else:
-            red = Reduction(rows, names, red.eliminated, red.removed_rows)
-        if explicit:
-            red = eliminate_explicit(red, states)
-            red = eliminate_terminal(red, states)
-        rows, names, elim = red.rows, red.kept, red.eliminated
-    else:
-        elim = {}
-
-    def kept(e: E.Expr) -> E.Expr:
-        return E.substitute(num(e), lambda s: elim.get(s.name)) if elim else num(e)
-
-    names = band_order(rows, names)
-    index = {n: j for j, n in enumerate(names)}
-    tables = {t.name: k for k, t in enumerate(net.tables)}
-    n = len(names)
-    m = len(rows)
-    G = np.zeros((m, n))
-    D = np.zeros((m, n))
-    for i, row in enumerate(rows):
-        for p, w in row.lin.items():
-            G[i, index[p]] += w
-        for p, w in row.der.items():
-            D[i, index[p]] += w
-    mode_names = [md.name for md in net.modes]
-    mindex = {nm: k for k, nm in enumerate(mode_names)}
-    row_modes = [tuple(mindex[x] for x in row.modes) for row in rows]
-    src_assign, nl_assign, jac_assign = [], [], []
-    jr, jc = [], []
-    nl_rows = []
-    for i, row in enumerate(rows):
-        if row.source != E.ZERO:
-            src_assign.append((i, row.source))
-        f = row.nonlinear
-        if f != E.ZERO:
-            nl_rows.append(i)
-            nl_assign.append((i, f))
-            for pname in sorted(E.symbols(f) & index.keys()):
-                d = E.diff(f, pname)
-                if d != E.ZERO:
-                    jac_assign.append((len(jr), d))
-                    jr.append(i)
-                    jc.append(index[pname])
-    guards = [(k, kept(ev.guard)) for k, ev in enumerate(net.events)]
-    outs = [(k, kept(o.expr)) for k, o in enumerate(net.outputs)]
-    places_all = [(k, kept(E.Sym(nm))) for k, nm in enumerate(all_names)]
-    init = np.array([start.get(nm, 0.0) for nm in names]) if n else np.zeros(0)
-    model = (("f_src", src_assign), ("f_nl", nl_assign), ("f_jac", jac_assign), ("f_guard", guards),
-             ("f_out", outs), ("f_all", places_all))
-    if backend == "numpy":
-        # the reference: plain Python source, lazy if()
-        src = codegen.HELPERS + codegen.table_source([(t.xs, t.ys) for t in net.tables])
-        for fname, assign in model:
-            src += "\n" + codegen.function_source(fname, assign, index, tables)
-        mod = codegen.load_module(src, "py")
-        funcs = {fname: getattr(mod, fname) for fname, _ in model}
-    elif backend == "numba":
-        # native code straight from the trees (LLVM, milliseconds): the kernel's functions, and
-        # the outputs and full state evaluated on the samples after the run
-        from ..codegen.llvm import compile_native
-        model += (("f_res", _residual_assign(G, D, names, nl_assign)),)
-        funcs = compile_native(model, index, [(t.xs, t.ys) for t in net.tables], tables,
-                               cold=("f_out", "f_all"))
-    else:
-        raise UsageError(f"unknown backend '{backend}'", hint="use numpy or numba")
-    system = System(
-        net, names, index, np.array([nm in states for nm in names], bool), G, D,
-        row_modes, np.array(nl_rows, int), np.array(jr, int), np.array(jc, int), mode_names,
-        np.array([md.tokens for md in net.modes], int),
-        [ev.name for ev in net.events], [tuple(mindex[x] for x in ev.inputs) for ev in net.events],
-        [tuple(mindex[x] for x in ev.outputs) for ev in net.events],
-        [ev.origin for ev in net.events], [o.name for o in net.outputs], init,
-        funcs["f_src"], funcs["f_nl"], funcs["f_jac"], funcs["f_guard"], funcs["f_out"],
-        [row.name for row in rows], [row.origin for row in rows], nl_assign, src_assign, all_names,
-        {k: kept(E.Sym(k)) for k in elim}, funcs["f_all"],
-        backend,
-        _kernel() if backend == "numba" else None,
-        funcs.get("f_res"), index_report, tuple(warnings),
-        lambda values: np.array([restart(values).get(nm, 0.0) for nm in names]),
-        tuple(int(marking.get(md.name, 0)) for md in net.modes))
-    if not numeric and n <= 1000:
-        from ..reduction.index import singular_matrix
-        t0 = float(net.analysis_dict.get("start", 0.0))
-        # with no place left to solve, every place was computed explicitly: a singular net
-        # would have been divided by a rounding residue, so the numeric checks run on the rows
-        if n == 0 or singular_matrix(system.init_matrix(np.array(system.reduced_for, int),
-                                                        system.init, t0)[0]):
-            # a constraint that structure does not show, or a net that is singular: the
-            # numeric part of the index reduction finds the first or names the second
-            return build_system(net, overrides, backend, reduce, explicit, marking, numeric=True)
-    return system
-
-
-def _reduce_index(net: Net, rows: list, places: list[str], states: set[str], declared: set[str],
-                  start: dict[str, float], marking: Mapping[str, int], numeric: bool = True):
-    """Index reduction for ``marking`` (eleves_cir/reduction/index.py): the rows, places and states of the
-    index-1 system, its account, the warnings on tied initial values, the initial values (the
-    declared ones projected onto the constraints that tie states), and the function that does
-    that projection again from other values (a restart after a firing changed the structure)."""
-    from ..reduction.index import consistent_start, reduce_index
-    marking0 = {m for m, k in marking.items() if k > 0}
-    weights: dict[str, float] = {}
-    for row in rows:
-        for p, w in row.der.items():
-            weights[p] = weights.get(p, 0.0) + abs(w)
-    tables = {t.name: (t.xs, t.ys) for t in net.tables}
-    t0 = float(net.analysis_dict.get("start", 0.0))
-    try:
-        red = reduce_index(rows, places, states, marking0, start, weights, t0, tables,
-                           tuple(sorted(marking0)) if net.modes else (), numeric)
-    except E.ExprError as exc:
-        raise RunError(f"index reduction: {exc}") from None
-    if not red.report.changed:
-        return rows, places, states, red.report, [], start, lambda values: values
-    # the states named in the account carry their declaration's line too
-    report = dataclasses.replace(red.report, origins=red.report.origins + tuple(
-        (p.name, p.origin) for p in net.places if p.origin and p.kind == "state"))
-    # a state's initial value is named where it was given: the line of the parameter its
-    # initial value reads (an instance's v0=5), else the state's own declaration
-    params = {q.name: q for q in net.params}
-    origin_of = {}
-    for p in net.places:
-        src = params.get(p.init.name) if isinstance(p.init, E.Sym) else None
-        if src is not None and src.origin:
-            origin_of[p.name] = f"{src.name}, {src.origin}"
-        elif p.origin:
-            origin_of[p.name] = p.origin
-
-    def project(values: Mapping[str, float], t: float = t0) -> tuple[dict[str, float], list[str]]:
-        out = {p: float(values.get(p, 0.0)) for p in red.places}
-        moved, warnings = consistent_start(red, out, weights, declared, t, tables, origin_of)
-        out.update(moved)
-        return out, warnings
-
-    new_start, warnings = project(start)
-    return (red.rows, red.places, red.states, report, warnings, new_start,
-            lambda values: project(values)[0])
-
-
-def _residual_assign(G: np.ndarray, D: np.ndarray, names: list[str],
-                     nl_assign: list) -> list[tuple[int, E.Expr]]:
-    """The assignments of the kernel's residual function for a step (paper: G·I + H'·dI/dt
-    terms of the global net): ``out[r] = Σ G[r, c]·x_c + f_r(x, t)`` and
-    ``out[m + r] = Σ D[r, c]·x_c`` for each of the m rows. With the matrices' numbers in the
-    code, a Newton iteration of the paper's EV evaluates its residual about four times faster
-    than through the row-compressed loops (which the initialisation still uses)."""
-    m = G.shape[0]
-    nl = dict(nl_assign)
-    out: list[tuple[int, E.Expr]] = []
-
-    def dot(row: np.ndarray) -> E.Expr | None:
-        acc: E.Expr | None = None
-        for c in np.flatnonzero(row):
-            term = E.binop("*", E.Num(float(row[c])), E.Sym(names[c]))
-            acc = term if acc is None else E.binop("+", acc, term)
-        return acc
-
-    for r in range(m):
-        lin = dot(G[r])
-        f = nl.get(r)
-        e = lin if f is None else (f if lin is None else E.binop("+", lin, f))
-        if e is not None:
-            out.append((r, e))
-        d = dot(D[r])
-        if d is not None:
-            out.append((m + r, d))
-    return out
+    from .build import build, system_for
+    if reuse:
+        return system_for(net, overrides, backend, marking)
+    return build(net, overrides, backend, reduce, explicit, marking, numeric)
 
 
 def band_order(rows, names: list[str]) -> list[str]:
@@ -557,7 +351,7 @@ def codegen_eval(e: E.Expr, x: np.ndarray, t: float, system: System) -> float:
     env = {nm: float(x[j]) for j, nm in enumerate(system.names)}
     env[E.TIME] = t
     tables = {tb.name: (tb.xs, tb.ys) for tb in system.net.tables}
-    return E.evaluate(e, env, tables)
+    return E.evaluate(e, env, tables, system.nums)
 
 
 def _kernel():
@@ -1226,6 +1020,10 @@ class _Run:
                 "warnings": list(s.warnings) + list(getattr(self, "grid_notes", ()))}
         if s.index_reduction.changed:
             meta["index_reduction"] = s.index_reduction.as_meta()
+        if s.build_info:
+            # whether the run reused a build of the process, and the parameters whose values
+            # need a new build (stepping/build.py)
+            meta["build"] = {k: s.build_info[k] for k in BUILD_META if k in s.build_info}
         meta["units"] = _column_units(s.net, list(cols))
         if reason:
             meta["error"] = reason
@@ -1275,7 +1073,7 @@ def simulate(net: Net, overrides: Mapping[str, float] | None = None,
     ``on_fire(t, names, x_before, x_after)``, if given, is called after the firings of each step.
     """
     opts = options or run_options(net)
-    sysm = system or build_system(net, overrides, opts.backend)
+    sysm = system or build_system(net, overrides, opts.backend, reuse=True)
     # a firing may change which states the relations tie (an ideal switch closing between two
     # capacitors): the run then goes on from that point in the system reduced for the new
     # marking, its states projected onto the new constraints (the charge is shared at the
@@ -1297,7 +1095,7 @@ def simulate(net: Net, overrides: Mapping[str, float] | None = None,
             key = tuple(int(v) for v in r.marking)
             if key not in systems:
                 mk = {md.name: int(v) for md, v in zip(net.modes, key)}
-                systems[key] = build_system(net, overrides, opts.backend, marking=mk)
+                systems[key] = build_system(net, overrides, opts.backend, marking=mk, reuse=True)
             sysm = systems[key]
             segment = _Segment(r.step, sysm.start_from(r.values), np.array(key, np.int64))
             continue
