@@ -97,6 +97,9 @@ _cache: weakref.WeakValueDictionary[str, _Module] = weakref.WeakValueDictionary(
 # load the paper EV's functions, against 0.1 s to compile them)
 _objects: dict[str, bytes] = {}
 OBJECTS_KEPT = 64
+# modules whose machine code this process made (LLVM's code generation), and those loaded from
+# machine code made before (in this process or kept on disk)
+stats = {"compiled": 0, "loaded": 0}
 
 
 def _keep_object(key: str, obj: bytes | None) -> None:
@@ -224,6 +227,7 @@ class _Module:
                                      getbuffer_func=lambda _m: cached)
         self.engine.finalize_object()
         self.from_disk = cached is not None
+        stats["compiled" if compiled else "loaded"] += 1
         if compiled and path is not None:
             _disk_write(path, compiled[0])
         _keep_object(key, compiled[0] if compiled else cached)

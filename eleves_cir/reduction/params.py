@@ -151,15 +151,60 @@ class Decisions:
 
     def parameters(self) -> tuple[frozenset[str], frozenset[str]]:
         """(structural, conditional) parameters, by the names the trees read (see the module's
-        docstring); :func:`closure` adds the parameters these are computed from."""
+        docstring); :func:`closure` adds the parameters these are computed from.
+
+        An equality that held is structural unless it holds for any values: ``Mv*0 == 0``,
+        a coefficient divided by itself, which the folding of a relation makes; told apart by
+        evaluating it at two points far from the build's values (every parameter moved by
+        tens of percent and an offset).  This is the account given to the user; the check of
+        a bind evaluates every decision, identities included."""
+        return self._account()[:2]
+
+    def reasons(self) -> dict[str, str]:
+        """Per structural parameter, one decision that holds only at its value (for the user)."""
+        return self._account()[2]
+
+    def _account(self) -> tuple[frozenset[str], frozenset[str], dict[str, str]]:
+        if getattr(self, "_memo_account", None) is not None:
+            return self._memo_account  # type: ignore[has-type]
         structural: set[str] = set()
         conditional: set[str] = set()
-        for ta, tb, same, _ in self._equal.values():
+        why: dict[str, str] = {}
+        nominal = sorted(self.nominal.items())
+
+        def moved(only: str | None, seed: int) -> Binding:
+            vals = dict(self.nominal)
+            for (p, v), (u, w) in zip(nominal, _noise(seed)):
+                if only is None or p == only:
+                    vals[p] = v * (1 + 0.37 * u) + 0.29 * w
+            return Binding(vals)
+
+        everywhere = [moved(None, k) for k in (1, 2)]
+        alone: dict[str, list[Binding]] = {}
+        for ta, tb, same, stage in self._equal.values():
             names = E.symbols(ta) | E.symbols(tb)
-            (structural if same else conditional).update(names)
+            if not same:
+                conditional.update(names)
+                continue
+            if all(_holds(ta, tb, b) for b in everywhere):
+                continue  # an identity
+            for p in sorted(names):
+                if p not in alone:
+                    alone[p] = [moved(p, k) for k in (3, 4)]
+                if not all(_holds(ta, tb, b) for b in alone[p]):
+                    structural.add(p)
+                    why.setdefault(p, f"{stage}: {_text(ta)} == {_text(tb)}")
+                else:
+                    conditional.add(p)
         for c in self._choices:
-            (structural if c.structural else conditional).update(c.params)
-        return frozenset(structural), frozenset(conditional - structural)
+            if c.structural:
+                structural.update(c.params)
+                for p in c.params:
+                    why.setdefault(p, f"{c.stage}: {c.what}")
+            else:
+                conditional.update(c.params)
+        self._memo_account = (frozenset(structural), frozenset(conditional - structural), why)
+        return self._memo_account
 
     def broken(self, binding: Binding) -> Broken | None:
         """The first decision that the values of ``binding`` break, or None when the build
@@ -190,6 +235,24 @@ class Decisions:
                         if p in self.nominal and p in binding.values
                         and _bits(self.nominal[p]) != _bits(binding.values[p]))
         return Broken(stage, what, changed)
+
+
+def _noise(seed: int) -> Iterator[tuple[float, float]]:
+    """Pairs of numbers in [-1, 1), the same for a seed (a linear congruential sequence: the
+    account does not depend on the process's random state)."""
+    x = seed * 2654435761 % 2**32
+    while True:
+        x = (1103515245 * x + 12345) % 2**31
+        u = x / 2**30 - 1
+        x = (1103515245 * x + 12345) % 2**31
+        yield u, x / 2**30 - 1
+
+
+def _holds(ta: E.Expr, tb: E.Expr, b: Binding) -> bool:
+    try:
+        return _value(ta, b) == _value(tb, b)
+    except E.ExprError:
+        return False
 
 
 def _value(t: E.Expr, binding: Binding) -> float:

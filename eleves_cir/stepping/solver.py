@@ -1201,14 +1201,28 @@ def _generated_lu(s: System, ws: tuple, mats: tuple, none: tuple, stats: np.ndar
     order = perm[slot].copy()
     # the terms of each row of P·J, in the order of the kernel's _scatter_row
     rows = []
+    # the entries of G and D that depend on parameters are run-time numbers of the generated
+    # code too (kinds 3 and 4, the values in its vector): the code of one pattern then serves
+    # every value of the parameters, and a sweep does not compile it again
+    Gm, Dm = s.runtime if s.runtime is not None else (None, None)
+    values: list[float] = []
+
+    def term(col: int, kind: int, v: float, runtime: bool) -> tuple[int, int, float]:
+        if not runtime:
+            return col, kind, v
+        values.append(v)
+        return col, kind + 3, float(len(values) - 1)
+
     for i in range(n):
         r = act[order[i]]
-        terms = [(int(Gc[q]), 0, float(Gv[q])) for q in range(Gp[r], Gp[r + 1])]
-        terms += [(int(Dc[q]), 1, float(Dv[q])) for q in range(Dp[r], Dp[r + 1])]
+        terms = [term(int(Gc[q]), 0, float(Gv[q]), Gm is not None and bool(Gm[r, Gc[q]]))
+                 for q in range(Gp[r], Gp[r + 1])]
+        terms += [term(int(Dc[q]), 1, float(Dv[q]), Dm is not None and bool(Dm[r, Dc[q]]))
+                  for q in range(Dp[r], Dp[r + 1])]
         terms += [(int(jc[q]), 2, float(q)) for q in range(jp[r], jp[r + 1])]
         rows.append(terms)
     f_fac, f_sol = compile_lu(n, order, rows, Lptr[slot].copy(), Uptr[slot].copy(),
-                              LUc[slot, :nnz].copy())
+                              LUc[slot, :nnz].copy(), values=values)
     for k in range(LUv.shape[0]):
         if (slot_used[k] and slot_mark[k, nm] != 0 and np.array_equal(perm[k], order)
                 and np.array_equal(slot_mark[k, :nm], slot_mark[slot, :nm])):
