@@ -223,7 +223,8 @@ class Prepared:
     decisions: P.Decisions
     structural: frozenset[str]
     conditional: frozenset[str]
-    layout: dict                # the System's fields that no value changes
+    layout: Layout              # noqa: F821 - what the system's indices mean (no value changes it)
+    exprs: dict                 # the expressions of the system's Functions
     G_entries: tuple            # (row, column, number) of G
     D_entries: tuple
     start_nums: Mapping[str, E.Num]   # every place's initial value, before any projection
@@ -258,7 +259,7 @@ def prepare(net: Net, overrides: Mapping[str, float] | None = None, backend: str
         eliminate_explicit,
         eliminate_terminal,
     )
-    from .solver import band_order, param_values
+    from .system import band_order, param_values
     t_start = time.perf_counter()
     if backend not in ("numpy", "numba"):
         raise UsageError(f"unknown backend '{backend}'", hint="use numpy or numba")
@@ -269,6 +270,7 @@ def prepare(net: Net, overrides: Mapping[str, float] | None = None, backend: str
     with rec.active():
         with rec.during("the net's weights with the parameters' values in"):
             num, all_names, rows, states, declared, start, start_nums = numeric_rows(net, pv)
+        relations = tuple(rows)  # no pass changes a row in place: they make new ones
         rec.start_params = P.tree_params(start_nums.values())  # type: ignore[attr-defined]
         if reduce:
             with rec.during("alias elimination"):
@@ -293,7 +295,7 @@ def prepare(net: Net, overrides: Mapping[str, float] | None = None, backend: str
                 red = Reduction(rows, names, red.eliminated, red.removed_rows)
             if explicit:
                 with rec.during("explicit elimination"):
-                    red = eliminate_explicit(red, states)
+                    red = eliminate_explicit(red, states, units={p.name: p.unit for p in net.places})
                 with rec.during("terminal elimination"):
                     red = eliminate_terminal(red, states)
             rows, names, elim = red.rows, red.kept, red.eliminated
@@ -368,36 +370,41 @@ def prepare(net: Net, overrides: Mapping[str, float] | None = None, backend: str
     exprs = {p.name: p.expr for p in net.params}
     structural = P.closure(structural, exprs)
     conditional = P.closure(conditional, exprs) - structural
-    n = len(names)
-    layout = dict(
-        names=names, index=index, is_state=np.array([nm in states for nm in names], bool),
-        row_modes=row_modes, nl_rows=np.array(nl_rows, int), jac_rows=np.array(jr, int),
-        jac_cols=np.array(jc, int), mode_names=mode_names,
+    from .system import Layout
+    layout = Layout(
+        net=net, names=tuple(names), index=index,
+        is_state=np.array([nm in states for nm in names], bool), all_names=tuple(all_names),
+        transition_names=tuple(row.name for row in rows),
+        transition_origins=tuple(row.origin for row in rows),
+        row_modes=tuple(row_modes), nl_rows=np.array(nl_rows, int), jac_rows=np.array(jr, int),
+        jac_cols=np.array(jc, int), mode_names=tuple(mode_names),
         marking0=np.array([md.tokens for md in net.modes], int),
-        event_names=[ev.name for ev in net.events],
-        event_in=[tuple(mindex[x] for x in ev.inputs) for ev in net.events],
-        event_out=[tuple(mindex[x] for x in ev.outputs) for ev in net.events],
-        event_origin=[ev.origin for ev in net.events], output_names=[o.name for o in net.outputs],
-        transition_names=[row.name for row in rows], transition_origins=[row.origin for row in rows],
-        nl_exprs=nl_assign, src_exprs=src_assign, all_names=all_names,
-        elim_exprs={k: kept(E.Sym(k)) for k in elim}, m=len(rows), n=n,
-        reduced_for=tuple(int(marking.get(md.name, 0)) for md in net.modes))
-    return Prepared(net, backend, (reduce, explicit, layout["reduced_for"]), numeric, pv, rec,
-                    structural, conditional, layout, tuple(G_entries), tuple(D_entries),
+        reduced_for=tuple(int(marking.get(md.name, 0)) for md in net.modes),
+        event_names=tuple(ev.name for ev in net.events),
+        event_in=tuple(tuple(mindex[x] for x in ev.inputs) for ev in net.events),
+        event_out=tuple(tuple(mindex[x] for x in ev.outputs) for ev in net.events),
+        event_origins=tuple(ev.origin for ev in net.events),
+        output_names=tuple(o.name for o in net.outputs))
+    exprs_of = dict(nl_exprs=tuple(nl_assign), src_exprs=tuple(src_assign),
+                    elim_exprs={k: kept(E.Sym(k)) for k in elim},
+                    relations=relations if reduce and explicit else ())
+    return Prepared(net, backend, (reduce, explicit, layout.reduced_for), numeric, pv, rec,
+                    structural, conditional, layout, exprs_of, tuple(G_entries), tuple(D_entries),
                     start_nums, project, tuple(slots), code, len(slots), index_report,
                     time.perf_counter() - t_start)
 
 
-def bind(prep: Prepared, overrides: Mapping[str, float] | None = None,
-         reused: bool = True) -> System:  # noqa: F821 - the solver's System
+def bind(prep: Prepared, overrides: Mapping[str, float] | None = None, reused: bool = True,
+         because: str | None = None) -> System:  # noqa: F821 - stepping.system.System
     """The system of ``prep`` for the parameter values ``overrides``: G, D, the initial values
     and the run-time numbers computed from their trees (the same numbers, to the bit, as a build
     made for these values), the generated functions loaded with them.  Raises
     :class:`Rebuild` when the values break a decision of the build (naming it), or make its
-    initialisation singular.  ``reused``: what the system's ``build_info`` says of it."""
+    initialisation singular.  ``reused``: what the system's ``diagnostics.build`` says of it;
+    ``because``: why the builds kept before did not serve (``rebuilt_because``)."""
     import time
 
-    from .solver import System, _kernel, param_values
+    from .system import Diagnostics, Functions, Matrices, System, _kernel, param_values
     t_start = time.perf_counter()
     lay = prep.layout
     pv = param_values(prep.net, overrides)
@@ -407,9 +414,9 @@ def bind(prep: Prepared, overrides: Mapping[str, float] | None = None,
         broken = prep.decisions.broken(b)
         if broken is not None:
             raise Rebuild(broken)
+    m, n = len(lay.transition_names), len(lay.names)
     try:
         values = [b.value(t) for t in prep.slots]
-        m, n = lay["m"], lay["n"]
         G = np.zeros((m, n))
         D = np.zeros((m, n))
         Gm = np.zeros((m, n), bool)
@@ -426,7 +433,7 @@ def bind(prep: Prepared, overrides: Mapping[str, float] | None = None,
             start, warnings = b.start, []
     except E.ExprError as exc:
         raise Rebuild(f"a number of the build cannot be computed for these values ({exc})") from None
-    names = lay["names"]
+    names = lay.names
     init = np.array([start.get(nm, 0.0) for nm in names]) if n else np.zeros(0)
     if prep.backend == "numpy":
         mod = prep.code
@@ -445,23 +452,25 @@ def bind(prep: Prepared, overrides: Mapping[str, float] | None = None,
     info = {"reused": reused, "structural": sorted(prep.structural),
             "conditional": sorted(prep.conditional), "decisions": len(prep.decisions),
             "runtime_numbers": prep.n_params, "build_s": round(prep.build_seconds, 4)}
-    system = System(
-        prep.net, names, lay["index"], lay["is_state"], G, D, lay["row_modes"], lay["nl_rows"],
-        lay["jac_rows"], lay["jac_cols"], lay["mode_names"], lay["marking0"], lay["event_names"],
-        lay["event_in"], lay["event_out"], lay["event_origin"], lay["output_names"], init,
-        funcs["f_src"], funcs["f_nl"], funcs["f_jac"], funcs["f_guard"], funcs["f_out"],
-        lay["transition_names"], lay["transition_origins"], lay["nl_exprs"], lay["src_exprs"],
-        lay["all_names"], lay["elim_exprs"], funcs["f_all"], prep.backend,
-        _kernel() if prep.backend == "numba" else None, funcs.get("f_res"), prep.index_report,
-        tuple(warnings), start_from, lay["reduced_for"], nums=b.num, runtime=(Gm, Dm),
-        build_info=info)
+    if because is not None:
+        info["rebuilt_because"] = because
+    functions = Functions(
+        backend=prep.backend, f_src=funcs["f_src"], f_nl=funcs["f_nl"], f_jac=funcs["f_jac"],
+        f_guard=funcs["f_guard"], f_out=funcs["f_out"], f_all=funcs["f_all"],
+        start_from=start_from, f_res=funcs.get("f_res"),
+        kernel=_kernel() if prep.backend == "numba" else None, nums=b.num, **prep.exprs)
+    system = System(layout=lay,
+                    matrices=Matrices(G=G, D=D, init=init, runtime=(Gm, Dm)),
+                    functions=functions,
+                    diagnostics=Diagnostics(index_reduction=prep.index_report,
+                                            warnings=tuple(warnings), build=info))
     if not prep.numeric and n <= 1000:
         from ..reduction.index import singular_matrix
         t0 = float(prep.net.analysis_dict.get("start", 0.0))
         # with no place left to solve, every place was computed explicitly: a singular net
         # would have been divided by a rounding residue, so the numeric checks run on the rows
-        if n == 0 or singular_matrix(system.init_matrix(np.array(system.reduced_for, int),
-                                                        system.init, t0)[0]):
+        if n == 0 or singular_matrix(system.init_matrix(np.array(lay.reduced_for, int),
+                                                        init, t0)[0]):
             raise Rebuild("the initialisation is singular: the numeric part of the index "
                           "reduction is needed", numeric=True)
     info["bind_s"] = round(time.perf_counter() - t_start, 4)
@@ -509,14 +518,16 @@ def net_digest(net: Net) -> str:
 
 
 def system_for(net: Net, overrides: Mapping[str, float] | None = None, backend: str = "numpy",
-               marking: Mapping[str, int] | None = None) -> System:  # noqa: F821
+               marking: Mapping[str, int] | None = None, reduce: bool = True,
+               explicit: bool = True) -> System:  # noqa: F821
     """The system of ``net`` for these parameter values, from a build of this process when one
     serves them (its decisions hold), else from a new build, which is kept.  Its
     ``build_info`` says whether a build was reused, the parameters that are structural and
     conditional, and why the builds kept did not serve (``rebuilt_because``)."""
     if marking is None:
         marking = {md.name: md.tokens for md in net.modes}
-    key = (net_digest(net), backend, tuple(int(marking.get(md.name, 0)) for md in net.modes))
+    key = (net_digest(net), backend, tuple(int(marking.get(md.name, 0)) for md in net.modes),
+           reduce, explicit)
     kept = _builds.pop(key, [])
     _builds[key] = kept  # the most recently used last
     while len(_builds) > NETS_KEPT:
@@ -534,10 +545,11 @@ def system_for(net: Net, overrides: Mapping[str, float] | None = None, backend: 
         return system
     numeric = False
     while True:
-        prep = prepare(net, overrides, backend, marking=marking, numeric=numeric)
+        prep = prepare(net, overrides, backend, reduce, explicit, marking, numeric)
         counters["prepared"] += 1
         try:
-            system = bind(prep, overrides, reused=False)
+            system = bind(prep, overrides, reused=False,
+                          because=reasons[-1] if reasons else None)
         except Rebuild as exc:
             if not exc.numeric or numeric:
                 raise
@@ -546,8 +558,6 @@ def system_for(net: Net, overrides: Mapping[str, float] | None = None, backend: 
         break
     kept.append(prep)
     del kept[:-BUILDS_PER_NET]
-    if reasons:
-        system.build_info["rebuilt_because"] = reasons[-1]
     return system
 
 

@@ -225,9 +225,10 @@ def test_run_time_numbers_give_the_numbers_of_literals(name, backend, tmp_path):
     net = _net(name, tmp_path)
     lit = _literal(net)
     a, b = build_system(net, backend=backend), build_system(lit, backend=backend)
-    assert a.build_info["runtime_numbers"] > 0 and b.build_info["runtime_numbers"] == 0
+    assert a.diagnostics.build["runtime_numbers"] > 0
+    assert b.diagnostics.build["runtime_numbers"] == 0
     for m in ("G", "D", "init"):
-        assert np.array_equal(bits(getattr(a, m)), bits(getattr(b, m))), m
+        assert np.array_equal(bits(getattr(a.matrices, m)), bits(getattr(b.matrices, m))), m
     step = net.analysis_dict["step"]
     opts = run_options(net, stop=(400 if backend == "numba" else 40) * step, backend=backend)
     assert_same_run(simulate(net, options=opts, system=a), simulate(lit, options=opts, system=b),
