@@ -776,12 +776,14 @@ def _sep(op: str) -> str:
     return op if op in "*/^" else f" {op} "
 
 
-def tree_value(tree: Expr, params: Mapping[str, float], memo: dict[int, float] | None = None) -> float:
+def tree_value(tree: Expr, params: Mapping[str, float],
+               memo: dict[int, tuple[Expr, float]] | None = None) -> float:
     """The value of a number's ``tree`` (:class:`Num`) for the parameter values ``params``: the
     folding operations that made it, the same float operations in the same order (so the
     parameters' own values give the number's value to the bit, -0.0 folded to 0.0 as folding
-    does).  ``memo`` (by node identity; the trees must outlive it) shares the work of common
-    sub-trees.  A division by zero, or a value that is not finite, is an :class:`ExprError`."""
+    does).  ``memo`` (node identity -> (node, value): it keeps the nodes alive, so that an
+    identity is never reused while it is in the memo) shares the work of common sub-trees.  A
+    division by zero, or a value that is not finite, is an :class:`ExprError`."""
     memo = {} if memo is None else memo
     stack: list[tuple[Expr, bool]] = [(tree, False)]
     while stack:
@@ -791,19 +793,19 @@ def tree_value(tree: Expr, params: Mapping[str, float], memo: dict[int, float] |
             continue
         t = type(n)
         if t is Num:
-            memo[key] = n.value  # type: ignore[attr-defined]
+            memo[key] = (n, n.value)  # type: ignore[attr-defined]
             continue
         if t is Sym:
             if n.name not in params:  # type: ignore[attr-defined]
                 raise ExprError(f"unknown parameter '{n.name}'")  # type: ignore[attr-defined]
-            memo[key] = params[n.name]  # type: ignore[attr-defined]
+            memo[key] = (n, params[n.name])  # type: ignore[attr-defined]
             continue
         kids = (n.a,) if t is Neg else (n.a, n.b) if t is Bin else n.args  # type: ignore[attr-defined]
         if not ready:
             stack.append((n, True))
             stack.extend((k, False) for k in kids if id(k) not in memo)
             continue
-        vals = [memo[id(k)] for k in kids]
+        vals = [memo[id(k)][1] for k in kids]
         try:
             if t is Neg:
                 v = -vals[0]
@@ -815,12 +817,12 @@ def tree_value(tree: Expr, params: Mapping[str, float], memo: dict[int, float] |
                 v = NUMERIC[n.fn](*vals)  # type: ignore[attr-defined]
             if v != v or v in (math.inf, -math.inf):
                 raise ExprError(f"{to_text(n)} evaluates to {v}")
-            memo[key] = 0.0 if v == 0 else float(v)  # as _num folds
+            memo[key] = (n, 0.0 if v == 0 else float(v))  # as _num folds
         except (ArithmeticError, ValueError, TypeError) as exc:
             if isinstance(exc, ExprError):
                 raise
             raise ExprError(f"cannot evaluate {to_text(n)}: {exc}") from None
-    return memo[id(tree)]
+    return memo[id(tree)][1]
 
 
 def evaluate(e: Expr, env: Mapping[str, float], tables: Mapping[str, tuple] | None = None,

@@ -76,7 +76,7 @@ class Binding:
 
     def __init__(self, values: Mapping[str, float]):
         self.values = dict(values)
-        self._memo: dict[int, float] = {}
+        self._memo: dict[int, tuple[E.Expr, float]] = {}  # tree_value's (it keeps the trees)
         # the places' initial values before any projection, for the choices replayed on them
         self.start: dict[str, float] = {}
 

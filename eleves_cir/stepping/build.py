@@ -179,8 +179,9 @@ def residual_assign(G_rows: list, D_rows: list, names: list[str],
     return out
 
 
-def _tree_key(t: E.Expr, memo: dict[int, tuple]) -> tuple:
-    """A structural key of a number's tree (equal trees, one run-time number)."""
+def _tree_key(t: E.Expr, memo: dict[int, tuple[E.Expr, tuple]]) -> tuple:
+    """A structural key of a number's tree (equal trees, one run-time number); ``memo``: node
+    identity -> (node, key), the node kept alive with its identity."""
     stack: list[tuple[E.Expr, bool]] = [(t, False)]
     while stack:
         n, ready = stack.pop()
@@ -188,10 +189,10 @@ def _tree_key(t: E.Expr, memo: dict[int, tuple]) -> tuple:
             continue
         tn = type(n)
         if tn is E.Num:
-            memo[id(n)] = ("n", struct.pack("<d", float(n.value)))  # type: ignore[attr-defined]
+            memo[id(n)] = (n, ("n", struct.pack("<d", float(n.value))))  # type: ignore[attr-defined]
             continue
         if tn is E.Sym:
-            memo[id(n)] = ("s", n.name)  # type: ignore[attr-defined]
+            memo[id(n)] = (n, ("s", n.name))  # type: ignore[attr-defined]
             continue
         kids = (n.a,) if tn is E.Neg else (n.a, n.b) if tn is E.Bin else n.args  # type: ignore[attr-defined]
         if not ready:
@@ -199,8 +200,8 @@ def _tree_key(t: E.Expr, memo: dict[int, tuple]) -> tuple:
             stack.extend((k, False) for k in kids)
             continue
         head = ("-",) if tn is E.Neg else ("b", n.op) if tn is E.Bin else ("c", n.fn)  # type: ignore[attr-defined]
-        memo[id(n)] = (*head, *(memo[id(k)] for k in kids))
-    return memo[id(t)]
+        memo[id(n)] = (n, (*head, *(memo[id(k)][1] for k in kids)))
+    return memo[id(t)][1]
 
 
 # ---------------------------------------------------------------------------------------------
@@ -344,7 +345,7 @@ def prepare(net: Net, overrides: Mapping[str, float] | None = None, backend: str
             # the run-time numbers: one per distinct tree
             slots: list[E.Expr] = []
             slot_of: dict[tuple, int] = {}
-            keys: dict[int, tuple] = {}
+            keys: dict[int, tuple[E.Expr, tuple]] = {}
 
             def slot(n: E.Num) -> int:
                 k = _tree_key(n.tree, keys)  # type: ignore[arg-type]
