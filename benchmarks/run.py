@@ -23,7 +23,10 @@ Everything is measured in this one run and printed as tables (docs/benchmarks.md
    codegen + JIT time, time per step, and the log-log least-squares exponents; then the
    compile time of a 10,000-component netlist.
 4. The targets of issue 6 next to the measured values (reported, never asserted).
-5. Start-up: the whole-process wall time (the fastest of 5, after a warm-up that fills the caches)
+5. Run-time parameters (issue 15): in one process, a build of the paper EV for a new mass (with
+   and without LLVM's code generation), a rebind of the kept build to a new mass, 2 s of its
+   stepping, and a sweep of masses with a build each against one build reused.
+6. Start-up: the whole-process wall time (the fastest of 5, after a warm-up that fills the caches)
    of ``elevesc --help``, ``lib``, ``check`` and ``run`` on rc_step, rlc_series and the paper EV
    (its time but the stepping beside it), against ``ngspice -b`` on equivalent decks when ngspice
    is on PATH; and the targets of issue 13 (reported, never asserted).
@@ -663,6 +666,92 @@ def big_worker(spec: dict) -> dict:
 
 
 # ---------------------------------------------------------------------------------------------
+# 4b. run-time parameters: one build of the paper EV for many values of its mass (issue 15)
+
+REBIND_VALUES = [1200.0 + 25.0 * k for k in range(16)]  # kg: the sweep's masses (Mv)
+
+
+def bench_rebind(args) -> tuple[str, dict]:
+    """In one process (the stepping kernel compiled in a warm-up): a build of the paper EV for a
+    new mass, with LLVM's code generation (no machine code kept) and with the machine code of
+    an earlier build (the IR no longer depends on the values); a rebind of the kept build to a
+    new mass; the stepping of 2 s; and a sweep of masses run with and without the reuse."""
+    tmp = tempfile.mkdtemp(prefix="eleves-rebind-")
+    try:
+        spec = {"rebind": True, "sweep": 4 if args.quick else len(REBIND_VALUES)}
+        print("  paper EV: build, rebind, sweep ...", end="", flush=True)
+        r = run_worker(spec, os.path.join(tmp, "cache"), os.path.join(tmp, "numba"), timeout=1800)
+        print(f" build {r['build_compile_s']:.2f} s, rebind {r['rebind_s'] * 1e3:.1f} ms", flush=True)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    rows = [
+        ["build the paper EV (reduction, code generation, LLVM)", fmt_s(r["build_compile_s"]), ""],
+        ["build the paper EV, its machine code made before", fmt_s(r["build_cached_s"]), ""],
+        ["rebind a parameter of the paper EV (Mv)", f"{r['rebind_s'] * 1e3:.1f} ms",
+         f"{r['build_compile_s'] / r['rebind_s']:.0f}x faster than a build"],
+        ["step 2 s of the paper EV", fmt_s(r["step_2s_s"]), ""],
+        [f"sweep of {r['sweep']} masses x 2 s, a build each", fmt_s(r["sweep_build_s"]), ""],
+        [f"sweep of {r['sweep']} masses x 2 s, one build reused", fmt_s(r["sweep_reuse_s"]),
+         f"{r['sweep_compiled']} modules compiled after the first run"],
+    ]
+    lines = [table(["what", "time", ""], rows), "",
+             f"- the fastest of {r['repeats']} for the builds and rebinds; the build's "
+             f"{r['runtime_numbers']} run-time numbers, {r['decisions']} decisions checked per rebind"]
+    return "\n".join(lines), r
+
+
+def rebind_worker(spec: dict) -> dict:
+    from eleves_cir.codegen import llvm
+    from eleves_cir.compiler.passes import compile_file
+    from eleves_cir.stepping import build as B
+    from eleves_cir.stepping.solver import build_system, run_options, simulate
+    net = compile_file(ROOT / "netlists" / "ev4wd_paper.cir").net
+    B.system_for(net, None, "numba")  # warm-up: the kernel, the parser, a first build
+    out: dict = {"repeats": REPEATS}
+    values = iter(v + 0.5 for v in range(1000, 2000))
+
+    def best(f) -> float:
+        dt = math.inf
+        for _ in range(REPEATS):
+            t = time.perf_counter()
+            f()
+            dt = min(dt, time.perf_counter() - t)
+        return dt
+
+    def compiled_build():
+        llvm._objects.clear()
+        disk = llvm._disk_dir
+        llvm._disk_dir = lambda: None  # no machine code from disk either
+        try:
+            B.build(net, {"Mv": next(values)}, "numba")
+        finally:
+            llvm._disk_dir = disk
+    out["build_compile_s"] = best(compiled_build)
+    out["build_cached_s"] = best(lambda: B.build(net, {"Mv": next(values)}, "numba"))
+    out["rebind_s"] = best(lambda: B.system_for(net, {"Mv": next(values)}, "numba"))
+    s = B.system_for(net, {"Mv": 1562.0}, "numba")
+    out["runtime_numbers"] = s.diagnostics.build["runtime_numbers"]
+    out["decisions"] = s.diagnostics.build["decisions"]
+    opts = run_options(net, stop=2.0, backend="numba")
+    out["step_2s_s"] = min(simulate(net, options=opts).meta["wall_time_s"] for _ in range(REPEATS))
+    sweep = REBIND_VALUES[:spec["sweep"]]
+    out["sweep"] = len(sweep)
+    t = time.perf_counter()
+    for mv in sweep:
+        simulate(net, {"Mv": mv}, options=opts, system=build_system(net, {"Mv": mv}, "numba"))
+    out["sweep_build_s"] = time.perf_counter() - t
+    B.clear()
+    simulate(net, {"Mv": sweep[0]}, options=opts)
+    compiled = llvm.stats["compiled"]
+    t = time.perf_counter()
+    for mv in sweep:
+        simulate(net, {"Mv": mv}, options=opts)
+    out["sweep_reuse_s"] = time.perf_counter() - t
+    out["sweep_compiled"] = llvm.stats["compiled"] - compiled
+    return out
+
+
+# ---------------------------------------------------------------------------------------------
 # 5. start-up: whole processes, as a user runs them
 
 
@@ -894,13 +983,14 @@ def main(argv: list[str] | None = None) -> int:
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--quick", action="store_true", help="shorter horizons, N <= 64 (about 3 min)")
     ap.add_argument("--full", action="store_true", help="hysteresis paper run over 35 s (7 M steps)")
-    ap.add_argument("--only", help="comma-separated sections: cases,refs,scaling,big,startup")
+    ap.add_argument("--only", help="comma-separated sections: cases,refs,scaling,big,rebind,startup")
     ap.add_argument("--json", help="also write the raw measurements to this JSON file")
     ap.add_argument("--worker", help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.worker:
         spec = json.loads(args.worker)
-        fn = scaling_worker if spec.get("scaling") else big_worker if spec.get("big") else worker
+        fn = (scaling_worker if spec.get("scaling") else big_worker if spec.get("big") else
+              rebind_worker if spec.get("rebind") else worker)
         try:
             out = fn(spec)
         except Exception as exc:  # reported in the table, the other cases go on
@@ -909,7 +999,7 @@ def main(argv: list[str] | None = None) -> int:
             out = {"error": f"{type(exc).__name__}: {msg}"}
         print(json.dumps(out))
         return 0
-    sections = set((args.only or "cases,refs,scaling,big,startup").split(","))
+    sections = set((args.only or "cases,refs,scaling,big,rebind,startup").split(","))
     t_start = time.perf_counter()
     digest0 = code_digest()
     mode = "--full" if args.full else "--quick" if args.quick else "default"
@@ -939,6 +1029,10 @@ def main(argv: list[str] | None = None) -> int:
         raw["big"] = big
         report.append("## A 10,000-component netlist\n\n" + text)
     report.append("## Targets (issue 6)\n\n" + targets(res, scaling, big, args.full))
+    if "rebind" in sections:
+        print("run-time parameters:")
+        text, raw["rebind"] = bench_rebind(args)
+        report.append("## Run-time parameters (issue 15)\n\n" + text)
     if "startup" in sections:
         print("start-up (whole processes):")
         text, raw["startup"] = bench_startup(args)

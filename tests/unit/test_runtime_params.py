@@ -233,3 +233,76 @@ def test_run_time_numbers_give_the_numbers_of_literals(name, backend, tmp_path):
     opts = run_options(net, stop=(400 if backend == "numba" else 40) * step, backend=backend)
     assert_same_run(simulate(net, options=opts, system=a), simulate(lit, options=opts, system=b),
                     name)
+
+
+# ---------------------------------------------------------------------------------------------
+# every parameter of small nets, one at a time: bound or built again, never different
+
+def _outputs(s, seed: int) -> list:
+    """The generated functions of a system at a few points near its start."""
+    rng = np.random.default_rng(seed)
+    lay, f = s.layout, s.functions
+    sizes = {"f_src": len(lay.transition_names), "f_nl": len(lay.transition_names),
+             "f_jac": len(lay.jac_rows), "f_guard": len(lay.event_names),
+             "f_out": len(lay.output_names), "f_all": len(lay.all_names),
+             "f_res": 2 * len(lay.transition_names)}
+    out = []
+    for _ in range(3):
+        x = np.ascontiguousarray(s.matrices.init + 3 * rng.normal(size=s.n)) if s.n else np.zeros(1)
+        t = float(rng.uniform(0, 1e-3))
+        for name, size in sizes.items():
+            fn = getattr(f, name)
+            if fn is None:
+                continue
+            try:
+                with np.errstate(all="ignore"):
+                    out.append(bits(fn(x, t, np.zeros(max(size, 1))).copy()))
+            except (ArithmeticError, ValueError) as exc:
+                out.append(type(exc).__name__)
+    return out
+
+
+def _prepared(net: Net, backend: str) -> B.Prepared:
+    prep = B.prepare(net, backend=backend)
+    try:
+        B.bind(prep)
+    except B.Rebuild as exc:
+        assert exc.numeric
+        prep = B.prepare(net, backend=backend, numeric=True)
+    return prep
+
+
+@pytest.mark.parametrize("name,backend", [
+    ("examples/rc_step.net", "numpy"), ("examples/rlc_series.net", "numpy"),
+    ("examples/dc_motor.net", "numpy"), ("examples/buck_avg.net", "numpy"),
+    ("examples/hysteresis_rl.net", "numpy"), ("examples/validation/wheel_spinup.net", "numpy"),
+    ("cap_across_sine", "numpy"), ("parallel", "numpy"),
+    ("examples/dc_motor.net", "numba"), ("parallel", "numba")])
+def test_every_parameter_moved_alone_binds_or_builds_again(name, backend, tmp_path):
+    """Each parameter moved by 13 % (0.1 from zero): a bind gives the system of a fresh build
+    (G, D, the start, the warnings, every generated function at three points, bit for bit), or
+    is refused for a decision the value breaks.  cap_across_sine: a capacitor across a sine
+    source, whose declared initial value the projection moves (a warning)."""
+    if name == "cap_across_sine":
+        net = compile_file(NETLISTS.parent / "tests" / "validation" / "circuits" / f"{name}.cir").net
+    else:
+        net = _net(name, tmp_path)
+    prep = _prepared(net, backend)
+    bound = refused = 0
+    for p, v in sorted(param_values(net).items()):
+        over = {p: v * 1.13 if v else 0.1}
+        try:
+            a = B.bind(prep, over)
+        except B.Rebuild as exc:
+            assert p in str(exc), (p, str(exc))
+            refused += 1
+            continue
+        b = build_system(net, over, backend)
+        for m in ("G", "D", "init"):
+            assert np.array_equal(bits(getattr(a.matrices, m)), bits(getattr(b.matrices, m))), (p, m)
+        assert a.layout.names == b.layout.names, p
+        assert a.diagnostics.warnings == b.diagnostics.warnings, p
+        for x, y in zip(_outputs(a, 7), _outputs(b, 7)):
+            assert (x == y) if isinstance(x, str) else np.array_equal(x, y), p
+        bound += 1
+    assert bound > 0
