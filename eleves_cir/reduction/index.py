@@ -59,7 +59,8 @@ from scipy.sparse.csgraph import maximum_bipartite_matching
 from ..errors import RunError
 from ..language import expr as E
 from . import params as P
-from .elimination import Row, coef, constant, value
+from .elimination import Row, coef, constant
+from .elimination import value as coef_value
 
 
 def der_name(place: str, order: int = 1) -> str:
@@ -426,7 +427,7 @@ def _pantelides_reduction(rows, places, states, active, init, weights, t0, table
         for o in range(1, n + 1):
             e = time_derivative(e, order_of)
             exprs[(k, o)] = e
-    wv = {p: value(w) for p, w in weights.items()}
+    wv = {p: coef_value(w) for p, w in weights.items()}
     dummies = _select_dummies(g, rows, times, exprs, order_of, states, init, wv, t0, tables)
     rec = P.current()
     if rec is not None:
@@ -469,10 +470,10 @@ def init_jacobian(rows: list, active: list[bool], places: list[str], states: set
         row = rows[k]
         for p, w in row.lin.items():
             if p in col and p not in states:
-                J[i, col[p]] += value(w)
+                J[i, col[p]] += coef_value(w)
         for p, w in row.der.items():
             if p in col:
-                J[i, col[p]] += value(w)
+                J[i, col[p]] += coef_value(w)
         if row.nonlinear != E.ZERO:
             for p in sorted(E.symbols(row.nonlinear) & col.keys()):
                 if p in states:
@@ -568,8 +569,11 @@ def hidden_constraints(rows: list, active: list[bool], places: list[str], states
         combined[base.name] = tuple(rows[k].name for k, _ in used)
         rec = P.current()
         if rec is not None:
-            names = P.tree_params(x for k in cand for x in (
-                *rows[k].lin.values(), *rows[k].der.values(), rows[k].nonlinear, rows[k].source))
+            # the weights come from the coefficients of the candidates' places (their
+            # nonlinear parts read no unknown); their sources and nonlinear parts enter the
+            # combination as numbers that keep their trees
+            names = P.tree_params(x for k in cand for x in (*rows[k].lin.values(),
+                                                             *rows[k].der.values()))
             if names:
                 rec.fixed(f"relation {base.name} is replaced by a combination of "
                           + ", ".join(combined[base.name]) + " whose weights (a null space of "
@@ -596,9 +600,9 @@ def _no_place_left(rows: list, linear: list[int], places: list[str], t0: float,
     A = np.zeros((len(linear), 2 * len(places)))  # values, then derivatives
     for i, k in enumerate(linear):
         for p, w in rows[k].lin.items():
-            A[i, col[p]] += w
+            A[i, col[p]] += coef_value(w)
         for p, w in rows[k].der.items():
-            A[i, len(places) + col[p]] += w
+            A[i, len(places) + col[p]] += coef_value(w)
     scale = np.max(np.abs(A), axis=1)
     scale = np.where(scale > 0, scale, 1.0)
     U, S, _ = np.linalg.svd(A / scale[:, None], full_matrices=True)
@@ -637,11 +641,11 @@ def _combination(rows: list, used: list[tuple[int, float]], algebraic: set[str])
     for k, w in used:
         r = rows[k]
         for p, c in r.lin.items():
-            lin[p] = lin.get(p, 0.0) + w * value(c)
-            size[p] = max(size.get(p, 0.0), abs(w * value(c)))
+            lin[p] = lin.get(p, 0.0) + w * coef_value(c)
+            size[p] = max(size.get(p, 0.0), abs(w * coef_value(c)))
         for p, c in r.der.items():
-            der[p] = der.get(p, 0.0) + w * value(c)
-            dsize[p] = max(dsize.get(p, 0.0), abs(w * value(c)))
+            der[p] = der.get(p, 0.0) + w * coef_value(c)
+            dsize[p] = max(dsize.get(p, 0.0), abs(w * coef_value(c)))
         if r.nonlinear != E.ZERO:
             nl = E.binop("+", nl, E.binop("*", E.Num(w), r.nonlinear))
         if r.source != E.ZERO:
@@ -898,7 +902,7 @@ def consistent_start(red: Reduced, init: dict[str, float], weights: dict,
     nothing (the constraints set them).  Returns the new values and the warnings.
     ``binding``: other values of the parameters than those the rows were built with."""
     nums = binding.num if binding is not None else None
-    weights = {p: (binding.coef(w) if binding is not None else value(w)) for p, w in weights.items()}
+    weights = {p: (binding.coef(w) if binding is not None else coef_value(w)) for p, w in weights.items()}
     cons = [red.rows[i] for i in red.constraints]
     if not cons:
         return {}, []

@@ -303,12 +303,14 @@ def test_machine_code_is_kept_on_disk_and_a_damaged_object_is_compiled_again(tmp
     files = list((tmp_path / "native").glob("*.o"))
     assert len(files) == 1 and files[0].stat().st_size > 32
     del f
-    llvmgen._cache.clear()  # as in a new process
+    llvmgen._cache.clear()  # as in a new process (neither modules nor machine code kept)
+    llvmgen._objects.clear()
     g = native(fns)["g"]
     assert g._module.from_disk
     assert g(x, 2.0, np.zeros(1))[0] == want
     del g
     llvmgen._cache.clear()
+    llvmgen._objects.clear()
     data = bytearray(files[0].read_bytes())
     data[40] ^= 0xFF  # one flipped byte of the object
     files[0].write_bytes(bytes(data))

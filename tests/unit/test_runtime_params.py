@@ -67,8 +67,28 @@ CASES = [
 ]
 
 
+def hidden_constraint(tmp_path) -> Net:
+    """L1 - (R || C) - L2: no relation says L1.i = L2.i, the two junction laws do together (the
+    numeric part of the index reduction finds it: its weights come from values)."""
+    return compile_text(tmp_path, "hidden", ELEC + """V1 top gnd vsine VA=1 f=2k
+R0 top n1 resistor R=10
+L1 n1 n2 inductor L=1m
+L2 n3 gnd inductor L=0.22m
+R2 n2 n3 resistor R=4.7
+C1 n2 n3 capacitor C=10u
+G0 gnd ground
+.output i = V1.p.i
+.output vc = C1.v
+.tran step=1u stop=2m
+""")
+
+
 def _net(name: str, tmp_path) -> Net:
-    return parallel_rc(tmp_path) if name == "parallel" else load_net(NETLISTS / name)
+    if name == "parallel":
+        return parallel_rc(tmp_path)
+    if name == "hidden":
+        return hidden_constraint(tmp_path)
+    return load_net(NETLISTS / name)
 
 
 @pytest.mark.parametrize("backend", ["numba", "numpy"])
@@ -276,7 +296,7 @@ def _prepared(net: Net, backend: str) -> B.Prepared:
     ("examples/rc_step.net", "numpy"), ("examples/rlc_series.net", "numpy"),
     ("examples/dc_motor.net", "numpy"), ("examples/buck_avg.net", "numpy"),
     ("examples/hysteresis_rl.net", "numpy"), ("examples/validation/wheel_spinup.net", "numpy"),
-    ("cap_across_sine", "numpy"), ("parallel", "numpy"),
+    ("cap_across_sine", "numpy"), ("parallel", "numpy"), ("hidden", "numpy"),
     ("examples/dc_motor.net", "numba"), ("parallel", "numba")])
 def test_every_parameter_moved_alone_binds_or_builds_again(name, backend, tmp_path):
     """Each parameter moved by 13 % (0.1 from zero): a bind gives the system of a fresh build
@@ -306,3 +326,17 @@ def test_every_parameter_moved_alone_binds_or_builds_again(name, backend, tmp_pa
             assert (x == y) if isinstance(x, str) else np.array_equal(x, y), p
         bound += 1
     assert bound > 0
+
+
+def test_a_hidden_constraint_fixes_the_values_it_was_computed_from(tmp_path):
+    """The weights of the combination are a null space of the initialisation's Jacobian: the
+    parameters of the relations it combines are structural, the source's frequency is not."""
+    net = hidden_constraint(tmp_path)
+    prep = _prepared(net, "numpy")
+    assert prep.numeric and prep.index_report.combined
+    assert {"L1.L", "L2.L", "R2.R", "C1.C"} <= prep.structural
+    reason = prep.decisions.reasons()["L2.L"]
+    assert "a combination of" in reason and "null space" in reason
+    with pytest.raises(B.Rebuild):
+        B.bind(prep, {"L2.L": 0.3e-3})
+    B.bind(prep, {"V1.f": 3e3})
