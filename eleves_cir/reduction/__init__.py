@@ -2,5 +2,6 @@
 
 :mod:`.elimination` (alias, explicit and terminal elimination), :mod:`.index` (index reduction:
 Pantelides, dummy derivatives, hidden constraints, tied initial values), :mod:`.structure`
-(matching: what is over- or under-determined, named by place and line).
+(matching: what is over- or under-determined, named by place and line), :mod:`.params` (the
+decisions a build makes on the parameters' values, checked for other values).
 """

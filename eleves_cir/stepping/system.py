@@ -1,7 +1,8 @@
 """The numeric system of a net: its relations with the parameter values in, reduced (aliases,
 index, explicit places), as matrices G and D, generated functions and their layout.
 
-:func:`build_system` makes a :class:`System` from a :class:`~eleves_cir.net.Net`; the runs
+:func:`build_system` makes a :class:`System` from a :class:`~eleves_cir.net.Net` (the build
+itself is :mod:`eleves_cir.stepping.build`: made once, bound to the parameters' values); the runs
 (:mod:`eleves_cir.stepping.solver`) read it and never change it.  A System is frozen and made of
 four frozen parts, each filled by keyword:
 
