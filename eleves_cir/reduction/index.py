@@ -393,6 +393,7 @@ def reduce_index(rows: list, places: list[str], states: set[str], marked: set[st
         J, row_ids, cols = init_jacobian(red.rows, _active(red.rows, marked), red.places,
                                          red.states, guess, t0, tables)
         if not singular_matrix(J):
+            _record_regular(red, marked, t0, tables)
             if combined:
                 rep = red.report
                 red = Reduced(red.rows, red.places, red.states, IndexReduction(
@@ -407,6 +408,27 @@ def reduce_index(rows: list, places: list[str], states: set[str], marked: set[st
         combined.update(more)
     raise _numeric_singular_error(J, [red.rows[i] for i in row_ids] if red else [], cols,
                                   red.states if red else states)
+
+
+def _record_regular(red: Reduced, marked: set[str], t0: float, tables: dict | None) -> None:
+    """The numeric check found the initialisation's Jacobian regular at the start: replayed for
+    other values of the parameters (and of the start they give)."""
+    rec = P.current()
+    if rec is None:
+        return
+    names = (P.tree_params(x for r in red.rows for x in (*r.lin.values(), *r.der.values(),
+                                                         r.nonlinear))
+             | getattr(rec, "start_params", frozenset()))
+    if not names:
+        return
+    active = _active(red.rows, marked)
+
+    def regular(b: P.Binding) -> bool:
+        guess = {**b.start, **{p: float(b.start.get(p, 0.0)) for p in red.init_guess}}
+        J, _, _ = init_jacobian(red.rows, active, red.places, red.states, guess, t0, tables, b)
+        return not singular_matrix(J)
+    rec.choice("the initialisation's Jacobian of the index-reduced relations is regular at the "
+               "start", names, regular)
 
 
 def _pantelides_reduction(rows, places, states, active, init, weights, t0, tables, marking,
@@ -456,9 +478,13 @@ DENSE_CHECK = 1000  # above this many places the numeric checks are skipped (the
 
 
 def init_jacobian(rows: list, active: list[bool], places: list[str], states: set[str],
-                  values: dict[str, float], t0: float, tables: dict | None):
+                  values: dict[str, float], t0: float, tables: dict | None,
+                  binding: P.Binding | None = None):
     """The Jacobian of the consistent initialisation at ``values``: per active row, ∂/∂p of the
-    algebraic places and ∂/∂p' of the states (dense; None beyond DENSE_CHECK places)."""
+    algebraic places and ∂/∂p' of the states (dense; None beyond DENSE_CHECK places).
+    ``binding``: other values of the parameters than those the rows were built with."""
+    val = binding.coef if binding is not None else coef_value
+    nums = binding.num if binding is not None else None
     row_ids = [k for k, a in enumerate(active) if a]
     if len(places) > DENSE_CHECK:
         return None, row_ids, places
@@ -470,10 +496,10 @@ def init_jacobian(rows: list, active: list[bool], places: list[str], states: set
         row = rows[k]
         for p, w in row.lin.items():
             if p in col and p not in states:
-                J[i, col[p]] += coef_value(w)
+                J[i, col[p]] += val(w)
         for p, w in row.der.items():
             if p in col:
-                J[i, col[p]] += coef_value(w)
+                J[i, col[p]] += val(w)
         if row.nonlinear != E.ZERO:
             for p in sorted(E.symbols(row.nonlinear) & col.keys()):
                 if p in states:
@@ -481,7 +507,7 @@ def init_jacobian(rows: list, active: list[bool], places: list[str], states: set
                 d = E.diff(row.nonlinear, p)
                 if d != E.ZERO:
                     try:
-                        J[i, col[p]] += E.evaluate(d, env, tables)
+                        J[i, col[p]] += E.evaluate(d, env, tables, nums)
                     except E.ExprError:
                         J[i, col[p]] = np.nan
     return J, row_ids, places
