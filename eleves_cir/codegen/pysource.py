@@ -146,9 +146,10 @@ def module_source(functions: Sequence[tuple[str, Sequence[tuple[int, E.Expr]]]],
     """The source of a module of generated functions, and the length of its parameter vector.
 
     Without run-time numbers the functions are defined at module level.  With them (``params``),
-    the module defines ``_bind(P)``, which returns the functions (name -> function) reading the
-    numbers of the vector P (floats) as closure variables ``p<k>``: one module serves every value
-    of the parameters, each call of ``_bind`` a set of functions of its own values."""
+    the module defines ``_bind(P)``, which returns the functions (a tuple, in the order of
+    ``functions``: the generated text holds no string) reading the numbers of the vector P
+    (floats) as closure variables ``p<k>``: one module serves every value of the parameters,
+    each call of ``_bind`` a set of functions of its own values."""
     src = HELPERS + table_source(tables)
     progs = [(name, L.lower(assign, places, table_index, params=params)) for name, assign in functions]
     n_params = max([prog.p_len for _, prog in progs] + [0])
@@ -161,7 +162,7 @@ def module_source(functions: Sequence[tuple[str, Sequence[tuple[int, E.Expr]]]],
     body = ["", "def _bind(P):"] + [f"    p{k} = P[{k}]" for k in used]
     for name, prog in progs:
         body += ["    " + line if line else line for line in program_source(name, prog).splitlines()]
-    body.append("    return {" + ", ".join(f"{name!r}: {name}" for name, _ in progs) + "}")
+    body.append("    return (" + "".join(f"{name}, " for name, _ in progs) + ")")
     return src + "\n".join(body) + "\n", n_params
 
 

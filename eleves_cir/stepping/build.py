@@ -438,8 +438,9 @@ def bind(prep: Prepared, overrides: Mapping[str, float] | None = None, reused: b
     init = np.array([start.get(nm, 0.0) for nm in names]) if n else np.zeros(0)
     if prep.backend == "numpy":
         mod = prep.code
-        funcs = mod._bind(values) if prep.n_params else {  # type: ignore[attr-defined]
-            f: getattr(mod, f) for f in ("f_src", "f_nl", "f_jac", "f_guard", "f_out", "f_all")}
+        made = ("f_src", "f_nl", "f_jac", "f_guard", "f_out", "f_all")  # prepare's model
+        funcs = (dict(zip(made, mod._bind(values))) if prep.n_params  # type: ignore[attr-defined]
+                 else {f: getattr(mod, f) for f in made})
     else:
         funcs = prep.code.functions(values)  # type: ignore[attr-defined]
     project = prep.project
