@@ -360,7 +360,11 @@ class _Printer:
         if code == L.PARAM:
             k = int(op.value)  # type: ignore[arg-type]
             p = self.op(f"getelementptr inbounds double, ptr @{PARAMS}, i64 {k}")
-            return self.op(f"load double, ptr {p}, align 8")
+            # invariant: no store or call of the function changes it, so that the code
+            # generator may load it where it is used, as it does a constant, rather than keep it
+            # in a register across the calls (sincos, pow) or spill it: f_jac of the paper EV
+            # took 363 ns a call against 252 ns with the numbers written in as constants
+            return self.op(f"load double, ptr {p}, align 8, !invariant.load !0")
         if code == L.LOAD:
             j = int(op.value)  # type: ignore[arg-type]
             p = self.op(f"getelementptr inbounds double, ptr %x, i64 {j}")
@@ -595,6 +599,8 @@ def native_ir(functions: Sequence[tuple[str, Sequence[tuple[int, E.Expr]]]],
         parts.append(f"@{PARAMS} = global [{n_params} x double] zeroinitializer, align 8")
     parts += [_table_ir(k, tables[k][0], tables[k][1]) for k in sorted(used)]
     parts += bodies
+    if n_params:
+        parts.append("!0 = !{}")
     return "\n\n".join(parts) + "\n", sizes
 
 
@@ -836,7 +842,8 @@ def _factor_ir(n: int, rows: Sequence[_Row], L: list[list[int]], U: list[list[in
                 j = int(value)
                 if j != value or not 0 <= j < n_values:
                     raise CodegenError(f"LU: run-time number {value!r} out of range")
-                t = em.load(f"@{PARAMS}", j)
+                p = em.op(f"getelementptr inbounds double, ptr @{PARAMS}, i64 {j}")
+                t = em.op(f"load double, ptr {p}, align 8, !invariant.load !0")
                 if kind == 4:
                     t = em.op(f"fmul double %alpha, {t}")
             elif kind == 2:
@@ -938,7 +945,8 @@ def lu_ir(n: int, perm: _Ints, rows: Sequence[_Row], Lptr: _Ints, Uptr: _Ints, L
     parts = ["declare double @llvm.fabs.f64(double)"]
     if n_values:
         parts.append(f"@{PARAMS} = global [{n_values} x double] zeroinitializer, align 8")
-    text = "\n\n".join(parts + [factor, _solve_ir(n, pr, L, U, lp)]) + "\n"
+    text = "\n\n".join(parts + [factor, _solve_ir(n, pr, L, U, lp)]
+                        + (["!0 = !{}"] if n_values else [])) + "\n"
     return text, x_len, lp[n]
 
 

@@ -340,3 +340,20 @@ def test_a_hidden_constraint_fixes_the_values_it_was_computed_from(tmp_path):
     with pytest.raises(B.Rebuild):
         B.bind(prep, {"L2.L": 0.3e-3})
     B.bind(prep, {"V1.f": 3e3})
+
+
+def test_the_generated_lu_reads_run_time_numbers():
+    """Over the whole cycle the kernel's factorisation becomes generated code (from step 10,000
+    here); its G and D entries that depend on parameters are run-time numbers of that code too:
+    a reused build steps to the bit as a fresh one, both with a generated LU."""
+    net = load_net(NETLISTS / PAPER)
+    opts = run_options(net, backend="numba")
+    B.clear()
+    simulate(net, options=run_options(net, stop=0.01, backend="numba"))
+    reused = simulate(net, {"Mv": 1300.0}, options=opts)
+    assert reused.meta["build"]["reused"] is True
+    fresh = simulate(net, {"Mv": 1300.0}, options=opts,
+                     system=build_system(net, {"Mv": 1300.0}, "numba"))
+    assert reused.meta["generated_lu_from_step"] is not None
+    assert fresh.meta["generated_lu_from_step"] is not None
+    assert_same_run(reused, fresh, "Mv = 1300, 35 s")
