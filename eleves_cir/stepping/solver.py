@@ -41,6 +41,7 @@ number of steps; ``meta['markings']`` counts the distinct markings met.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time as _time
 import warnings
@@ -55,6 +56,7 @@ import scipy.sparse.linalg as spla
 from ..errors import RunError, UsageError
 from ..language import expr as E
 from ..net import Net
+from . import numerics
 
 # the numeric system and its build live in system.py; these names stay importable from here
 from .system import (  # noqa: F401  (re-exported)
@@ -94,6 +96,7 @@ class RunOptions:
     max_firings: int = 50
     backend: str = "numpy"
     predictor: bool = True  # linear extrapolation as the first Newton guess (numba backend)
+    from_op: int = 0        # 1: start from the operating point at t = start (analyses/op.py)
 
 
 @dataclass(frozen=True)
@@ -259,12 +262,15 @@ class _Run:
         self.markings: set[tuple] = set()
         n, m = system.n, len(system.layout.transition_names)
         self.m = m
-        self.fbuf = np.zeros(m)
-        self.sbuf = np.zeros(m)
-        self.jbuf = np.zeros(len(system.layout.jac_rows))
         self.gbuf = np.zeros(len(system.layout.event_names))
         self.obuf = np.zeros(len(system.layout.output_names))
-        self.factors: dict[tuple, _Factor] = {}
+        # the generated functions' buffers and the factorisation cache (numerics.Workspace, the
+        # analyses' too): the factors are kept by (kind, marking)
+        self.ws = numerics.Workspace(system)
+        self.factors: dict[tuple, _Factor] = self.ws.factors
+        self.fbuf, self.sbuf, self.jbuf = self.ws.fbuf, self.ws.sbuf, self.ws.jbuf
+        self.overrides: Mapping[str, float] | None = None  # the run's, for the homotopies' net
+        self.init_stages: list[str] = []  # the initialisations that needed a fallback
         self.has_nl = len(system.layout.nl_rows) > 0
         self.n = n
         self.newton_iters = 0
@@ -273,56 +279,16 @@ class _Run:
         self.generated_lu_from: int | None = None  # compiled run: the step the generated LU began
         self.G_sparse = self.D_sparse = None  # above DENSE_LIMIT: G and D as CSR, made once
 
-    # residual pieces ------------------------------------------------------------------------
+    # residual pieces (numerics.Workspace) --------------------------------------------------
     def f(self, x, t):
-        self.fbuf[:] = 0.0
-        try:
-            return self.s.functions.f_nl(x, t, self.fbuf)
-        except (ArithmeticError, ValueError):
-            # as numba's error model does: a domain error or a division by zero is a NaN/Inf,
-            # which the Newton loop then reports with the relation that produced it
-            return self._nan_rows(x, t)
-
-    def _nan_rows(self, x, t):
-        out = np.zeros(self.m)
-        for k, e in self.s.functions.nl_exprs:
-            try:
-                out[k] = codegen_eval(e, x, t, self.s)
-            except (ArithmeticError, ValueError):
-                out[k] = np.nan
-        self.fbuf[:] = out
-        return self.fbuf
+        return self.ws.f(x, t)
 
     def src(self, t):
-        self.sbuf[:] = 0.0
-        try:
-            return self.s.functions.f_src(self.fbuf, t, self.sbuf)
-        except (ArithmeticError, ValueError):
-            for k, e in self.s.functions.src_exprs:
-                try:
-                    self.sbuf[k] = codegen_eval(e, self.fbuf, t, self.s)
-                except (ArithmeticError, ValueError):
-                    self.sbuf[k] = np.nan
-            bad = int(np.flatnonzero(~np.isfinite(self.sbuf))[0])
-            name, origin = self.s.layout.transition_names[bad], self.s.layout.transition_origins[bad]
-            raise _nan_error(name, origin, t, self.step_no) from None
+        return self.ws.src(t, self.step_no)
 
     def jac(self, x, t, base, rows_active: np.ndarray):
         """base plus the derivatives of the nonlinear parts at x (dense, or sparse as base)."""
-        J = base.copy()
-        if len(self.jbuf):
-            try:
-                vals = self.s.functions.f_jac(x, t, self.jbuf)
-            except (ArithmeticError, ValueError):
-                vals = np.full(len(self.jbuf), np.nan)
-            if sp.issparse(base):
-                lay = self.s.layout
-                full = sp.csr_matrix((vals, (lay.jac_rows, lay.jac_cols)), shape=(self.m, self.n))
-                return (J + full[rows_active]).tocsr()
-            full = np.zeros((self.m, self.n))
-            np.add.at(full, (self.s.layout.jac_rows, self.s.layout.jac_cols), vals)
-            J += full[rows_active]
-        return J
+        return self.ws.jac(x, t, base, rows_active)
 
     def factor(self, key, matrix: Callable[[], np.ndarray], marking, t) -> _Factor:
         """The factors kept for key, or those of matrix() (kept for key unless it is None)."""
@@ -456,8 +422,9 @@ class _Run:
         name = self.s.layout.transition_names[row]
         origin = self.s.layout.transition_origins[row]
         if not np.isfinite(F[k]):
-            raise _nan_error(name, origin, t, self.step_no)
-        raise RunError(
+            err = _nan_error(name, origin, t, self.step_no)
+            raise numerics.NotConverged(err.diagnostics[0].message, hint=err.diagnostics[0].hint)
+        raise numerics.NotConverged(
             f"Newton did not converge at t = {t:.9g} s (step {self.step_no}, {iters} iterations, "
             f"residual norm {np.linalg.norm(F):.3g}); largest residual {abs(F[k]):.3g} in relation "
             f"'{name}'" + (f" ({origin})" if origin else ""),
@@ -487,42 +454,19 @@ class _Run:
         self.has_nl_active = bool(self.has_nl and np.any(self.act[self.s.layout.nl_rows]))
 
     def consistent(self, x, t):
-        """Solve algebraic places and state derivatives at t with the states held."""
-        st = self.s.layout.is_state
-        Ga, Da, act = self.Ga, self.Da, self.act
-        if sp.issparse(Ga):
-            keep, take = sp.diags((~st).astype(float)), sp.diags(st.astype(float))
-            base = (Ga @ keep + Da @ take).tocsr()
-        else:
-            base = Ga.copy()
-            base[:, st] = Da[:, st]
-        s_t = self.src(t)[act]
-        z0 = x.copy()
-        z0[st] = 0.0
-
-        def unpack(z):
-            xx = x.copy()
-            xx[~st] = z[~st]
-            xd = np.zeros_like(x)
-            xd[st] = z[st]
-            return xx, xd
-
-        def residual(z):
-            xx, xd = unpack(z)
-            return Ga @ xx + Da @ xd + self.f(xx, t)[act] - s_t
-
-        def jacobian(z):
-            xx, _ = unpack(z)
-            J = self.jac(xx, t, base, act)
-            if self.has_nl_active:
-                if sp.issparse(J):
-                    return (J @ keep + Da @ take).tocsr()
-                J[:, st] = Da[:, st]
-            return J
-
-        z = self.newton(residual, jacobian, z0, t, self.marking, ("init",) + self.mkey)
-        xx, xd = unpack(z)
-        return xx, xd
+        """Solve algebraic places and state derivatives at t with the states held
+        (numerics.init_equations); when Newton does not converge, damped Newton and the
+        homotopies (numerics.consistent_fallback)."""
+        residual, jacobian, z0, unpack = numerics.init_equations(
+            self.ws, x, t, self.Ga, self.Da, self.act, self.has_nl_active, self.src(t)[self.act])
+        try:
+            z = self.newton(residual, jacobian, z0, t, self.marking, ("init",) + self.mkey)
+        except numerics.NotConverged as err:
+            z, stage = numerics.consistent_fallback(self.ws, residual, jacobian, z0, x, t,
+                                                    self.marking, self.o, err, self.overrides)
+            self.newton_iters += stage.iterations
+            self.init_stages.append(f"t = {t:.9g} s: {stage.describe()}")
+        return unpack(z)
 
     def step(self, x, xd, t1, h, damped):
         alpha, beta = (1.0 / h, 0.0) if damped else (2.0 / h, 1.0)
@@ -812,6 +756,9 @@ class _Run:
                 "last_step": getattr(self, "h_last", self.o.step),
                 "sample_every_steps": getattr(self, "every", 1),
                 "warnings": list(s.diagnostics.warnings) + list(getattr(self, "grid_notes", ()))}
+        if getattr(self, "init_stages", None):
+            # consistent initialisations that Newton alone did not solve, and how they were
+            meta["initialisation"] = list(self.init_stages)
         if s.diagnostics.index_reduction.changed:
             meta["index_reduction"] = s.diagnostics.index_reduction.as_meta()
         if s.diagnostics.build:
@@ -853,9 +800,9 @@ def run_options(net: Net, step: float | None = None, stop: float | None = None,
         if interval is not None and interval < step:
             interval = None
     # every other setting of the net sets the RunOptions field its row names (settings.py)
-    from ..compiler.settings import BY_NAME
+    from ..compiler.settings import BY_NAME, RUN_KINDS
     extra = {BY_NAME[k].field: BY_NAME[k].type(v) for k, v in a.items()
-             if k not in ("step", "stop", "interval")}
+             if k not in ("step", "stop", "interval") and BY_NAME[k].kind in RUN_KINDS}
     extra.update(kw)
     return RunOptions(step=float(step), stop=float(stop), interval=interval, **extra)
 
@@ -898,6 +845,15 @@ def _simulate(net: Net, overrides: Mapping[str, float] | None, opts: RunOptions,
               progress: Callable[[float], None] | None, system: System | None,
               on_fire: Callable | None) -> Result:
     sysm = system or build_system(net, overrides, opts.backend, reuse=True)
+    o = opts
+    start_note = None
+    if o.from_op:
+        # every derivative zero at t = start: the places there, then the run as from initial values
+        from ..analyses.op import operating_point
+        op = operating_point(net, overrides, o.start, system=sysm)
+        sysm = dataclasses.replace(sysm, matrices=dataclasses.replace(
+            sysm.matrices, init=np.array(op.x, float)))
+        start_note = f"the operating point at t = {o.start:g} s ({op.stage})"
     # a firing may change which states the relations tie (an ideal switch closing between two
     # capacitors): the run then goes on from that point in the system reduced for the new
     # marking, its states projected onto the new constraints (the charge is shared at the
@@ -911,6 +867,7 @@ def _simulate(net: Net, overrides: Mapping[str, float] | None, opts: RunOptions,
             run: _Run = _CompiledRun(sysm, opts, progress)
         else:
             run = _Run(sysm, opts, progress, on_fire)
+        run.overrides = overrides
         try:
             result = run.run(segment)
         except _Restructure as r:
@@ -926,8 +883,13 @@ def _simulate(net: Net, overrides: Mapping[str, float] | None, opts: RunOptions,
         except RunError as err:
             if parts and err.partial is not None:
                 err.partial = _joined(parts + [err.partial], times)
+            if start_note and err.partial is not None:
+                err.partial.meta["initial_point"] = start_note
             raise
-        return _joined(parts + [result], times) if parts else result
+        out = _joined(parts + [result], times) if parts else result
+        if start_note:
+            out.meta["initial_point"] = start_note
+        return out
 
 
 @dataclass(frozen=True)
@@ -1150,7 +1112,22 @@ class _CompiledRun(_Run):
             while first or done < nsteps:
                 if done < nfull or (first and (done < nsteps or nfull == nsteps)):
                     todo = 0 if first else min(chunk, nfull - done)
+                    x_start, mk_start = x.copy(), marking.copy()
                     status, last, krec = call(h, o.start, done, todo, nsteps, first, bool(o.predictor))
+                    if first and status == 1:
+                        # the initialisation's Newton did not converge: damped Newton and the
+                        # homotopies in Python (numerics), then the kernel from that point
+                        err = self._kernel_error(status, info, fired_log, stats, marking, last)
+                        try:
+                            x[:], extra = self._fallback_start(x_start, self._t(done), mk_start, err)
+                            stats[0] += extra
+                        except RunError as exc:
+                            reason = exc
+                            self.step_no, self.t = last, self._t(last)
+                            break
+                        marking[:] = mk_start
+                        status, last, krec = call(h, o.start, done, todo, nsteps, first,
+                                                  bool(o.predictor))
                 elif first:
                     # a restart at the end of the shorter last step: its initialisation at the stop
                     # time (the kernel's times are tstart + step·h)
@@ -1200,6 +1177,23 @@ class _CompiledRun(_Run):
             reason = RunError(f"interrupted at t = {self.t:.9g} s")
         self._counts(stats)
         return self._finish(rec_t[:krec], rec_x[:krec], reason, _time.perf_counter() - t0_wall)
+
+    def _fallback_start(self, x: np.ndarray, t: float, marking: np.ndarray,
+                        err: RunError) -> tuple[np.ndarray, int]:
+        """The consistent point at t from x (the states held) when the kernel's Newton did not
+        find it (numerics.consistent_fallback on the system's own equations), and the Newton
+        iterations that took."""
+        s = self.s
+        act = s.active(marking)
+        Ga, Da = numerics.row_matrices(self.ws, act)
+        nl_rows = s.layout.nl_rows
+        nl_active = bool(len(nl_rows) and np.any(act[nl_rows]))
+        residual, jacobian, z0, unpack = numerics.init_equations(self.ws, x, t, Ga, Da, act,
+                                                                 nl_active)
+        z, stage = numerics.consistent_fallback(self.ws, residual, jacobian, z0, x, t, marking,
+                                                self.o, err, self.overrides)
+        self.init_stages.append(f"t = {t:.9g} s: {stage.describe()}")
+        return unpack(z)[0], stage.iterations
 
     def _counts(self, stats: np.ndarray) -> None:
         self.newton_iters = int(stats[0])
