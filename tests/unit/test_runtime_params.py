@@ -357,3 +357,26 @@ def test_the_generated_lu_reads_run_time_numbers():
     assert reused.meta["generated_lu_from_step"] is not None
     assert fresh.meta["generated_lu_from_step"] is not None
     assert_same_run(reused, fresh, "Mv = 1300, 35 s")
+
+
+@pytest.mark.parametrize("backend", ["numpy", "numba"])
+def test_a_restructured_run_binds_each_markings_build(tmp_path, backend):
+    """A switch closes between two capacitors at 1 ms and opens at 2 ms: each marking has its
+    build (the index reduction of the closed switch ties the capacitors), the states are
+    projected at the closing (the charge shared, C-weighted).  With other capacitances and
+    initial voltage, the kept builds of both markings are bound: the run is the one of fresh
+    builds for those values, to the bit."""
+    from .test_index import SWITCHED, net_of
+    net = net_of(tmp_path, SWITCHED)
+    opts = run_options(net, backend=backend)
+    over = {"C2.C": 2e-6, "C1.v0": 8.0}
+    B.clear()
+    fresh = simulate(net, over, options=opts)
+    assert fresh.meta["restructures"] == 2 and fresh.meta["build"]["reused"] is False
+    B.clear()
+    simulate(net, options=opts)
+    before = B.counters["prepared"]
+    reused = simulate(net, over, options=opts)
+    assert B.counters["prepared"] == before  # both markings' builds served the new values
+    assert reused.meta["restructures"] == 2 and reused.meta["build"]["reused"] is True
+    assert_same_run(reused, fresh, "switched capacitors")
