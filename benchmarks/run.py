@@ -688,16 +688,19 @@ def bench_rebind(args) -> tuple[str, dict]:
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
     rows = [
-        ["build the paper EV (reduction, code generation, LLVM)", fmt_s(r["build_compile_s"]), ""],
-        ["build the paper EV, its machine code made before", fmt_s(r["build_cached_s"]), ""],
-        ["rebind a parameter of the paper EV (Mv)", f"{r['rebind_s'] * 1e3:.1f} ms",
+        ["build the paper EV (reduction, code generation, LLVM)", f"{r['build_compile_s']:.3f}", ""],
+        ["build the paper EV, its machine code made before", f"{r['build_cached_s']:.3f}", ""],
+        ["rebind a parameter of the paper EV (Mv)", f"{r['rebind_s']:.4f}",
          f"{r['build_compile_s'] / r['rebind_s']:.0f}x faster than a build"],
-        ["step 2 s of the paper EV", fmt_s(r["step_2s_s"]), ""],
-        [f"sweep of {r['sweep']} masses x 2 s, a build each", fmt_s(r["sweep_build_s"]), ""],
-        [f"sweep of {r['sweep']} masses x 2 s, one build reused", fmt_s(r["sweep_reuse_s"]),
+        ["step 2 s of the paper EV", f"{r['step_2s_s']:.3f}", ""],
+        [f"sweep of {r['sweep']} masses x 2 s, a build with LLVM each (as before)",
+         f"{r['sweep_compile_s']:.2f}", ""],
+        [f"sweep of {r['sweep']} masses x 2 s, a build each", f"{r['sweep_build_s']:.2f}",
+         "the machine code of the first"],
+        [f"sweep of {r['sweep']} masses x 2 s, one build reused", f"{r['sweep_reuse_s']:.2f}",
          f"{r['sweep_compiled']} modules compiled after the first run"],
     ]
-    lines = [table(["what", "time", ""], rows), "",
+    lines = [table(["what", "time [s]", ""], rows), "",
              f"- the fastest of {r['repeats']} for the builds and rebinds; the build's "
              f"{r['runtime_numbers']} run-time numbers, {r['decisions']} decisions checked per rebind"]
     return "\n".join(lines), r
@@ -739,6 +742,16 @@ def rebind_worker(spec: dict) -> dict:
     out["step_2s_s"] = min(simulate(net, options=opts).meta["wall_time_s"] for _ in range(REPEATS))
     sweep = REBIND_VALUES[:spec["sweep"]]
     out["sweep"] = len(sweep)
+    disk = llvm._disk_dir
+    t = time.perf_counter()
+    try:
+        llvm._disk_dir = lambda: None
+        for mv in sweep:
+            llvm._objects.clear()
+            simulate(net, {"Mv": mv}, options=opts, system=build_system(net, {"Mv": mv}, "numba"))
+    finally:
+        llvm._disk_dir = disk
+    out["sweep_compile_s"] = time.perf_counter() - t
     t = time.perf_counter()
     for mv in sweep:
         simulate(net, {"Mv": mv}, options=opts, system=build_system(net, {"Mv": mv}, "numba"))
@@ -751,6 +764,7 @@ def rebind_worker(spec: dict) -> dict:
         simulate(net, {"Mv": mv}, options=opts)
     out["sweep_reuse_s"] = time.perf_counter() - t
     out["sweep_compiled"] = llvm.stats["compiled"] - compiled
+    return out
 
 
 # ---------------------------------------------------------------------------------------------
