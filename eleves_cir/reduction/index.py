@@ -418,7 +418,7 @@ def _record_regular(red: Reduced, marked: set[str], t0: float, tables: dict | No
         return
     names = (P.tree_params(x for r in red.rows for x in (*r.lin.values(), *r.der.values(),
                                                          r.nonlinear))
-             | getattr(rec, "start_params", frozenset()))
+             | rec.start_params)
     if not names:
         return
     active = _active(red.rows, marked)
@@ -456,7 +456,7 @@ def _pantelides_reduction(rows, places, states, active, init, weights, t0, table
         # the choice is made on numbers: the Jacobian of the differentiated relations at the
         # start, and the derivative weights; replayed for other values of what they read
         names = (P.tree_params(exprs.values()) | P.tree_params(weights.values())
-                 | getattr(rec, "start_params", frozenset()))
+                 | rec.start_params)
         if names:
             def same(b: P.Binding) -> bool:
                 try:

@@ -102,6 +102,9 @@ class Decisions:
         self._equal: dict[tuple, tuple[E.Expr, E.Expr, bool, str]] = {}
         self._choices: list[_Choice] = []
         self.stage = "the build"
+        # the parameters the places' initial values read (the choices made at the start
+        # depend on them too)
+        self.start_params: frozenset[str] = frozenset()
 
     # recording ----------------------------------------------------------------------------
     @contextmanager

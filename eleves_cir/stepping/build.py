@@ -1,5 +1,5 @@
 """One build of a net for many values of its parameters: :func:`prepare` reduces the net and
-generates its code once, :func:`bind` makes a :class:`~eleves_cir.stepping.solver.System` of it
+generates its code once, :func:`bind` makes a :class:`~eleves_cir.stepping.system.System` of it
 for given parameter values, and :func:`system_for` keeps the builds of a process, so that a run
 with another value of a parameter compiles nothing (a parameter sweep).
 
@@ -8,8 +8,9 @@ was a new build (0.2 s for the paper EV in a warm process, 0.3-0.7 s from a cold
 0.15 s to step 2 s of it).  Now every number a parameter reaches is a run-time number
 (:mod:`eleves_cir.reduction.params`): the code reads it from a vector, and G, D and the initial
 values are computed from their trees at each bind.  A bind costs the evaluation of those trees,
-the check of the build's decisions and the loading of the machine code made before (about 6 ms
-a module): see :func:`bind`.
+the check of the build's decisions and the loading of the machine code made before (about 1 ms
+a module): 6.5 ms for the paper EV on a quiet machine, 24 ms with a load average of 6, against
+0.75 s for a build (benchmarks/run.py --only rebind).
 
 Where a reduction depends on a value (a coefficient zero at the build's values and dropped, a
 place solved for by the magnitude of its coefficient, the dummy derivatives of the index
@@ -29,6 +30,7 @@ import struct
 import weakref
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -37,6 +39,9 @@ from ..language import expr as E
 from ..net import Net, write_net
 from ..reduction import params as P
 from ..reduction.index import IndexReduction
+
+if TYPE_CHECKING:
+    from .system import Layout, System
 
 
 class Rebuild(RunError):
@@ -224,7 +229,7 @@ class Prepared:
     decisions: P.Decisions
     structural: frozenset[str]
     conditional: frozenset[str]
-    layout: Layout              # noqa: F821 - what the system's indices mean (no value changes it)
+    layout: Layout              # what the system's indices mean (no value changes it)
     exprs: dict                 # the expressions of the system's Functions
     G_entries: tuple            # (row, column, number) of G
     D_entries: tuple
@@ -272,7 +277,7 @@ def prepare(net: Net, overrides: Mapping[str, float] | None = None, backend: str
         with rec.during("the net's weights with the parameters' values in"):
             num, all_names, rows, states, declared, start, start_nums = numeric_rows(net, pv)
         relations = tuple(rows)  # no pass changes a row in place: they make new ones
-        rec.start_params = P.tree_params(start_nums.values())  # type: ignore[attr-defined]
+        rec.start_params = P.tree_params(start_nums.values())
         if reduce:
             with rec.during("alias elimination"):
                 red = eliminate_aliases(rows, all_names, states, frozenset(declared - states))
@@ -396,7 +401,7 @@ def prepare(net: Net, overrides: Mapping[str, float] | None = None, backend: str
 
 
 def bind(prep: Prepared, overrides: Mapping[str, float] | None = None, reused: bool = True,
-         because: str | None = None) -> System:  # noqa: F821 - stepping.system.System
+         because: str | None = None) -> System:
     """The system of ``prep`` for the parameter values ``overrides``: G, D, the initial values
     and the run-time numbers computed from their trees (the same numbers, to the bit, as a build
     made for these values), the generated functions loaded with them.  Raises
@@ -481,7 +486,7 @@ def bind(prep: Prepared, overrides: Mapping[str, float] | None = None, reused: b
 
 def build(net: Net, overrides: Mapping[str, float] | None = None, backend: str = "numpy",
           reduce: bool = True, explicit: bool = True, marking: Mapping[str, int] | None = None,
-          numeric: bool = False) -> System:  # noqa: F821
+          numeric: bool = False) -> System:
     """A new build of ``net`` for these values, bound to them (what ``build_system`` does):
     the initialisation's matrix is checked at its starting point, and only when it is singular
     does the build run again with the numeric part of the index reduction."""
@@ -521,7 +526,7 @@ def net_digest(net: Net) -> str:
 
 def system_for(net: Net, overrides: Mapping[str, float] | None = None, backend: str = "numpy",
                marking: Mapping[str, int] | None = None, reduce: bool = True,
-               explicit: bool = True) -> System:  # noqa: F821
+               explicit: bool = True) -> System:
     """The system of ``net`` for these parameter values, from a build of this process when one
     serves them (its decisions hold), else from a new build, which is kept.  Its
     ``build_info`` says whether a build was reused, the parameters that are structural and
