@@ -9,8 +9,8 @@ was a new build (0.2 s for the paper EV in a warm process, 0.3-0.7 s from a cold
 (:mod:`eleves_cir.reduction.params`): the code reads it from a vector, and G, D and the initial
 values are computed from their trees at each bind.  A bind costs the evaluation of those trees,
 the check of the build's decisions and the loading of the machine code made before (about 1 ms
-a module): 6.5 ms for the paper EV on a quiet machine, 24 ms with a load average of 6, against
-0.75 s for a build (benchmarks/run.py --only rebind).
+a module): 6.6 ms for the paper EV on a quiet machine, against 0.215 s for a build (24 ms
+against 0.75 s with a load average of 6; benchmarks/run.py --only rebind).
 
 Where a reduction depends on a value (a coefficient zero at the build's values and dropped, a
 place solved for by the magnitude of its coefficient, the dummy derivatives of the index
