@@ -26,7 +26,10 @@ Everything is measured in this one run and printed as tables (docs/benchmarks.md
 4b. The analyses (issue 18): the operating point of the 10,000-component chain and a 1,000-
    frequency small-signal sweep of its impedance, with ngspice's .ac of the same chain, and the
    targets of issue 18 (reported, never asserted).
-5. Start-up: the whole-process wall time (the fastest of 5, after a warm-up that fills the caches)
+5. Run-time parameters (issue 15): in one process, a build of the paper EV for a new mass (with
+   and without LLVM's code generation), a rebind of the kept build to a new mass, 2 s of its
+   stepping, and a sweep of masses with a build each against one build reused.
+6. Start-up: the whole-process wall time (the fastest of 5, after a warm-up that fills the caches)
    of ``elevesc --help``, ``lib``, ``check`` and ``run`` on rc_step, rlc_series and the paper EV
    (its time but the stepping beside it), against ``ngspice -b`` on equivalent decks when ngspice
    is on PATH; and the targets of issue 13 (reported, never asserted).
@@ -670,6 +673,105 @@ def big_worker(spec: dict) -> dict:
 
 
 # ---------------------------------------------------------------------------------------------
+# 4b. run-time parameters: one build of the paper EV for many values of its mass (issue 15)
+
+REBIND_VALUES = [1200.0 + 25.0 * k for k in range(16)]  # kg: the sweep's masses (Mv)
+
+
+def bench_rebind(args) -> tuple[str, dict]:
+    """In one process (the stepping kernel compiled in a warm-up): a build of the paper EV for a
+    new mass, with LLVM's code generation (no machine code kept) and with the machine code of
+    an earlier build (the IR no longer depends on the values); a rebind of the kept build to a
+    new mass; the stepping of 2 s; and a sweep of masses run with and without the reuse."""
+    tmp = tempfile.mkdtemp(prefix="eleves-rebind-")
+    try:
+        spec = {"rebind": True, "sweep": 4 if args.quick else len(REBIND_VALUES)}
+        print("  paper EV: build, rebind, sweep ...", end="", flush=True)
+        r = run_worker(spec, os.path.join(tmp, "cache"), os.path.join(tmp, "numba"), timeout=1800)
+        print(f" build {r['build_compile_s']:.2f} s, rebind {r['rebind_s'] * 1e3:.1f} ms", flush=True)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    rows = [
+        ["build the paper EV (reduction, code generation, LLVM)", f"{r['build_compile_s']:.3f}", ""],
+        ["build the paper EV, its machine code made before", f"{r['build_cached_s']:.3f}", ""],
+        ["rebind a parameter of the paper EV (Mv)", f"{r['rebind_s']:.4f}",
+         f"{r['build_compile_s'] / r['rebind_s']:.0f}x faster than a build"],
+        ["step 2 s of the paper EV", f"{r['step_2s_s']:.3f}", ""],
+        [f"sweep of {r['sweep']} masses x 2 s, a build with LLVM each (as before)",
+         f"{r['sweep_compile_s']:.2f}", ""],
+        [f"sweep of {r['sweep']} masses x 2 s, a build each", f"{r['sweep_build_s']:.2f}",
+         "the machine code of the first"],
+        [f"sweep of {r['sweep']} masses x 2 s, one build reused", f"{r['sweep_reuse_s']:.2f}",
+         f"{r['sweep_compiled']} modules compiled after the first run"],
+    ]
+    lines = [table(["what", "time [s]", ""], rows), "",
+             f"- the fastest of {r['repeats']} for the builds and rebinds; the build's "
+             f"{r['runtime_numbers']} run-time numbers, {r['decisions']} decisions checked per rebind"]
+    return "\n".join(lines), r
+
+
+def rebind_worker(spec: dict) -> dict:
+    from eleves_cir.codegen import llvm
+    from eleves_cir.compiler.passes import compile_file
+    from eleves_cir.stepping import build as B
+    from eleves_cir.stepping.solver import build_system, run_options, simulate
+    net = compile_file(ROOT / "netlists" / "ev4wd_paper.cir").net
+    B.system_for(net, None, "numba")  # warm-up: the kernel, the parser, a first build
+    out: dict = {"repeats": REPEATS}
+    values = iter(v + 0.5 for v in range(1000, 2000))
+
+    def best(f) -> float:
+        dt = math.inf
+        for _ in range(REPEATS):
+            t = time.perf_counter()
+            f()
+            dt = min(dt, time.perf_counter() - t)
+        return dt
+
+    def compiled_build():
+        llvm._objects.clear()
+        disk = llvm._disk_dir
+        llvm._disk_dir = lambda: None  # no machine code from disk either
+        try:
+            B.build(net, {"Mv": next(values)}, "numba")
+        finally:
+            llvm._disk_dir = disk
+    out["build_compile_s"] = best(compiled_build)
+    out["build_cached_s"] = best(lambda: B.build(net, {"Mv": next(values)}, "numba"))
+    out["rebind_s"] = best(lambda: B.system_for(net, {"Mv": next(values)}, "numba"))
+    s = B.system_for(net, {"Mv": 1562.0}, "numba")
+    out["runtime_numbers"] = s.diagnostics.build["runtime_numbers"]
+    out["decisions"] = s.diagnostics.build["decisions"]
+    opts = run_options(net, stop=2.0, backend="numba")
+    out["step_2s_s"] = min(simulate(net, options=opts).meta["wall_time_s"] for _ in range(REPEATS))
+    sweep = REBIND_VALUES[:spec["sweep"]]
+    out["sweep"] = len(sweep)
+    disk = llvm._disk_dir
+    t = time.perf_counter()
+    try:
+        llvm._disk_dir = lambda: None
+        for mv in sweep:
+            llvm._objects.clear()
+            simulate(net, {"Mv": mv}, options=opts, system=build_system(net, {"Mv": mv}, "numba"))
+    finally:
+        llvm._disk_dir = disk
+    out["sweep_compile_s"] = time.perf_counter() - t
+    t = time.perf_counter()
+    for mv in sweep:
+        simulate(net, {"Mv": mv}, options=opts, system=build_system(net, {"Mv": mv}, "numba"))
+    out["sweep_build_s"] = time.perf_counter() - t
+    B.clear()
+    simulate(net, {"Mv": sweep[0]}, options=opts)
+    compiled = llvm.stats["compiled"]
+    t = time.perf_counter()
+    for mv in sweep:
+        simulate(net, {"Mv": mv}, options=opts)
+    out["sweep_reuse_s"] = time.perf_counter() - t
+    out["sweep_compiled"] = llvm.stats["compiled"] - compiled
+    return out
+
+
+# ---------------------------------------------------------------------------------------------
 # the analyses (issue 18): the operating point and a small-signal sweep of the large net
 
 ANALYSES_CELLS = 2000        # the 10,000-component chain (plus its probe source)
@@ -1169,8 +1271,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--quick", action="store_true", help="shorter horizons, N <= 64 (about 3 min)")
     ap.add_argument("--full", action="store_true", help="hysteresis paper run over 35 s (7 M steps)")
     ap.add_argument("--only", help="comma-separated sections: cases,refs,scaling,big,analyses,"
-                    "startup,sweep (default: all of these), firstrun (a fresh install's first run; "
-                    "builds wheels)")
+                    "rebind,startup,sweep (default: all of these), firstrun (a fresh install's first "
+                    "run; builds wheels)")
     ap.add_argument("--json", help="also write the raw measurements to this JSON file")
     ap.add_argument("--worker", help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
@@ -1178,7 +1280,8 @@ def main(argv: list[str] | None = None) -> int:
         spec = json.loads(args.worker)
         fn = (scaling_worker if spec.get("scaling") else big_worker if spec.get("big")
               else analyses_worker if spec.get("analyses")
-              else sweep_worker if spec.get("sweep") else worker)
+              else sweep_worker if spec.get("sweep")
+              else rebind_worker if spec.get("rebind") else worker)
         try:
             out = fn(spec)
         except Exception as exc:  # reported in the table, the other cases go on
@@ -1187,7 +1290,7 @@ def main(argv: list[str] | None = None) -> int:
             out = {"error": f"{type(exc).__name__}: {msg}"}
         print(json.dumps(out))
         return 0
-    sections = set((args.only or "cases,refs,scaling,big,analyses,startup,sweep").split(","))
+    sections = set((args.only or "cases,refs,scaling,big,analyses,rebind,startup,sweep").split(","))
     t_start = time.perf_counter()
     digest0 = code_digest()
     mode = "--full" if args.full else "--quick" if args.quick else "default"
@@ -1225,6 +1328,10 @@ def main(argv: list[str] | None = None) -> int:
     report.append("## Targets (issue 6)\n\n" + targets(res, scaling, big, args.full))
     if analyses:
         report.append("## Targets (issue 18)\n\n" + analyses_targets(analyses))
+    if "rebind" in sections:
+        print("run-time parameters:")
+        text, raw["rebind"] = bench_rebind(args)
+        report.append("## Run-time parameters (issue 15)\n\n" + text)
     if "startup" in sections:
         print("start-up (whole processes):")
         text, raw["startup"] = bench_startup(args)

@@ -76,6 +76,9 @@ from .system import (  # noqa: F401  (re-exported)
 LAST_STEP_MERGE = 1e-3  # a remainder below this fraction of a step lengthens the step before it
 DENSE_LIMIT = 300  # below this many places dense LU is faster than sparse
 KERNEL_LIMIT = 1000  # the kernel finds a row order by a dense LU (once a marking) and keeps n² per slot
+# what a result's metadata says of the build it ran (Diagnostics.build; no wall times: the
+# metadata of two identical runs stays the same)
+BUILD_META = ("reused", "structural", "conditional", "runtime_numbers", "rebuilt_because")
 
 
 @dataclass(frozen=True)
@@ -705,10 +708,11 @@ class _Run:
             from .accuracy import inexact_place, unmet_relation
             s = self.s
             tables = {tb.name: (tb.xs, tb.ys) for tb in s.layout.net.tables}
+            nums = s.functions.nums
             inexact = (inexact_place(s.functions.elim_exprs, list(s.layout.names), ts, xs,
-                                     self.o.rtol, self.o.atol, tables)
+                                     self.o.rtol, self.o.atol, tables, nums)
                        or unmet_relation(s.functions.relations, list(s.layout.all_names), ts, full,
-                                         self.o.rtol, self.o.atol, tables))
+                                         self.o.rtol, self.o.atol, tables, nums))
         result = self._result(ts, xs, reason is None and inexact is None, wall,
                               str(reason.diagnostics[0].message) if reason else None, full)
         if inexact is not None:
@@ -757,6 +761,11 @@ class _Run:
             meta["initialisation"] = list(self.init_stages)
         if s.diagnostics.index_reduction.changed:
             meta["index_reduction"] = s.diagnostics.index_reduction.as_meta()
+        if s.diagnostics.build:
+            # whether the run reused a build of the process, and the parameters whose values
+            # need a new build (stepping/build.py)
+            meta["build"] = {k: s.diagnostics.build[k] for k in BUILD_META
+                             if k in s.diagnostics.build}
         meta["units"] = _column_units(s.layout.net, list(cols))
         if reason:
             meta["error"] = reason
@@ -817,7 +826,8 @@ def simulate(net: Net, overrides: Mapping[str, float] | None = None,
     # pivoted, equilibrated LU instead (the aliases, exact, stay eliminated)
     try:
         result = _simulate(net, overrides, opts, progress,
-                           build_system(net, overrides, opts.backend, explicit=False), on_fire)
+                           build_system(net, overrides, opts.backend, explicit=False, reuse=True),
+                           on_fire)
     except _Inexact as exc:
         raise RunError(exc.place.message(), partial=exc.partial) from None
     except RunError as err:
@@ -834,7 +844,7 @@ def simulate(net: Net, overrides: Mapping[str, float] | None = None,
 def _simulate(net: Net, overrides: Mapping[str, float] | None, opts: RunOptions,
               progress: Callable[[float], None] | None, system: System | None,
               on_fire: Callable | None) -> Result:
-    sysm = system or build_system(net, overrides, opts.backend)
+    sysm = system or build_system(net, overrides, opts.backend, reuse=True)
     o = opts
     start_note = None
     if o.from_op:
@@ -866,7 +876,7 @@ def _simulate(net: Net, overrides: Mapping[str, float] | None, opts: RunOptions,
             key = tuple(int(v) for v in r.marking)
             if key not in systems:
                 mk = {md.name: int(v) for md, v in zip(net.modes, key)}
-                systems[key] = build_system(net, overrides, opts.backend, marking=mk)
+                systems[key] = build_system(net, overrides, opts.backend, marking=mk, reuse=True)
             sysm = systems[key]
             segment = _Segment(r.step, sysm.functions.start_from(r.values), np.array(key, np.int64))
             continue
@@ -987,14 +997,28 @@ def _generated_lu(s: System, ws: tuple, mats: tuple, none: tuple, stats: np.ndar
     order = perm[slot].copy()
     # the terms of each row of P·J, in the order of the kernel's _scatter_row
     rows = []
+    # the entries of G and D that depend on parameters are run-time numbers of the generated
+    # code too (kinds 3 and 4, the values in its vector): the code of one pattern then serves
+    # every value of the parameters, and a sweep does not compile it again
+    Gm, Dm = s.matrices.runtime if s.matrices.runtime is not None else (None, None)
+    values: list[float] = []
+
+    def term(col: int, kind: int, v: float, runtime: bool) -> tuple[int, int, float]:
+        if not runtime:
+            return col, kind, v
+        values.append(v)
+        return col, kind + 3, float(len(values) - 1)
+
     for i in range(n):
         r = act[order[i]]
-        terms = [(int(Gc[q]), 0, float(Gv[q])) for q in range(Gp[r], Gp[r + 1])]
-        terms += [(int(Dc[q]), 1, float(Dv[q])) for q in range(Dp[r], Dp[r + 1])]
+        terms = [term(int(Gc[q]), 0, float(Gv[q]), Gm is not None and bool(Gm[r, Gc[q]]))
+                 for q in range(Gp[r], Gp[r + 1])]
+        terms += [term(int(Dc[q]), 1, float(Dv[q]), Dm is not None and bool(Dm[r, Dc[q]]))
+                  for q in range(Dp[r], Dp[r + 1])]
         terms += [(int(jc[q]), 2, float(q)) for q in range(jp[r], jp[r + 1])]
         rows.append(terms)
     f_fac, f_sol = compile_lu(n, order, rows, Lptr[slot].copy(), Uptr[slot].copy(),
-                              LUc[slot, :nnz].copy())
+                              LUc[slot, :nnz].copy(), values=values)
     for k in range(LUv.shape[0]):
         if (slot_used[k] and slot_mark[k, nm] != 0 and np.array_equal(perm[k], order)
                 and np.array_equal(slot_mark[k, :nm], slot_mark[slot, :nm])):

@@ -1,7 +1,8 @@
 """The numeric system of a net: its relations with the parameter values in, reduced (aliases,
 index, explicit places), as matrices G and D, generated functions and their layout.
 
-:func:`build_system` makes a :class:`System` from a :class:`~eleves_cir.net.Net`; the runs
+:func:`build_system` makes a :class:`System` from a :class:`~eleves_cir.net.Net` (the build
+itself is :mod:`eleves_cir.stepping.build`: made once, bound to the parameters' values); the runs
 (:mod:`eleves_cir.stepping.solver`) read it and never change it.  A System is frozen and made of
 four frozen parts, each filled by keyword:
 
@@ -15,7 +16,6 @@ four frozen parts, each filled by keyword:
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
@@ -24,7 +24,6 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.csgraph import maximum_bipartite_matching
 
-from ..codegen import pysource as codegen
 from ..errors import RunError, UsageError, did_you_mean
 from ..language import expr as E
 from ..net import Net
@@ -117,6 +116,9 @@ class Matrices:
     G: np.ndarray      # rows x solved places: the weights of the places
     D: np.ndarray      # rows x solved places: the weights of their time derivatives [per s]
     init: np.ndarray   # per solved place: its initial value (projected onto tied states)
+    # (G, D) masks: the entries that depend on parameters, run-time numbers of the generated
+    # code (stepping/build.py); None: none is
+    runtime: tuple[np.ndarray, np.ndarray] | None = None
 
 
 @dataclass(frozen=True, eq=False)
@@ -144,15 +146,21 @@ class Functions:
     # the net's relations with the values in, before any reduction, when explicit formulas
     # compute some places: a run's accepted points are checked against them (accuracy.py)
     relations: tuple = ()
+    # the value of each number of the expressions above that depends on parameters (a Num with
+    # a tree) for the values the system is bound to: the expressions keep the values of the
+    # build they come from (stepping/build.py); None: those values
+    nums: Callable[[E.Num], float] | None = None
 
 
 @dataclass(frozen=True, eq=False)
 class Diagnostics:
     """What the build has to tell: the index reduction's account, and the warnings said to the
-    user before the run (initial values of tied states that were moved)."""
+    user before the run (initial values of tied states that were moved), and of the build
+    (stepping/build.py): whether it was reused, its structural and conditional parameters."""
 
     index_reduction: IndexReduction = IndexReduction()
     warnings: tuple[str, ...] = ()
+    build: Mapping = field(default_factory=dict)
 
 
 @dataclass(frozen=True, eq=False)
@@ -219,41 +227,6 @@ class System:
         return np.array([not m or any(marking[k] > 0 for k in m) for m in self.layout.row_modes], bool)
 
 
-def _numeric_rows(net: Net, overrides: Mapping[str, float] | None):
-    """The net's relations with the parameter values in, as rows (Σ lin·p + Σ der·p' + f = s),
-    with the states, the declared states and every place's initial value."""
-    from ..reduction.elimination import Row
-    pv = param_values(net, overrides)
-    pnum = {k: E.Num(v) for k, v in pv.items()}
-
-    def num(e: E.Expr) -> E.Expr:
-        return E.substitute(e, lambda s: pnum.get(s.name))
-
-    all_names = [p.name for p in net.places]
-    states = {p.name for p in net.places if p.kind == "state"}
-    rows_by_name: dict[str, Row] = {}
-    rows: list[Row] = []
-    for t in net.transitions:
-        row = Row(t.name, t.modes, {}, {}, num(t.nonlinear), num(t.source), t.origin)
-        rows_by_name[t.name] = row
-        rows.append(row)
-    for a in net.arcs:
-        if a.kind == "nl":
-            continue
-        w = E.evaluate(num(a.weight), {}) if a.weight is not None else 0.0
-        bucket = rows_by_name[a.transition].lin if a.kind == "lin" else rows_by_name[a.transition].der
-        bucket[a.place] = bucket.get(a.place, 0.0) + w
-    # a derivative of weight zero (a rotor inertia Jm = 0) is no derivative: the place is a
-    # state only where some relation keeps a non-zero weight on its derivative
-    for row in rows:
-        if any(w == 0 for w in row.der.values()):
-            row.der = {p: w for p, w in row.der.items() if w != 0}
-    declared = states
-    states = {p for row in rows for p in row.der}
-    start = {p.name: E.evaluate(num(p.init), {}) for p in net.places}
-    return num, all_names, rows, states, declared, start
-
-
 def index_analysis(net: Net, overrides: Mapping[str, float] | None = None,
                    markings: list[Mapping[str, int]] | None = None,
                    numeric: bool = True) -> list[tuple[IndexReduction, list[str]]]:
@@ -263,14 +236,15 @@ def index_analysis(net: Net, overrides: Mapping[str, float] | None = None,
     singular starts) for the first marking; the others get the structural analysis.  Raises
     :class:`RunError` for a singular net."""
     from ..reduction.elimination import eliminate_aliases
-    _, all_names, rows, states, declared, start = _numeric_rows(net, overrides)
+    from .build import numeric_rows, reduce_index
+    _, all_names, rows, states, declared, start, _ = numeric_rows(net, param_values(net, overrides))
     red = eliminate_aliases(rows, all_names, states, frozenset(declared - states))
     if markings is None:
         markings = [{md.name: md.tokens for md in net.modes}]
     out = []
     for k, mk in enumerate(markings):
-        res = _reduce_index(net, red.rows, red.kept, states, declared, start, mk,
-                            numeric and k == 0)
+        res = reduce_index(net, red.rows, red.kept, states, declared, start, mk,
+                           numeric and k == 0)
         out.append((res[3], res[4]))
     return out
 
@@ -302,210 +276,21 @@ def reachable_markings(net: Net, limit: int = 64) -> tuple[list[dict[str, int]],
 
 def build_system(net: Net, overrides: Mapping[str, float] | None = None,
                  backend: str = "numpy", reduce: bool = True, explicit: bool = True,
-                 marking: Mapping[str, int] | None = None, numeric: bool = False) -> System:
+                 marking: Mapping[str, int] | None = None, numeric: bool = False,
+                 reuse: bool = False) -> System:
     """Substitute parameter values, reduce (alias elimination, index reduction for ``marking``,
-    the initial one by default), build matrices, generate code.
+    the initial one by default), build matrices, generate code: a new build
+    (:func:`eleves_cir.stepping.build.build`).  ``reuse``: from a build of this process that
+    serves these values when there is one (:func:`eleves_cir.stepping.build.system_for`, what
+    :func:`~eleves_cir.stepping.solver.simulate` does).
 
     The initialisation's matrix of the result is checked at its starting point (one dense LU
     of the solved places); only when it is singular does the build run again with the numeric
     part of the index reduction (``numeric=True``: hidden constraints, or the named error)."""
-    from ..reduction.elimination import Reduction, eliminate_aliases, eliminate_explicit, eliminate_terminal
-    num, all_names, rows, states, declared, start = _numeric_rows(net, overrides)
-    relations = tuple(rows)  # no pass changes a row in place: they make new ones
-    if reduce:
-        red = eliminate_aliases(rows, all_names, states, frozenset(declared - states))
-        rows, names = red.rows, red.kept
-    else:
-        names = all_names
-    if marking is None:
-        marking = {md.name: md.tokens for md in net.modes}
-    rows, names, states, index_report, warnings, start, restart = _reduce_index(
-        net, rows, names, states, declared, start, marking, numeric)
-    if reduce:
-        if index_report.changed:
-            # the states made algebraic are often aliases now (C2.v = C1.v): a second pass
-            red2 = eliminate_aliases(rows, names, states)
-            first = red.eliminated
-            composed = {p: E.substitute(e, lambda s: red2.eliminated.get(s.name))
-                        for p, e in first.items()}
-            composed.update(red2.eliminated)
-            red = Reduction(red2.rows, red2.kept, composed, red.removed_rows + red2.removed_rows)
-        else:
-            red = Reduction(rows, names, red.eliminated, red.removed_rows)
-        if explicit:
-            red = eliminate_explicit(red, states, units={p.name: p.unit for p in net.places})
-            red = eliminate_terminal(red, states)
-        rows, names, elim = red.rows, red.kept, red.eliminated
-    else:
-        elim = {}
-
-    def kept(e: E.Expr) -> E.Expr:
-        return E.substitute(num(e), lambda s: elim.get(s.name)) if elim else num(e)
-
-    names = band_order(rows, names)
-    index = {n: j for j, n in enumerate(names)}
-    tables = {t.name: k for k, t in enumerate(net.tables)}
-    n = len(names)
-    m = len(rows)
-    G = np.zeros((m, n))
-    D = np.zeros((m, n))
-    for i, row in enumerate(rows):
-        for p, w in row.lin.items():
-            G[i, index[p]] += w
-        for p, w in row.der.items():
-            D[i, index[p]] += w
-    mode_names = [md.name for md in net.modes]
-    mindex = {nm: k for k, nm in enumerate(mode_names)}
-    row_modes = [tuple(mindex[x] for x in row.modes) for row in rows]
-    src_assign, nl_assign, jac_assign = [], [], []
-    jr, jc = [], []
-    nl_rows = []
-    for i, row in enumerate(rows):
-        if row.source != E.ZERO:
-            src_assign.append((i, row.source))
-        f = row.nonlinear
-        if f != E.ZERO:
-            nl_rows.append(i)
-            nl_assign.append((i, f))
-            for pname in sorted(E.symbols(f) & index.keys()):
-                d = E.diff(f, pname)
-                if d != E.ZERO:
-                    jac_assign.append((len(jr), d))
-                    jr.append(i)
-                    jc.append(index[pname])
-    guards = [(k, kept(ev.guard)) for k, ev in enumerate(net.events)]
-    outs = [(k, kept(o.expr)) for k, o in enumerate(net.outputs)]
-    places_all = [(k, kept(E.Sym(nm))) for k, nm in enumerate(all_names)]
-    init = np.array([start.get(nm, 0.0) for nm in names]) if n else np.zeros(0)
-    model = (("f_src", src_assign), ("f_nl", nl_assign), ("f_jac", jac_assign), ("f_guard", guards),
-             ("f_out", outs), ("f_all", places_all))
-    if backend == "numpy":
-        # the reference: plain Python source, lazy if()
-        src = codegen.HELPERS + codegen.table_source([(t.xs, t.ys) for t in net.tables])
-        for fname, assign in model:
-            src += "\n" + codegen.function_source(fname, assign, index, tables)
-        mod = codegen.load_module(src, "py")
-        funcs = {fname: getattr(mod, fname) for fname, _ in model}
-    elif backend == "numba":
-        # native code straight from the trees (LLVM, milliseconds): the kernel's functions, and
-        # the outputs and full state evaluated on the samples after the run
-        from ..codegen.llvm import compile_native
-        model += (("f_res", _residual_assign(G, D, names, nl_assign)),)
-        funcs = compile_native(model, index, [(t.xs, t.ys) for t in net.tables], tables,
-                               cold=("f_out", "f_all"))
-    else:
-        raise UsageError(f"unknown backend '{backend}'", hint="use numpy or numba")
-    layout = Layout(
-        net=net, names=tuple(names), index=index,
-        is_state=np.array([nm in states for nm in names], bool), all_names=tuple(all_names),
-        transition_names=tuple(row.name for row in rows),
-        transition_origins=tuple(row.origin for row in rows),
-        row_modes=tuple(row_modes), nl_rows=np.array(nl_rows, int), jac_rows=np.array(jr, int),
-        jac_cols=np.array(jc, int), mode_names=tuple(mode_names),
-        marking0=np.array([md.tokens for md in net.modes], int),
-        reduced_for=tuple(int(marking.get(md.name, 0)) for md in net.modes),
-        event_names=tuple(ev.name for ev in net.events),
-        event_in=tuple(tuple(mindex[x] for x in ev.inputs) for ev in net.events),
-        event_out=tuple(tuple(mindex[x] for x in ev.outputs) for ev in net.events),
-        event_origins=tuple(ev.origin for ev in net.events),
-        output_names=tuple(o.name for o in net.outputs))
-    functions = Functions(
-        backend=backend, f_src=funcs["f_src"], f_nl=funcs["f_nl"], f_jac=funcs["f_jac"],
-        f_guard=funcs["f_guard"], f_out=funcs["f_out"], f_all=funcs["f_all"],
-        nl_exprs=tuple(nl_assign), src_exprs=tuple(src_assign),
-        elim_exprs={k: kept(E.Sym(k)) for k in elim},
-        start_from=lambda values: np.array([restart(values).get(nm, 0.0) for nm in names]),
-        f_res=funcs.get("f_res"), kernel=_kernel() if backend == "numba" else None,
-        relations=relations if reduce and explicit else ())
-    system = System(layout=layout, matrices=Matrices(G=G, D=D, init=init), functions=functions,
-                    diagnostics=Diagnostics(index_reduction=index_report, warnings=tuple(warnings)))
-    if not numeric and n <= 1000:
-        from ..reduction.index import singular_matrix
-        t0 = float(net.analysis_dict.get("start", 0.0))
-        # with no place left to solve, every place was computed explicitly: a singular net
-        # would have been divided by a rounding residue, so the numeric checks run on the rows
-        if n == 0 or singular_matrix(system.init_matrix(np.array(layout.reduced_for, int),
-                                                        init, t0)[0]):
-            # a constraint that structure does not show, or a net that is singular: the
-            # numeric part of the index reduction finds the first or names the second
-            return build_system(net, overrides, backend, reduce, explicit, marking, numeric=True)
-    return system
-
-
-def _reduce_index(net: Net, rows: list, places: list[str], states: set[str], declared: set[str],
-                  start: dict[str, float], marking: Mapping[str, int], numeric: bool = True):
-    """Index reduction for ``marking`` (eleves_cir/reduction/index.py): the rows, places and states of the
-    index-1 system, its account, the warnings on tied initial values, the initial values (the
-    declared ones projected onto the constraints that tie states), and the function that does
-    that projection again from other values (a restart after a firing changed the structure)."""
-    from ..reduction.index import consistent_start, reduce_index
-    marking0 = {m for m, k in marking.items() if k > 0}
-    weights: dict[str, float] = {}
-    for row in rows:
-        for p, w in row.der.items():
-            weights[p] = weights.get(p, 0.0) + abs(w)
-    tables = {t.name: (t.xs, t.ys) for t in net.tables}
-    t0 = float(net.analysis_dict.get("start", 0.0))
-    try:
-        red = reduce_index(rows, places, states, marking0, start, weights, t0, tables,
-                           tuple(sorted(marking0)) if net.modes else (), numeric)
-    except E.ExprError as exc:
-        raise RunError(f"index reduction: {exc}") from None
-    if not red.report.changed:
-        return rows, places, states, red.report, [], start, lambda values: values
-    # the states named in the account carry their declaration's line too
-    report = dataclasses.replace(red.report, origins=red.report.origins + tuple(
-        (p.name, p.origin) for p in net.places if p.origin and p.kind == "state"))
-    # a state's initial value is named where it was given: the line of the parameter its
-    # initial value reads (an instance's v0=5), else the state's own declaration
-    params = {q.name: q for q in net.params}
-    origin_of = {}
-    for p in net.places:
-        src = params.get(p.init.name) if isinstance(p.init, E.Sym) else None
-        if src is not None and src.origin:
-            origin_of[p.name] = f"{src.name}, {src.origin}"
-        elif p.origin:
-            origin_of[p.name] = p.origin
-
-    def project(values: Mapping[str, float], t: float = t0) -> tuple[dict[str, float], list[str]]:
-        out = {p: float(values.get(p, 0.0)) for p in red.places}
-        moved, warnings = consistent_start(red, out, weights, declared, t, tables, origin_of)
-        out.update(moved)
-        return out, warnings
-
-    new_start, warnings = project(start)
-    return (red.rows, red.places, red.states, report, warnings, new_start,
-            lambda values: project(values)[0])
-
-
-def _residual_assign(G: np.ndarray, D: np.ndarray, names: list[str],
-                     nl_assign: list) -> list[tuple[int, E.Expr]]:
-    """The assignments of the kernel's residual function for a step (paper: G·I + H'·dI/dt
-    terms of the global net): ``out[r] = Σ G[r, c]·x_c + f_r(x, t)`` and
-    ``out[m + r] = Σ D[r, c]·x_c`` for each of the m rows. With the matrices' numbers in the
-    code, a Newton iteration of the paper's EV evaluates its residual about four times faster
-    than through the row-compressed loops (which the initialisation still uses)."""
-    m = G.shape[0]
-    nl = dict(nl_assign)
-    out: list[tuple[int, E.Expr]] = []
-
-    def dot(row: np.ndarray) -> E.Expr | None:
-        acc: E.Expr | None = None
-        for c in np.flatnonzero(row):
-            term = E.binop("*", E.Num(float(row[c])), E.Sym(names[c]))
-            acc = term if acc is None else E.binop("+", acc, term)
-        return acc
-
-    for r in range(m):
-        lin = dot(G[r])
-        f = nl.get(r)
-        e = lin if f is None else (f if lin is None else E.binop("+", lin, f))
-        if e is not None:
-            out.append((r, e))
-        d = dot(D[r])
-        if d is not None:
-            out.append((m + r, d))
-    return out
+    from .build import build, system_for
+    if reuse and not numeric:
+        return system_for(net, overrides, backend, marking, reduce, explicit)
+    return build(net, overrides, backend, reduce, explicit, marking, numeric)
 
 
 def band_order(rows, names: list[str]) -> list[str]:
@@ -533,7 +318,7 @@ def codegen_eval(e: E.Expr, x: np.ndarray, t: float, system: System) -> float:
     env = {nm: float(x[j]) for j, nm in enumerate(system.layout.names)}
     env[E.TIME] = t
     tables = {tb.name: (tb.xs, tb.ys) for tb in system.layout.net.tables}
-    return E.evaluate(e, env, tables)
+    return E.evaluate(e, env, tables, system.functions.nums)
 
 
 def _kernel():
