@@ -25,6 +25,18 @@ The kernel is compiled once for all nets (numba's on-disk cache, explicit signat
 own functions (sources, nonlinear parts, their Jacobian, guards) come in as first-class function
 arguments, native code made by :mod:`eleves_cir.codegen.llvm` in milliseconds.
 
+Its arguments come in nine NamedTuple groups, read by name (:class:`Model`, :class:`GeneratedLU`,
+:class:`Pattern`, :class:`Events`, :class:`Options`, :class:`Span`, :class:`Slots`,
+:class:`Carried`, :class:`Records`), and it returns a :class:`KernelStatus`. numba caches an
+``njit`` whose arguments are NamedTuples of arrays, scalars and first-class functions (a
+jitclass cannot be cached); a tuple argument is passed as its fields, so the helpers that take
+the groups (_refresh, _refactor, _residual, ...) run the same machine loads as with the fields
+one by one (measured on the paper EV, the same numbers to the bit: CPU time of its stepping
+0.680 s against 0.703 s with the 60 positional arguments, the least of 30 runs each in
+interleaved processes; cachegrind, 10 s of the cycle: 3.30e9 instructions of native code
+against 3.31e9). What is carried from one call to the next is in Carried (kstate, by the indices
+KS_*), the counters and a failure's account in Records (ST_*, F_*; :func:`failure`).
+
 Ill-conditioned nets (an open switch of 1e15 Ω beside milliohms; issue 13, part 3). What went
 wrong was not the conditioning of the step's matrix (equilibrated, the opening switch's is
 about 4) but three things around it, and each fix engages only where a test at hand says it
@@ -58,6 +70,8 @@ noise of this shared machine; counted by cachegrind, the native code of a 10 s r
 
 import math
 import warnings
+from enum import IntEnum
+from typing import NamedTuple
 
 import numba
 import numpy as np
@@ -108,36 +122,213 @@ MAX_REFINE = 8
 # a correction within what that much of each relation (_terms) leaves in its place is rounding
 NOISE = 1e-14
 
-# the layout of the kernel's kstate (see workspace()): marking version, next slot to fill, the
-# retry flags, then per step kind (3) the cached slot, the version it was found at, the last slot
+# ---------------------------------------------------------------------------------------------
+# what the kernel is given and gives back, by name
+
+class KernelStatus(IntEnum):
+    """How a call of :func:`kernel` ended (the first value it returns). The kernel itself sets
+    and returns these members (numba types them as integers)."""
+
+    DONE = 0            # the steps asked for are done (the caller may call again for more)
+    NEWTON_FAILED = 1   # Newton did not converge (failure: time, row of the largest residual,
+    #                     its norm in size, iterations)
+    SINGULAR = 2        # a singular or non-finite matrix (failure: time; nonfinite set with the
+    #                     row and place of a derivative that is not a number)
+    NOT_FINITE = 3      # a solved place became non-finite (failure: time, place)
+    CHATTERING = 4      # more than max_firings firings in one step (failure: time)
+    ACTIVE_ROWS = 5     # the marking leaves another number of active relations than places
+    #                     (failure: time, row = that number)
+    ACCURACY_LOST = 6   # a linear solve that refinement does not settle (failure: time, row of
+    #                     the largest scaled residual, size of the correction left in
+    #                     tolerances, iterations = refinements, place of that correction)
+
+
+class Model(NamedTuple):
+    """The net's generated functions (native code from :mod:`eleves_cir.codegen.llvm`), each
+    ``f(x address, t [s], out address)``: out[k] = expr_k(x, t)."""
+
+    f_src: object    # the sources s(t), per relation
+    f_nl: object     # the nonlinear parts f(x, t), per relation
+    f_jac: object    # their derivatives, per entry of the pattern's jr/jc
+    f_guard: object  # the events' guards (non-zero: true)
+    f_res: object    # per relation G·x + f(x, t), then D·x (the step's residual)
+
+
+class GeneratedLU(NamedTuple):
+    """The generated sparse LU (:func:`eleves_cir.codegen.llvm.compile_lu`) of one row order:
+    a trapezoidal or Euler slot in row order ``perm`` of the active relations ``act`` uses it
+    (``act`` empty: none; f_fac and f_sol are then never called)."""
+
+    f_fac: object
+    f_sol: object
+    perm: np.ndarray  # int64
+    act: np.ndarray   # int64
+
+
+class Pattern(NamedTuple):
+    """The system's numbers and patterns (rows: the relations, columns: the solved places): G and
+    D row-compressed with their values, the entries of the nonlinear parts' derivatives (row,
+    row pointer, column), the modes that activate each row."""
+
+    is_state: np.ndarray      # bool, per place
+    Gp: np.ndarray            # int64, row pointer of G
+    Gc: np.ndarray            # int64, columns
+    Gv: np.ndarray            # values
+    Dp: np.ndarray            # D, the same way
+    Dc: np.ndarray
+    Dv: np.ndarray
+    jr: np.ndarray            # int64, per derivative entry: its row (sorted)
+    jp: np.ndarray            # int64, per row: its first derivative entry
+    jc: np.ndarray            # int64, per derivative entry: its column
+    row_mode_ptr: np.ndarray  # int64, per row: its modes (none: always active)
+    row_mode_idx: np.ndarray  # int64
+    has_nl: np.ndarray        # bool, per row: it has a nonlinear part
+
+
+class Events(NamedTuple):
+    """The events' input and output modes, row-compressed (int64)."""
+
+    in_ptr: np.ndarray
+    in_idx: np.ndarray
+    out_ptr: np.ndarray
+    out_idx: np.ndarray
+
+
+class Options(NamedTuple):
+    """The run's settings (RunOptions) that the kernel reads."""
+
+    rtol: float
+    atol: float
+    max_newton: int
+    max_firings: int
+    damp_steps: int   # backward-Euler steps after a firing
+    every: int        # steps between recorded samples
+
+
+class Span(NamedTuple):
+    """The steps of one call: steps step0+1 .. step0+nsteps of h [s] from tstart [s] (the step
+    k at tstart + k·h), after a consistent initialisation at tstart + step0·h if do_init;
+    nsteps_total: the run's last step (always recorded); predict: extrapolate the first guess."""
+
+    h: float
+    tstart: float
+    step0: int
+    nsteps: int
+    nsteps_total: int
+    do_init: bool
+    predict: bool
+
+
+class Slots(NamedTuple):
+    """The factorisation slots, kept from one call to the next (see :func:`workspace`)."""
+
+    LUv: np.ndarray    # per slot: values of L and U (then, generated code: 1 / U's diagonal)
+    LUc: np.ndarray    # int64, per slot: their columns
+    Lptr: np.ndarray   # int64, per slot and row i: L's columns from Lptr[i] to Uptr[i]
+    Uptr: np.ndarray   # int64, ... U's from Uptr[i] to Lptr[i + 1]
+    perm: np.ndarray   # int64, per slot: the row order
+    dinv: np.ndarray   # per slot: 1 / U's diagonal
+    mark: np.ndarray   # int64, per slot: the marking, then the step kind (-1: unused)
+    used: np.ndarray   # bool, per slot
+    rates: np.ndarray  # 3 x slots: contraction rate (-1 unknown), first update, row-order flag
+    gen: np.ndarray    # bool, per slot: its factors are the generated code's
+
+
+class Carried(NamedTuple):
+    """The state carried from one call to the next, updated in place: the point and its
+    derivatives, the marking, the last two points (for the extrapolation), and kstate (the
+    choices made and the counters, indices KS_*)."""
+
+    x: np.ndarray
+    xd: np.ndarray
+    marking: np.ndarray  # int64
+    xprev: np.ndarray    # 2n: the point one step back, then two steps back
+    kstate: np.ndarray   # int64, KS_LEN
+
+
+class Records(NamedTuple):
+    """What the kernel writes for its caller: the samples (times [s], points), the log of the
+    events fired (ring buffer, by number of firing), the counters (indices ST_*) and the
+    account of a failure (indices F_*, see KernelStatus)."""
+
+    t: np.ndarray
+    x: np.ndarray
+    fired: np.ndarray   # int64
+    stats: np.ndarray
+    failure: np.ndarray
+
+
+# kstate (Carried): marking version, next slot to fill, the retry flags, per step kind (3) the
+# cached slot, the version it was found at, the last slot; the damped steps still due, how many
+# of the last two points belong to the current stretch, the samples written
 KS_MVER, KS_NEXT_SLOT, KS_FRESH, KS_PLAIN = 0, 1, 2, 3
 KS_CACHE_SLOT, KS_CACHE_VER, KS_LAST_SLOT = 4, 7, 10
-KS_LEN = 13
+KS_DAMP, KS_HAVE_PREV, KS_RECORDS = 13, 14, 15
+KS_LEN = 16
+# stats (Records): Newton iterations, factorisations, firings, Jacobian refreshes
+ST_NEWTON, ST_FACTORISATIONS, ST_FIRINGS, ST_REFRESHES = 0, 1, 2, 3
+ST_LEN = 4
+# failure (Records): time [s], relation (row), size (residual norm, or correction in
+# tolerances), iterations (or refinements), place (column), and 1.0 when a derivative is not a
+# number (SINGULAR)
+F_TIME, F_ROW, F_SIZE, F_ITERATIONS, F_PLACE, F_NONFINITE = 0, 1, 2, 3, 4, 5
+F_LEN = 6
+
+
+class Failure(NamedTuple):
+    """The failure account of Records.failure, by name (for the caller's messages)."""
+
+    time: float
+    row: int
+    size: float
+    iterations: int
+    place: int
+    nonfinite: bool
+
+
+def failure(records: Records) -> Failure:
+    """The account of the failure the last call reported (see KernelStatus)."""
+    f = records.failure
+    return Failure(float(f[F_TIME]), int(f[F_ROW]), float(f[F_SIZE]), int(f[F_ITERATIONS]),
+                   int(f[F_PLACE]), bool(f[F_NONFINITE] > 0.5))
+
 
 # first-class function arguments are what let one compiled kernel serve every net
 warnings.filterwarnings("ignore", category=NumbaExperimentalFeatureWarning)
 
 _f64 = types.float64
 _i64 = types.int64
+_b = types.boolean
 _v = _f64[::1]
 _iv = _i64[::1]
-_bv = types.boolean[::1]
+_bv = _b[::1]
+_m = _f64[:, ::1]
+_im = _i64[:, ::1]
 # the net's generated functions, native code from eleves_cir.codegen.llvm: f(x address, t, out
 # address) computes out[k] = expr_k(x, t)
 _fn = NATIVE_FUNCTION_TYPE
+
+
+def _group(cls, *tys):
+    """numba's type of a NamedTuple of these field types: the one numba.typeof gives an
+    instance (a tuple of equal types is a NamedUniTuple), so that a call finds the signature."""
+    assert len(tys) == len(cls._fields), cls
+    return types.BaseTuple.from_types(list(tys), cls)
+
+
+MODEL_TYPE = _group(Model, _fn, _fn, _fn, _fn, _fn)
+GENERATED_TYPE = _group(GeneratedLU, _fn, _fn, _iv, _iv)
+PATTERN_TYPE = _group(Pattern, _bv, _iv, _iv, _v, _iv, _iv, _v, _iv, _iv, _iv, _iv, _iv, _bv)
+EVENTS_TYPE = _group(Events, _iv, _iv, _iv, _iv)
+OPTIONS_TYPE = _group(Options, _f64, _f64, _i64, _i64, _i64, _i64)
+SPAN_TYPE = _group(Span, _f64, _f64, _i64, _i64, _i64, _b, _b)
+SLOTS_TYPE = _group(Slots, _m, _im, _im, _im, _im, _m, _im, _bv, _m, _bv)
+CARRIED_TYPE = _group(Carried, _v, _v, _iv, _v, _iv)
+RECORDS_TYPE = _group(Records, _v, _m, _iv, _v, _v)
+# (status, last global step done, samples written)
 KERNEL_SIGNATURE = types.UniTuple(_i64, 3)(
-    _fn, _fn, _fn, _fn, _fn,                     # f_src, f_nl, f_jac, f_guard, f_res
-    _fn, _fn, _iv, _iv,                          # f_fac, f_sol, gen_perm, gen_act
-    _v, _v, _iv, _bv,                            # x, xd, marking, is_state
-    _iv, _iv, _v, _iv, _iv, _v,                  # G and D, row-compressed
-    _iv, _iv, _bv, _iv, _iv, _iv,                # row modes, has_nl, jacobian rows, row ptr, columns
-    _iv, _iv, _iv, _iv,                          # event inputs and outputs
-    _f64, _f64, _i64, _i64, _i64, types.boolean, _i64, _i64,  # h .. every, damp_steps
-    _f64, _f64, _i64, _i64,                      # rtol, atol, max_newton, max_firings
-    _f64[:, ::1], _i64[:, ::1], _i64[:, ::1], _i64[:, ::1],  # the slots (see workspace())
-    _i64[:, ::1], _f64[:, ::1], _i64[:, ::1], _bv, _f64[:, ::1], _iv, _bv,
-    _v, _f64[:, ::1], _i64,                      # records
-    _v, _v, _iv, types.boolean, _v)              # stats, info, fired_log, predict, xprev
+    MODEL_TYPE, GENERATED_TYPE, PATTERN_TYPE, EVENTS_TYPE, OPTIONS_TYPE, SPAN_TYPE, SLOTS_TYPE,
+    CARRIED_TYPE, RECORDS_TYPE)
 
 
 @numba.njit(cache=True, error_model="numpy")
@@ -272,20 +463,18 @@ def _equilibrated_order(J, perm):
 
 
 @numba.njit(cache=True, error_model="numpy")
-def _scaled_pivots_ok(slot, perm, act, alpha, mode_init, is_state, Gp, Gc, Gv, Dp, Dc, Dv, jp, jc,
-                      jbuf, w, colmax, LUc, Lptr, dinv, small):
+def _scaled_pivots_ok(slot, perm, act, alpha, mode_init, pat, jbuf, w, colmax, sl, small):
     """_refactor's pivot check on the row-equilibrated matrix (a slot in the equilibrated row
     order): each pivot of U, scaled by its row's power of two, against small times the largest
     scaled entry of its column. The factors are _refactor's; only the verdict differs."""
     n = perm.shape[0]
-    c = LUc[slot]
-    lp = Lptr[slot]
+    c = sl.LUc[slot]
+    lp = sl.Lptr[slot]
     rs = np.zeros(n)
     for j in range(n):
         colmax[j] = 0.0
     for i in range(n):
-        _scatter_row(act[perm[i]], w, alpha, mode_init, is_state, Gp, Gc, Gv, Dp, Dc, Dv, jp, jc,
-                     jbuf, False)
+        _scatter_row(act[perm[i]], w, alpha, mode_init, pat, jbuf, False)
         big = abs(w[i])
         for p in range(lp[i], lp[i + 1]):
             a = abs(w[c[p]])
@@ -303,7 +492,7 @@ def _scaled_pivots_ok(slot, perm, act, alpha, mode_init, is_state, Gp, Gc, Gv, D
             if a > colmax[cc]:
                 colmax[cc] = a
             w[cc] = 0.0
-    d = dinv[slot]
+    d = sl.dinv[slot]
     for i in range(n):
         if not (rs[i] > small * colmax[i] * abs(d[i])):
             return False
@@ -311,9 +500,11 @@ def _scaled_pivots_ok(slot, perm, act, alpha, mode_init, is_state, Gp, Gc, Gv, D
 
 
 @numba.njit(cache=True, error_model="numpy", inline="always")
-def _scatter_row(r, w, alpha, mode_init, is_state, Gp, Gc, Gv, Dp, Dc, Dv, jp, jc, jbuf, pattern):
+def _scatter_row(r, w, alpha, mode_init, pat, jbuf, pattern):
     """Add row r of the Jacobian into the dense work row w (pattern: 1.0 at each structural entry,
     whatever its value, for the symbolic factorisation)."""
+    is_state, Gp, Gc, Gv, Dp, Dc, Dv, jp, jc = (pat.is_state, pat.Gp, pat.Gc, pat.Gv, pat.Dp, pat.Dc,
+                                                pat.Dv, pat.jp, pat.jc)
     for q in range(Gp[r], Gp[r + 1]):
         c = Gc[q]
         if not (mode_init and is_state[c]):
@@ -327,18 +518,17 @@ def _scatter_row(r, w, alpha, mode_init, is_state, Gp, Gc, Gv, Dp, Dc, Dv, jp, j
 
 
 @numba.njit(cache=True, error_model="numpy")
-def _symbolic(slot, perm, act, alpha, mode_init, is_state, Gp, Gc, Gv, Dp, Dc, Dv, jp, jc, jbuf,
-              w, LUc, Lptr, Uptr):
+def _symbolic(slot, perm, act, alpha, mode_init, pat, jbuf, w, sl):
     """The non-zero pattern of the L and U factors of P·J without further pivoting, from the
     structural pattern of J (every entry that can be non-zero: a clamp() whose slope is 0 now may
     not be later). Row-compressed per row i: L columns ascending, then U columns ascending."""
+    LUc, Lptr, Uptr = sl.LUc, sl.Lptr, sl.Uptr
     n = perm.shape[0]
     q = 0
     for i in range(n):
         for j in range(n):
             w[j] = 0.0
-        _scatter_row(act[perm[i]], w, alpha, mode_init, is_state, Gp, Gc, Gv, Dp, Dc, Dv, jp, jc,
-                     jbuf, True)
+        _scatter_row(act[perm[i]], w, alpha, mode_init, pat, jbuf, True)
         w[i] = 1.0
         Lptr[slot, i] = q  # (also the end of row i - 1, read below)
         # fill: row k < i of U (already final) adds its columns to row i where L(i, k) != 0;
@@ -362,24 +552,22 @@ def _symbolic(slot, perm, act, alpha, mode_init, is_state, Gp, Gc, Gv, Dp, Dc, D
 
 
 @numba.njit(cache=True, error_model="numpy")
-def _refactor(slot, perm, act, alpha, mode_init, is_state, Gp, Gc, Gv, Dp, Dc, Dv, jp, jc, jbuf, w,
-              colmax, LUv, LUc, Lptr, Uptr, dinv, small):
+def _refactor(slot, perm, act, alpha, mode_init, pat, jbuf, w, colmax, sl, small):
     """Numeric LU of P·J into the slot's fixed pattern (row by row, no pivoting): O(flops of the
     sparse factors), not O(n³); the diagonal of U is kept inverted (dinv). False if a pivot is
     below ``small`` times its column's largest entry: the row order found for an earlier
     Jacobian no longer suits this one, and the caller pivots anew."""
     n = perm.shape[0]
-    v = LUv[slot]
-    c = LUc[slot]
-    lp = Lptr[slot]
-    up = Uptr[slot]
-    di = dinv[slot]
+    v = sl.LUv[slot]
+    c = sl.LUc[slot]
+    lp = sl.Lptr[slot]
+    up = sl.Uptr[slot]
+    di = sl.dinv[slot]
     for j in range(n):
         colmax[j] = 0.0
     ok = True
     for i in range(n):
-        _scatter_row(act[perm[i]], w, alpha, mode_init, is_state, Gp, Gc, Gv, Dp, Dc, Dv, jp, jc,
-                     jbuf, False)
+        _scatter_row(act[perm[i]], w, alpha, mode_init, pat, jbuf, False)
         a = abs(w[i])
         if a > colmax[i]:
             colmax[i] = a
@@ -415,30 +603,30 @@ def _refactor(slot, perm, act, alpha, mode_init, is_state, Gp, Gc, Gv, Dp, Dc, D
 
 
 @numba.njit(cache=True, error_model="numpy")
-def _singular_info(J, act, info):
+def _singular_info(J, act, failure):
     """After a failed factorisation: name a non-finite entry of J (row, column) if there is one."""
     n = J.shape[0]
-    info[2] = 0.0
+    failure[F_NONFINITE] = 0.0
     for i in range(n):
         for j in range(n):
             if not np.isfinite(J[i, j]):
-                info[1] = act[i]
-                info[4] = j
-                info[2] = 1.0
+                failure[F_ROW] = act[i]
+                failure[F_PLACE] = j
+                failure[F_NONFINITE] = 1.0
                 return
 
 
 @numba.njit(cache=True, error_model="numpy")
-def _solve_slot(slot, LUv, LUc, Lptr, Uptr, perm, dinv, b, tmp):
+def _solve_slot(slot, sl, b, tmp):
     """Solve with the factors of slot, in place on b (tmp: a work vector; d holds 1 / U's
     diagonal)."""
     n = b.shape[0]
-    v = LUv[slot]
-    c = LUc[slot]
-    lp = Lptr[slot]
-    up = Uptr[slot]
-    d = dinv[slot]
-    pr = perm[slot]
+    v = sl.LUv[slot]
+    c = sl.LUc[slot]
+    lp = sl.Lptr[slot]
+    up = sl.Uptr[slot]
+    d = sl.dinv[slot]
+    pr = sl.perm[slot]
     for i in range(n):
         tmp[i] = b[pr[i]]
     for i in range(n):
@@ -456,16 +644,17 @@ def _solve_slot(slot, LUv, LUc, Lptr, Uptr, perm, dinv, b, tmp):
 
 
 @numba.njit(cache=True, error_model="numpy")
-def _solve_slot_t(slot, LUv, LUc, Lptr, Uptr, perm, dinv, gen, b, tmp):
+def _solve_slot_t(slot, sl, gen, b, tmp):
     """Solve J^T·y = b with the factors of slot (P·J = L·U), in place on b: b indexed by place,
     y by active relation (b = e_j gives row j of J^-1). gen: the slot's factors are the generated
     code's, which keeps 1 / U's diagonal after the values."""
     n = b.shape[0]
-    v = LUv[slot]
-    c = LUc[slot]
-    lp = Lptr[slot]
-    up = Uptr[slot]
-    pr = perm[slot]
+    v = sl.LUv[slot]
+    c = sl.LUc[slot]
+    lp = sl.Lptr[slot]
+    up = sl.Uptr[slot]
+    pr = sl.perm[slot]
+    dinv = sl.dinv
     nnz = lp[n]
     for i in range(n):
         tmp[i] = b[i]
@@ -483,8 +672,9 @@ def _solve_slot_t(slot, LUv, LUc, Lptr, Uptr, perm, dinv, gen, b, tmp):
 
 
 @numba.njit(cache=True, error_model="numpy")
-def _select(marking, row_mode_ptr, row_mode_idx, act, actpos):
+def _select(marking, pat, act, actpos):
     """Active rows of a marking into act (positions in actpos); returns their count."""
+    row_mode_ptr, row_mode_idx = pat.row_mode_ptr, pat.row_mode_idx
     m = actpos.shape[0]
     k = 0
     for r in range(m):
@@ -513,10 +703,11 @@ def _point(z, x, mode_init, is_state, xx):
 
 
 @numba.njit(cache=True, error_model="numpy")
-def _residual(f_nl, z, xx, t, alpha, mode_init, Gp, Gc, Gv, Dp, Dc, Dv, act, fbuf, sbuf, hist, F):
+def _residual(f_nl, z, xx, t, alpha, mode_init, pat, act, fbuf, sbuf, hist, F):
     """Minus the residual over the active rows, F = -(G·xx + D·z' + f(xx, t) - s(t)), with
     z' = z (init: derivatives) or alpha·z - hist (a step). fbuf's rows without a nonlinear part
     stay zero: f_nl writes the same rows at every call."""
+    Gp, Gc, Gv, Dp, Dc, Dv = pat.Gp, pat.Gc, pat.Gv, pat.Dp, pat.Dc, pat.Dv
     n = act.shape[0]
     f_nl(xx.ctypes.data, t, fbuf.ctypes.data)
     for k in range(n):
@@ -535,9 +726,11 @@ def _residual(f_nl, z, xx, t, alpha, mode_init, Gp, Gc, Gv, Dp, Dc, Dv, act, fbu
 
 
 @numba.njit(cache=True, error_model="numpy")
-def _jacobian(alpha, mode_init, is_state, Gp, Gc, Gv, Dp, Dc, Dv, act, actpos, jr, jc, jbuf, J):
+def _jacobian(alpha, mode_init, pat, act, actpos, jbuf, J):
     """d F / d z, dense, from the values jbuf of the nonlinear parts' derivatives (initialisation:
     state columns are the derivatives' D)."""
+    is_state, Gp, Gc, Gv, Dp, Dc, Dv = pat.is_state, pat.Gp, pat.Gc, pat.Gv, pat.Dp, pat.Dc, pat.Dv
+    jr, jc = pat.jr, pat.jc
     n = act.shape[0]
     J[:, :] = 0.0
     for k in range(n):
@@ -558,18 +751,17 @@ def _jacobian(alpha, mode_init, is_state, Gp, Gc, Gv, Dp, Dc, Dv, act, actpos, j
 
 
 @numba.njit(cache=True, error_model="numpy")
-def _refresh(f_jac, z, x, t, alpha, kind, is_state, Gp, Gc, Gv, Dp, Dc, Dv, act, actpos, jr, jp, jc,
-             jbuf, J, xx, slot, LUv, LUc, Lptr, Uptr, perm, dinv, slot_mark, slot_used, marking, stats,
-             info, w, colmax, pvec, repivot, f_fac, slot_gen, gen_perm, gen_here, slot_flag):
+def _refresh(f_jac, glu, pat, sl, z, x, t, alpha, kind, act, actpos, jbuf, J, xx, slot, marking,
+             stats, failure, w, colmax, pvec, repivot, gen_here):
     """Jacobian at the current point, factorised into slot (recorded for this marking and step
-    kind); False if it is singular or not finite (info then says where).
+    kind); False if it is singular or not finite (failure then says where).
 
     A slot that already holds this marking and step kind keeps its row order and the pattern
     of its factors: only the numbers are factorised again (sparse, cheap), by the generated
     code of that pattern when the slot has it (slot_gen). A new slot, a row order that no
     longer gives good pivots, or ``repivot`` take a dense LU with partial pivoting for a new row
     order, then the pattern of the factors in that order; when that order is the generated
-    code's (gen_perm, for the active rows of this marking: gen_here), the slot takes the
+    code's (glu.perm, for the active rows of this marking: gen_here), the slot takes the
     generated code from then on. The generated code does the same operations in the same order
     as :func:`_refactor`: the numbers do not depend on which of the two ran.
 
@@ -579,10 +771,12 @@ def _refresh(f_jac, z, x, t, alpha, kind, is_state, Gp, Gc, Gv, Dp, Dc, Dv, act,
     code, and its solves are refined) or 2.0 (the order as ever, grown beyond GROWTH_VERIFY: the
     solves of a linear net refined)."""
     mode_init = kind == 0
-    _point(z, x, mode_init, is_state, xx)
-    if jr.shape[0] > 0:
+    slot_mark, slot_used, slot_gen, slot_flag = sl.mark, sl.used, sl.gen, sl.rates[2]
+    LUv, Lptr, perm, dinv = sl.LUv, sl.Lptr, sl.perm, sl.dinv
+    _point(z, x, mode_init, pat.is_state, xx)
+    if pat.jr.shape[0] > 0:
         f_jac(xx.ctypes.data, t, jbuf.ctypes.data)
-    stats[1] += 1
+    stats[ST_FACTORISATIONS] += 1
     nm = marking.shape[0]
     same = slot_used[slot] and slot_mark[slot, nm] == kind
     if same:
@@ -598,45 +792,39 @@ def _refresh(f_jac, z, x, t, alpha, kind, is_state, Gp, Gc, Gv, Dp, Dc, Dv, act,
     if same and finite and not repivot:
         if slot_gen[slot] and not scaled:
             # out: the factors' values, then 1 / U's diagonal, then 1.0 if the pivots are good
-            f_fac(jbuf.ctypes.data, alpha, LUv[slot].ctypes.data)
+            glu.f_fac(jbuf.ctypes.data, alpha, LUv[slot].ctypes.data)
             if LUv[slot, Lptr[slot, perm.shape[1]] + perm.shape[1]] == 1.0:
                 return True
         elif scaled:
             slot_gen[slot] = False
-            if (_refactor(slot, perm[slot], act, alpha, mode_init, is_state, Gp, Gc, Gv, Dp, Dc, Dv,
-                          jp, jc, jbuf, w, colmax, LUv, LUc, Lptr, Uptr, dinv, 0.0)
-                    and _scaled_pivots_ok(slot, perm[slot], act, alpha, mode_init, is_state, Gp, Gc,
-                                          Gv, Dp, Dc, Dv, jp, jc, jbuf, w, colmax, LUc, Lptr, dinv,
-                                          1e-9)):
+            if (_refactor(slot, perm[slot], act, alpha, mode_init, pat, jbuf, w, colmax, sl, 0.0)
+                    and _scaled_pivots_ok(slot, perm[slot], act, alpha, mode_init, pat, jbuf, w,
+                                          colmax, sl, 1e-9)):
                 return True
-        elif _refactor(slot, perm[slot], act, alpha, mode_init, is_state, Gp, Gc, Gv, Dp, Dc, Dv, jp, jc,
-                       jbuf, w, colmax, LUv, LUc, Lptr, Uptr, dinv, 1e-9):
+        elif _refactor(slot, perm[slot], act, alpha, mode_init, pat, jbuf, w, colmax, sl, 1e-9):
             return True
     slot_gen[slot] = False
-    _jacobian(alpha, mode_init, is_state, Gp, Gc, Gv, Dp, Dc, Dv, act, actpos, jr, jc, jbuf, J)
-    _singular_info(J, act, info)
-    if info[2] > 0.5:
-        info[0] = t
+    _jacobian(alpha, mode_init, pat, act, actpos, jbuf, J)
+    _singular_info(J, act, failure)
+    if failure[F_NONFINITE] > 0.5:
+        failure[F_TIME] = t
         return False
     ok, scaled, growth = _equilibrated_order(J, pvec)
     if not ok:
-        info[0] = t
+        failure[F_TIME] = t
         return False
     for i in range(pvec.shape[0]):
         perm[slot, i] = pvec[i]
-    _symbolic(slot, pvec, act, alpha, mode_init, is_state, Gp, Gc, Gv, Dp, Dc, Dv, jp, jc, jbuf, w, LUc,
-              Lptr, Uptr)
+    _symbolic(slot, pvec, act, alpha, mode_init, pat, jbuf, w, sl)
     # the pivots of the dense LU of this same matrix: only rounding tells the two apart
     if scaled:
-        good = (_refactor(slot, pvec, act, alpha, mode_init, is_state, Gp, Gc, Gv, Dp, Dc, Dv, jp, jc,
-                          jbuf, w, colmax, LUv, LUc, Lptr, Uptr, dinv, 0.0)
-                and _scaled_pivots_ok(slot, pvec, act, alpha, mode_init, is_state, Gp, Gc, Gv, Dp, Dc,
-                                      Dv, jp, jc, jbuf, w, colmax, LUc, Lptr, dinv, 1e-13))
+        good = (_refactor(slot, pvec, act, alpha, mode_init, pat, jbuf, w, colmax, sl, 0.0)
+                and _scaled_pivots_ok(slot, pvec, act, alpha, mode_init, pat, jbuf, w, colmax, sl,
+                                      1e-13))
     else:
-        good = _refactor(slot, pvec, act, alpha, mode_init, is_state, Gp, Gc, Gv, Dp, Dc, Dv, jp, jc,
-                         jbuf, w, colmax, LUv, LUc, Lptr, Uptr, dinv, 1e-13)
+        good = _refactor(slot, pvec, act, alpha, mode_init, pat, jbuf, w, colmax, sl, 1e-13)
     if not good:
-        info[0] = t
+        failure[F_TIME] = t
         return False
     slot_flag[slot] = 1.0 if scaled else (2.0 if growth > GROWTH_VERIFY else 0.0)
     for i in range(nm):
@@ -644,7 +832,7 @@ def _refresh(f_jac, z, x, t, alpha, kind, is_state, Gp, Gc, Gv, Dp, Dc, Dv, act,
     slot_mark[slot, nm] = kind
     slot_used[slot] = True
     n = pvec.shape[0]
-    if gen_here and not mode_init and not scaled and _same_ints(pvec, gen_perm):
+    if gen_here and not mode_init and not scaled and _same_ints(pvec, glu.perm):
         # the generated solve reads 1 / U's diagonal after the factors' values
         nnz = Lptr[slot, n]
         for i in range(n):
@@ -666,8 +854,8 @@ def _same_ints(a, b):
 
 
 @numba.njit(cache=True, error_model="numpy")
-def _refinement(z, x, F, t, alpha, mode_init, is_state, Gp, Gc, Gv, Dp, Dc, Dv, act, sbuf, hist, atol,
-                rtol, slot, LUv, LUc, Lptr, Uptr, perm, dinv, gen, bound, resv, tmp, last, vinfo):
+def _refinement(z, x, F, t, alpha, mode_init, pat, act, sbuf, hist, atol, rtol, slot, sl, gen, bound,
+                resv, tmp, last, vinfo):
     """One check of iterative refinement: F holds the correction of the point z from its
     residual (solved with the slot's factors). 0: the point stands as it is, to the bit (each
     correction within its tolerance, or within the error that the rounding of the relations'
@@ -685,7 +873,7 @@ def _refinement(z, x, F, t, alpha, mode_init, is_state, Gp, Gc, Gv, Dp, Dc, Dv, 
             size = e
             worst = j
     if size > 1.0:
-        _terms(z, x, alpha, mode_init, is_state, Gp, Gc, Gv, Dp, Dc, Dv, act, sbuf, hist, bound)
+        _terms(z, x, alpha, mode_init, pat, act, sbuf, hist, bound)
         size = 0.0
         for j in range(n):
             tol = atol + rtol * abs(z[j])
@@ -694,7 +882,7 @@ def _refinement(z, x, F, t, alpha, mode_init, is_state, Gp, Gc, Gv, Dp, Dc, Dv, 
             for k in range(n):
                 resv[k] = 0.0
             resv[j] = 1.0
-            _solve_slot_t(slot, LUv, LUc, Lptr, Uptr, perm, dinv, gen, resv, tmp)
+            _solve_slot_t(slot, sl, gen, resv, tmp)
             floor = 0.0
             for k in range(n):
                 floor += abs(resv[k]) * bound[k]
@@ -710,7 +898,7 @@ def _refinement(z, x, F, t, alpha, mode_init, is_state, Gp, Gc, Gv, Dp, Dc, Dv, 
         return 0
     if last or not np.isfinite(size):
         return 2
-    # (a refinement is not a Newton iteration: the caller does not count it in stats[0], so that
+    # (a refinement is not a Newton iteration: the caller does not count it in the stats, so that
     # the counts of a linear net do not depend on the rounding of its factors)
     for j in range(n):
         z[j] += F[j]
@@ -718,10 +906,11 @@ def _refinement(z, x, F, t, alpha, mode_init, is_state, Gp, Gc, Gv, Dp, Dc, Dv, 
 
 
 @numba.njit(cache=True, error_model="numpy")
-def _terms(z, x, alpha, mode_init, is_state, Gp, Gc, Gv, Dp, Dc, Dv, act, sbuf, hist, out):
+def _terms(z, x, alpha, mode_init, pat, act, sbuf, hist, out):
     """Per active linear relation k, the size of its terms at z: |G|·|x| + |D|·|x'| + |s| +
     |history| (a step, x = z and x' = alpha·z - history; an initialisation, the held states of x
     and the derivatives z). Their rounding is what no solve can remove."""
+    is_state, Gp, Gc, Gv, Dp, Dc, Dv = pat.is_state, pat.Gp, pat.Gc, pat.Gv, pat.Dp, pat.Dc, pat.Dv
     for k in range(act.shape[0]):
         r = act[k]
         terms = abs(sbuf[r])
@@ -736,13 +925,13 @@ def _terms(z, x, alpha, mode_init, is_state, Gp, Gc, Gv, Dp, Dc, Dv, act, sbuf, 
 
 
 @numba.njit(cache=True, error_model="numpy")
-def _backward_error(z, x, t, alpha, mode_init, is_state, Gp, Gc, Gv, Dp, Dc, Dv, act, f_nl, fbuf, sbuf,
-                    hist, F, xx, where):
+def _backward_error(z, x, t, alpha, mode_init, pat, act, f_nl, fbuf, sbuf, hist, F, xx, where):
     """The componentwise backward error of z: the largest residual of a relation relative to the
     size of its terms (|G|·|x| + |D|·|x'| + |f| + |s| + |history|), and in where[0] the position
     (in act) of that relation. F is work space (the residual)."""
-    _point(z, x, mode_init, is_state, xx)
-    _residual(f_nl, z, xx, t, alpha, mode_init, Gp, Gc, Gv, Dp, Dc, Dv, act, fbuf, sbuf, hist, F)
+    Gp, Gc, Gv, Dp, Dc, Dv = pat.Gp, pat.Gc, pat.Gv, pat.Dp, pat.Dc, pat.Dv
+    _point(z, x, mode_init, pat.is_state, xx)
+    _residual(f_nl, z, xx, t, alpha, mode_init, pat, act, fbuf, sbuf, hist, F)
     worst = 0
     big = -1.0
     for k in range(act.shape[0]):
@@ -763,15 +952,17 @@ def _backward_error(z, x, t, alpha, mode_init, is_state, Gp, Gc, Gv, Dp, Dc, Dv,
 
 
 @numba.njit(cache=True, error_model="numpy")
-def _residual_within(z, x, t, alpha, mode_init, is_state, Gp, Gc, Gv, Dp, Dc, Dv, act, actpos, jr, jc,
-                     jbuf, f_nl, fbuf, sbuf, hist, F, xx, atol, rtol, bound):
+def _residual_within(z, x, t, alpha, mode_init, pat, act, actpos, jbuf, f_nl, fbuf, sbuf, hist, F, xx,
+                     atol, rtol, bound):
     """Whether the residual at z is, relation by relation, within what a point within the
     tolerance of the solution leaves: |F_k| <= sum_j |dF_k/dz_j|·tol_j plus the rounding of the
     relation's terms (the derivatives of the nonlinear parts as last evaluated, in jbuf).
     Overwrites F."""
+    is_state, Gp, Gc, Gv, Dp, Dc, Dv = pat.is_state, pat.Gp, pat.Gc, pat.Gv, pat.Dp, pat.Dc, pat.Dv
+    jr, jc = pat.jr, pat.jc
     n = act.shape[0]
     _point(z, x, mode_init, is_state, xx)
-    _residual(f_nl, z, xx, t, alpha, mode_init, Gp, Gc, Gv, Dp, Dc, Dv, act, fbuf, sbuf, hist, F)
+    _residual(f_nl, z, xx, t, alpha, mode_init, pat, act, fbuf, sbuf, hist, F)
     for k in range(n):
         r = act[k]
         b = 0.0
@@ -813,31 +1004,38 @@ def _cache_refreshed(cache_slot, cache_ver, slot, kind, mver):
 
 
 @numba.njit(KERNEL_SIGNATURE, cache=True, error_model="numpy")
-def kernel(f_src, f_nl, f_jac, f_guard, f_res, f_fac, f_sol, gen_perm, gen_act, x, xd, marking,
-           is_state, Gp, Gc, Gv, Dp, Dc, Dv, row_mode_ptr, row_mode_idx, has_nl,
-           jr, jp, jc, ev_in_ptr, ev_in_idx, ev_out_ptr, ev_out_idx, h, tstart, step0, nsteps, nsteps_total,
-           do_init, every, damp_steps, rtol, atol, max_newton, max_firings,
-           LUv, LUc, Lptr, Uptr, perm, dinv, slot_mark, slot_used, slot_rates, kstate, slot_gen,
-           rec_t, rec_x, krec0, stats, info, fired_log, predict, xprev_in):
-    """Run steps step0+1 .. step0+nsteps (after a consistent initialisation if do_init).
+def kernel(model, glu, pat, events, opts, span, sl, carried, records):
+    """Run steps span.step0+1 .. span.step0+span.nsteps (after a consistent initialisation if
+    span.do_init).  The arguments are the groups above: :class:`Model`, :class:`GeneratedLU`,
+    :class:`Pattern`, :class:`Events`, :class:`Options`, :class:`Span`, :class:`Slots`,
+    :class:`Carried`, :class:`Records`.
 
-    Returns (status, last global step done, records written).  info[6] carries the number of
-    damped steps still due from one call to the next; the slots and kstate (see
-    :func:`workspace`) carry the factorisations and the choices made with them, so that a run
-    cut into chunks takes the same steps as one made in a single call.
+    Returns (status, last global step done, samples written so far): status a
+    :class:`KernelStatus`, with records.failure its account (indices F_*).  The slots and
+    carried (the point, the marking, the last two points, kstate: the choices made, the damped
+    steps still due, the samples written) are kept from one call to the next, so that a run cut
+    into chunks takes the same steps as one made in a single call.
 
-    f_fac and f_sol are the generated sparse LU and solve (:func:`eleves_cir.codegen.llvm.compile_lu`)
-    for the row order gen_perm of the active rows gen_act, in a trapezoidal or Euler step; a
-    slot whose row order is that one uses them (empty gen_act: none; f_fac and f_sol are then
-    never called).
-
-    status: 0 ok, 1 Newton failed, 2 singular matrix, 3 non-finite value, 4 chattering,
-    5 wrong number of active relations, 6 a linear solve that refinement does not settle (accuracy
-    lost: info[2] the correction left in tolerances, info[3] the refinements, info[4] the place
-    of that correction, info[1] the relation of the largest scaled residual).  info holds
-    [t, row, residual norm, iterations, place].
-    stats: [newton iterations, factorisations, firings, jacobian refreshes].
+    glu is the generated sparse LU and solve for one row order of the active rows, in a
+    trapezoidal or Euler step; a slot whose row order is that one uses them.
+    records.stats counts (indices ST_*) Newton iterations, factorisations, firings, Jacobian
+    refreshes.
     """
+    # the groups' fields under the names the loop reads (the same loads as separate arguments)
+    f_src, f_nl, f_jac, f_guard, f_res = model.f_src, model.f_nl, model.f_jac, model.f_guard, model.f_res
+    f_sol, gen_act = glu.f_sol, glu.act
+    is_state, has_nl = pat.is_state, pat.has_nl
+    Gp, Dp, Dc, Dv, jr = pat.Gp, pat.Dp, pat.Dc, pat.Dv, pat.jr
+    ev_in_ptr, ev_in_idx = events.in_ptr, events.in_idx
+    ev_out_ptr, ev_out_idx = events.out_ptr, events.out_idx
+    rtol, atol, max_newton, max_firings = opts.rtol, opts.atol, opts.max_newton, opts.max_firings
+    damp_steps, every = opts.damp_steps, opts.every
+    h, tstart, step0, nsteps, nsteps_total = span.h, span.tstart, span.step0, span.nsteps, span.nsteps_total
+    do_init, predict = span.do_init, span.predict
+    LUv, slot_mark, slot_used, slot_rates, slot_gen = sl.LUv, sl.mark, sl.used, sl.rates, sl.gen
+    x, xd, marking, xprev_in, kstate = carried.x, carried.xd, carried.marking, carried.xprev, carried.kstate
+    rec_t, rec_x, fired_log = records.t, records.x, records.fired
+    stats, failure = records.stats, records.failure
     n = x.shape[0]
     m = Gp.shape[0] - 1
     nm = marking.shape[0]
@@ -880,24 +1078,25 @@ def kernel(f_src, f_nl, f_jac, f_guard, f_res, f_fac, f_sol, gen_perm, gen_act, 
     next_slot = kstate[KS_NEXT_SLOT]
     force_fresh = kstate[KS_FRESH] != 0
     plain_guess = kstate[KS_PLAIN] != 0  # this step again from the last point, not extrapolated
-    k_act = _select(marking, row_mode_ptr, row_mode_idx, act, actpos)
+    k_act = _select(marking, pat, act, actpos)
     if k_act != n:
-        info[0] = tstart
-        info[1] = k_act
-        return 5, 0, 0
+        failure[F_TIME] = tstart
+        failure[F_ROW] = k_act
+        return KernelStatus.ACTIVE_ROWS, 0, 0
     gen_here = _same_ints(act, gen_act)
     nl_active = False
     for k in range(n):
         if has_nl[act[k]]:
             nl_active = True
-    krec = krec0
-    damp = int(info[6])
+    krec = kstate[KS_RECORDS]
+    damp = kstate[KS_DAMP]
     if not do_init and predict:
-        have_prev = int(info[7])
+        have_prev = kstate[KS_HAVE_PREV]
         for j in range(n):
             xprev[j] = xprev_in[j]
             xprev2[j] = xprev_in[n + j]
-    status = 0
+    status = KernelStatus.DONE
+    fired_step = 0  # the firings of this step so far (rounds of firings and re-solves)
     step = step0
     t = tstart + step0 * h
     phase = 0 if do_init else 1  # 0: consistent initialisation at t, then steps
@@ -981,10 +1180,8 @@ def kernel(f_src, f_nl, f_jac, f_guard, f_res, f_fac, f_sol, gen_perm, gen_act, 
                 slot = next_slot
                 next_slot = (next_slot + 1) % nslots
                 slot_rate[slot] = -1.0  # a rate seen in another marking says nothing here
-            if not _refresh(f_jac, z, x, t, alpha, kind, is_state, Gp, Gc, Gv, Dp, Dc, Dv, act, actpos,
-                            jr, jp, jc, jbuf, J, xx, slot, LUv, LUc, Lptr, Uptr, perm, dinv, slot_mark,
-                            slot_used, marking, stats, info, work, colmax, pvec, repivot, f_fac, slot_gen,
-                            gen_perm, gen_here, slot_flag):
+            if not _refresh(f_jac, glu, pat, sl, z, x, t, alpha, kind, act, actpos, jbuf, J, xx, slot,
+                            marking, stats, failure, work, colmax, pvec, repivot, gen_here):
                 if extrapolated:
                     # the extrapolated guess may leave the domain of the model (a current
                     # through zero into a log()): the step again from the last point
@@ -993,7 +1190,7 @@ def kernel(f_src, f_nl, f_jac, f_guard, f_res, f_fac, f_sol, gen_perm, gen_act, 
                     if phase != 0:
                         step -= 1
                     continue
-                status = 2
+                status = KernelStatus.SINGULAR
                 break
             fresh = True
             exact = True
@@ -1015,8 +1212,7 @@ def kernel(f_src, f_nl, f_jac, f_guard, f_res, f_fac, f_sol, gen_perm, gen_act, 
                 # (kind == 0 rather than the literal True: numba would compile a second copy of
                 # each helper for a literal argument)
                 _point(z, x, kind == 0, is_state, xx)
-                _residual(f_nl, z, xx, t, alpha, kind == 0, Gp, Gc, Gv, Dp, Dc, Dv, act, fbuf, sbuf, hist,
-                          F)
+                _residual(f_nl, z, xx, t, alpha, kind == 0, pat, act, fbuf, sbuf, hist, F)
             else:
                 # the step's residual from the generated code (the matrices' numbers inlined)
                 f_res(z.ctypes.data, t, rbuf.ctypes.data)
@@ -1026,12 +1222,11 @@ def kernel(f_src, f_nl, f_jac, f_guard, f_res, f_fac, f_sol, gen_perm, gen_act, 
             if slot_gen[slot]:
                 f_sol(F.ctypes.data, 0.0, LUv[slot].ctypes.data)
             else:
-                _solve_slot(slot, LUv, LUc, Lptr, Uptr, perm, dinv, F, tmp)
+                _solve_slot(slot, sl, F, tmp)
             if verify:
                 # iterative refinement of a linear solve (_refinement)
-                code = _refinement(z, x, F, t, alpha, kind == 0, is_state, Gp, Gc, Gv, Dp, Dc, Dv, act,
-                                   sbuf, hist, atol, rtol, slot, LUv, LUc, Lptr, Uptr, perm, dinv,
-                                   slot_gen[slot], bound, resv, tmp, refine >= MAX_REFINE, vinfo)
+                code = _refinement(z, x, F, t, alpha, kind == 0, pat, act, sbuf, hist, atol, rtol, slot,
+                                   sl, slot_gen[slot], bound, resv, tmp, refine >= MAX_REFINE, vinfo)
                 if code == 0:
                     converged = True
                     break
@@ -1049,7 +1244,7 @@ def kernel(f_src, f_nl, f_jac, f_guard, f_res, f_fac, f_sol, gen_perm, gen_act, 
                 e = abs(F[j]) / tol
                 if e > size:
                     size = e
-            stats[0] += 1
+            stats[ST_NEWTON] += 1
             if not ok:
                 break
             if not nl_active and exact:
@@ -1110,15 +1305,13 @@ def kernel(f_src, f_nl, f_jac, f_guard, f_res, f_fac, f_sol, gen_perm, gen_act, 
                     slot = next_slot
                     next_slot = (next_slot + 1) % nslots
                     slot_rate[slot] = -1.0
-                stats[3] += 1
-                if not _refresh(f_jac, z, x, t, alpha, kind, is_state, Gp, Gc, Gv, Dp, Dc, Dv, act,
-                                actpos, jr, jp, jc, jbuf, J, xx, slot, LUv, LUc, Lptr, Uptr, perm, dinv,
-                                slot_mark, slot_used, marking, stats, info, work, colmax, pvec,
-                                never, f_fac, slot_gen, gen_perm, gen_here, slot_flag):
+                stats[ST_REFRESHES] += 1
+                if not _refresh(f_jac, glu, pat, sl, z, x, t, alpha, kind, act, actpos, jbuf, J, xx,
+                                slot, marking, stats, failure, work, colmax, pvec, never, gen_here):
                     if extrapolated:
                         retry_plain = True
                         break
-                    status = 2
+                    status = KernelStatus.SINGULAR
                     break
                 last_slot[kind] = slot
                 fresh = True
@@ -1126,25 +1319,25 @@ def kernel(f_src, f_nl, f_jac, f_guard, f_res, f_fac, f_sol, gen_perm, gen_act, 
                 it_fresh = it
                 _cache_refreshed(cache_slot, cache_ver, slot, kind, mver)
             prev = size
-        if verify and not converged and status == 0:
+        if verify and not converged and status == KernelStatus.DONE:
             # refinement that does not settle in MAX_REFINE corrections (or in the iterations
             # max_newton leaves): from the last point, with fresh factors, once; then an error
             if extrapolated:
                 retry_plain = True
             else:
-                _backward_error(z, x, t, alpha, kind == 0, is_state, Gp, Gc, Gv, Dp, Dc, Dv, act,
-                                f_nl, fbuf, sbuf, hist, bound, xx, pvec)
-                info[0] = t
-                info[1] = act[pvec[0]]
-                info[2] = vinfo[0]
-                info[3] = refine
-                info[4] = vinfo[1]
-                status = 6
-        if status != 0:
+                _backward_error(z, x, t, alpha, kind == 0, pat, act, f_nl, fbuf, sbuf, hist, bound, xx,
+                                pvec)
+                failure[F_TIME] = t
+                failure[F_ROW] = act[pvec[0]]
+                failure[F_SIZE] = vinfo[0]
+                failure[F_ITERATIONS] = refine
+                failure[F_PLACE] = vinfo[1]
+                status = KernelStatus.ACCURACY_LOST
+        if status != KernelStatus.DONE:
             break
         if converged and not exact and not _residual_within(
-                z, x, t, alpha, kind == 0, is_state, Gp, Gc, Gv, Dp, Dc, Dv, act, actpos, jr, jc, jbuf,
-                f_nl, fbuf, sbuf, hist, F, xx, atol, rtol, bound):
+                z, x, t, alpha, kind == 0, pat, act, actpos, jbuf, f_nl, fbuf, sbuf, hist, F, xx, atol,
+                rtol, bound):
             # factors borrowed from another marking judge the update by that marking's equations:
             # an open switch's Roff·i row makes the update of a switch that just closed tiny
             # however far the point is from this marking's solution (the samples at t = 0 and
@@ -1170,18 +1363,18 @@ def kernel(f_src, f_nl, f_jac, f_guard, f_res, f_fac, f_sol, gen_perm, gen_act, 
                     step -= 1
                 continue
             _point(z, x, kind == 0, is_state, xx)
-            _residual(f_nl, z, xx, t, alpha, kind == 0, Gp, Gc, Gv, Dp, Dc, Dv, act, fbuf, sbuf, hist, F)
+            _residual(f_nl, z, xx, t, alpha, kind == 0, pat, act, fbuf, sbuf, hist, F)
             worst = 0
             norm = 0.0
             for k in range(n):
                 norm += F[k] * F[k]
                 if abs(F[k]) > abs(F[worst]) or not np.isfinite(F[k]):
                     worst = k
-            info[0] = t
-            info[1] = act[worst]
-            info[2] = np.sqrt(norm)
-            info[3] = it
-            status = 1
+            failure[F_TIME] = t
+            failure[F_ROW] = act[worst]
+            failure[F_SIZE] = np.sqrt(norm)
+            failure[F_ITERATIONS] = it
+            status = KernelStatus.NEWTON_FAILED
             break
         # accept
         if kind == 0:
@@ -1199,9 +1392,9 @@ def kernel(f_src, f_nl, f_jac, f_guard, f_res, f_fac, f_sol, gen_perm, gen_act, 
                     bad = j
                     break
             if bad >= 0:
-                info[0] = t
-                info[4] = bad
-                status = 3
+                failure[F_TIME] = t
+                failure[F_PLACE] = bad
+                status = KernelStatus.NOT_FINITE
                 break
             for j in range(n):
                 xd[j] = alpha * (xnew[j] - x[j]) - beta * xd[j]
@@ -1229,21 +1422,21 @@ def kernel(f_src, f_nl, f_jac, f_guard, f_res, f_fac, f_sol, gen_perm, gen_act, 
                         marking[ev_in_idx[q]] -= 1
                     for q in range(ev_out_ptr[e], ev_out_ptr[e + 1]):
                         marking[ev_out_idx[q]] += 1
-                    fired_log[int(stats[2]) % fired_log.shape[0]] = e
-                    stats[2] += 1
+                    fired_log[int(stats[ST_FIRINGS]) % fired_log.shape[0]] = e
+                    stats[ST_FIRINGS] += 1
                     fired += 1
             if fired > 0:
-                info[5] += fired
-                if info[5] > max_firings:
-                    info[0] = t
-                    status = 4
+                fired_step += fired
+                if fired_step > max_firings:
+                    failure[F_TIME] = t
+                    status = KernelStatus.CHATTERING
                     break
                 mver += 1
-                k_act = _select(marking, row_mode_ptr, row_mode_idx, act, actpos)
+                k_act = _select(marking, pat, act, actpos)
                 if k_act != n:
-                    info[0] = t
-                    info[1] = k_act
-                    status = 5
+                    failure[F_TIME] = t
+                    failure[F_ROW] = k_act
+                    status = KernelStatus.ACTIVE_ROWS
                     break
                 gen_here = _same_ints(act, gen_act)
                 nl_active = False
@@ -1253,7 +1446,7 @@ def kernel(f_src, f_nl, f_jac, f_guard, f_res, f_fac, f_sol, gen_perm, gen_act, 
                 damp = damp_steps
                 phase = 0  # re-solve at the same t with the states held, then go on
                 continue
-        info[5] = 0.0
+        fired_step = 0
         if phase == 0:
             phase = 1
             if step == 0:
@@ -1273,8 +1466,9 @@ def kernel(f_src, f_nl, f_jac, f_guard, f_res, f_fac, f_sol, gen_perm, gen_act, 
             for j in range(n):
                 rec_x[krec, j] = x[j]
             krec += 1
-    info[6] = damp
-    info[7] = have_prev
+    kstate[KS_DAMP] = damp
+    kstate[KS_HAVE_PREV] = have_prev
+    kstate[KS_RECORDS] = krec
     kstate[KS_MVER] = mver
     kstate[KS_NEXT_SLOT] = next_slot
     kstate[KS_FRESH] = 1 if force_fresh else 0
@@ -1285,32 +1479,51 @@ def kernel(f_src, f_nl, f_jac, f_guard, f_res, f_fac, f_sol, gen_perm, gen_act, 
     return status, min(step, last), krec
 
 
-def workspace(n: int, n_modes: int, nslots: int) -> tuple:
-    """The kernel's factorisation slots and the state of its choices, kept from one call to the
-    next: (LUv, LUc, Lptr, Uptr, perm, dinv, slot_mark, slot_used, slot_rates, kstate, slot_gen).
+def workspace(n: int, n_modes: int, nslots: int) -> Slots:
+    """The kernel's factorisation slots, kept from one call to the next (n places, n_modes
+    modes, nslots slots of n x n + 1 entries).
 
     A slot holds the sparse LU of one (marking, step kind) Jacobian (step kinds: 0 the
     initialisation, 1 trapezoidal, 2 backward Euler): values and columns of L and U (row i's L
     columns at Lptr[i]..Uptr[i], its U columns to Lptr[i + 1]), its row order, the inverted
-    diagonal of U, and the marking and kind it was taken for. slot_rates holds per slot the
-    contraction rate of the chord iteration last seen with it (-1: not known), the size of
-    the first update it was measured after, and the flag of its row order (0 as ever, 1 the
-    equilibrated order, 2 a grown order; see _refresh). kstate: the marking version (one more at each
-    change of marking), the next slot to fill, the retry flags (fresh factors, a plain first
-    guess), then per step kind the cached slot of the current marking, the marking version it
-    was found at, and the last slot used (indices KS_*). slot_gen: whether a slot's factors are those of the
-    generated code (values, then 1 / U's diagonal, then the pivot check, in LUv)."""
+    diagonal of U, and the marking and kind it was taken for (mark). rates holds per slot the
+    contraction rate of the chord iteration last seen with it (-1: not known), the size of the
+    first update it was measured after, and the flag of its row order (0 as ever, 1 the
+    equilibrated order, 2 a grown order; see _refresh). gen: whether a slot's factors are those
+    of the generated code (values, then 1 / U's diagonal, then the pivot check, in LUv)."""
     cap = n * n + 1
     rates = np.ones((3, nslots))
     rates[0] = -1.0
     rates[2] = 0.0
+    return Slots(LUv=np.zeros((nslots, cap)), LUc=np.zeros((nslots, cap), np.int64),
+                 Lptr=np.zeros((nslots, n + 1), np.int64), Uptr=np.zeros((nslots, n + 1), np.int64),
+                 perm=np.zeros((nslots, n), np.int64), dinv=np.zeros((nslots, n)),
+                 mark=np.full((nslots, n_modes + 1), -1, np.int64),
+                 used=np.zeros(nslots, np.bool_), rates=rates, gen=np.zeros(nslots, np.bool_))
+
+
+def carried(x: np.ndarray, marking: np.ndarray, damp: int = 0) -> Carried:
+    """The state carried between calls, at the start of a run from the point x (copied) and the
+    marking (copied): no derivatives, no earlier points, ``damp`` damped steps due first.
+    kstate: the marking version (one more at each change of marking), the next slot to fill,
+    the retry flags (fresh factors, a plain first guess), per step kind the cached slot of the
+    current marking, the marking version it was found at and the last slot used (-1: none),
+    the damped steps due, the earlier points known, the samples written (indices KS_*)."""
+    n = len(x)
     kstate = np.full(KS_LEN, -1, np.int64)
     kstate[:KS_CACHE_SLOT] = 0
-    return (np.zeros((nslots, cap)), np.zeros((nslots, cap), np.int64),
-            np.zeros((nslots, n + 1), np.int64), np.zeros((nslots, n + 1), np.int64),
-            np.zeros((nslots, n), np.int64), np.zeros((nslots, n)),
-            np.full((nslots, n_modes + 1), -1, np.int64), np.zeros(nslots, np.bool_), rates, kstate,
-            np.zeros(nslots, np.bool_))
+    kstate[KS_DAMP] = damp
+    kstate[KS_HAVE_PREV] = 0
+    kstate[KS_RECORDS] = 0
+    return Carried(x=np.array(x, float), xd=np.zeros(n), marking=np.array(marking, np.int64),
+                   xprev=np.zeros(2 * n), kstate=kstate)
+
+
+def records(nrec: int, n: int, fired: int = 4096) -> Records:
+    """Room for nrec samples of n places, a ring of the last ``fired`` firings, the counters and
+    the failure's account."""
+    return Records(t=np.empty(nrec), x=np.empty((nrec, n)), fired=np.zeros(fired, np.int64),
+                   stats=np.zeros(ST_LEN), failure=np.zeros(F_LEN))
 
 
 @numba.njit(types.void(_fn, _f64[:, ::1], _v, _f64[:, ::1]), cache=True, error_model="numpy")

@@ -939,23 +939,23 @@ LU_SAVED_PER_NNZ = 1e-9
 LU_MAX_FLOPS = 200_000
 
 
-def _generated_lu(s: System, ws: tuple, mats: tuple, none: tuple, stats: np.ndarray,
-                  steps_done: int, steps_left: int, flops_seen: dict) -> tuple:
+def _generated_lu(s: System, sl, pat, carried, none, stats: np.ndarray, steps_done: int,
+                  steps_left: int, flops_seen: dict):
     """Native code for the sparse LU of the kernel's trapezoidal slot of the current marking, in
     the row order and pattern the kernel found for it (:func:`eleves_cir.codegen.llvm.compile_lu`):
-    (f_factor, f_solve, row order, active rows), or ``none`` when there is no such slot, or when
-    the rest of the run would not win back the compile time, at the rates of factorisations and
-    solves (Newton iterations) of the steps done so far (asked again after each chunk: a run's
-    first steps are often its easiest; flops_seen keeps the multiply-adds of the patterns
-    already counted). The slots of that row order are switched to the generated
-    code, which does the kernel's operations in the kernel's order: the numbers are the same to
-    the bit either way."""
+    a :class:`~eleves_cir.stepping.kernel.GeneratedLU`, or ``none`` when there is no such slot,
+    or when the rest of the run would not win back the compile time, at the rates of
+    factorisations and solves (Newton iterations) of the steps done so far (asked again after
+    each chunk: a run's first steps are often its easiest; flops_seen keeps the multiply-adds of
+    the patterns already counted). The slots (sl: kernel.Slots) of that row order are switched
+    to the generated code, which does the kernel's operations in the kernel's order: the numbers
+    are the same to the bit either way. pat: the kernel's Pattern, carried: its Carried."""
     from ..codegen.llvm import compile_lu, lu_flops
-    LUv, LUc, Lptr, Uptr, perm, dinv, slot_mark, slot_used, _rates, kstate, slot_gen = ws
-    Gp, Gc, Gv, Dp, Dc, Dv, jp, jc = mats
+    from .kernel import KS_CACHE_SLOT, KS_CACHE_VER, KS_MVER, ST_FACTORISATIONS, ST_NEWTON, GeneratedLU
+    LUv, LUc, Lptr, Uptr, perm, dinv = sl.LUv, sl.LUc, sl.Lptr, sl.Uptr, sl.perm, sl.dinv
+    slot_mark, slot_used, slot_gen, kstate = sl.mark, sl.used, sl.gen, carried.kstate
     n = s.n
     nm = slot_mark.shape[1] - 1
-    from .kernel import KS_CACHE_SLOT, KS_CACHE_VER, KS_MVER
     # the cached trapezoidal slot (step kind 1), if it is for the current marking
     slot = int(kstate[KS_CACHE_SLOT + 1])
     if n == 0 or slot < 0 or kstate[KS_CACHE_VER + 1] != kstate[KS_MVER] or not slot_used[slot]:
@@ -967,8 +967,8 @@ def _generated_lu(s: System, ws: tuple, mats: tuple, none: tuple, stats: np.ndar
     flops = flops_seen[key]
     if flops > LU_MAX_FLOPS:
         return none
-    per_step = (stats[1] * flops * LU_SAVED_PER_FLOP
-                + stats[0] * nnz * LU_SAVED_PER_NNZ) / max(steps_done, 1)
+    per_step = (stats[ST_FACTORISATIONS] * flops * LU_SAVED_PER_FLOP
+                + stats[ST_NEWTON] * nnz * LU_SAVED_PER_NNZ) / max(steps_done, 1)
     if per_step * steps_left < LU_COMPILE_BASE + LU_COMPILE_PER_FLOP * flops:
         return none
     act = np.flatnonzero(s.active(slot_mark[slot, :nm])).astype(np.int64)
@@ -977,9 +977,9 @@ def _generated_lu(s: System, ws: tuple, mats: tuple, none: tuple, stats: np.ndar
     rows = []
     for i in range(n):
         r = act[order[i]]
-        terms = [(int(Gc[q]), 0, float(Gv[q])) for q in range(Gp[r], Gp[r + 1])]
-        terms += [(int(Dc[q]), 1, float(Dv[q])) for q in range(Dp[r], Dp[r + 1])]
-        terms += [(int(jc[q]), 2, float(q)) for q in range(jp[r], jp[r + 1])]
+        terms = [(int(pat.Gc[q]), 0, float(pat.Gv[q])) for q in range(pat.Gp[r], pat.Gp[r + 1])]
+        terms += [(int(pat.Dc[q]), 1, float(pat.Dv[q])) for q in range(pat.Dp[r], pat.Dp[r + 1])]
+        terms += [(int(pat.jc[q]), 2, float(q)) for q in range(pat.jp[r], pat.jp[r + 1])]
         rows.append(terms)
     f_fac, f_sol = compile_lu(n, order, rows, Lptr[slot].copy(), Uptr[slot].copy(),
                               LUc[slot, :nnz].copy())
@@ -988,7 +988,7 @@ def _generated_lu(s: System, ws: tuple, mats: tuple, none: tuple, stats: np.ndar
                 and np.array_equal(slot_mark[k, :nm], slot_mark[slot, :nm])):
             LUv[k, nnz:nnz + n] = dinv[k]
             slot_gen[k] = True
-    return f_fac, f_sol, order, act
+    return GeneratedLU(f_fac, f_sol, order, act)
 
 
 def _csr(M: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -1017,59 +1017,61 @@ class _CompiledRun(_Run):
     STEPPING = "compiled kernel"
 
     def run(self, segment: _Segment | None = None) -> Result:
+        from . import kernel as K
         o, s = self.o, self.s
+        lay, fn = s.layout, s.functions
         h = o.step
         nsteps, every, nrec = self._grid()
         n = s.n
-        rec_t = np.empty(nrec)
-        rec_x = np.empty((nrec, n))
         Gp, Gc, Gv = _csr(s.matrices.G)
         Dp, Dc, Dv = _csr(s.matrices.D)
-        rmp, rmi = _ragged(s.layout.row_modes)
-        eip, eii = _ragged(s.layout.event_in)
-        eop, eoi = _ragged(s.layout.event_out)
-        has_nl = np.zeros(len(s.layout.transition_names), np.bool_)
-        has_nl[s.layout.nl_rows] = True
-        jr = s.layout.jac_rows.astype(np.int64)
-        jc = s.layout.jac_cols.astype(np.int64)
+        rmp, rmi = _ragged(lay.row_modes)
+        eip, eii = _ragged(lay.event_in)
+        eop, eoi = _ragged(lay.event_out)
+        has_nl = np.zeros(len(lay.transition_names), np.bool_)
+        has_nl[lay.nl_rows] = True
+        jr = lay.jac_rows.astype(np.int64)
+        jc = lay.jac_cols.astype(np.int64)
         # the derivative entries are generated row by row: their row pointer per transition
         assert np.all(np.diff(jr) >= 0)
-        jp = np.searchsorted(jr, np.arange(len(s.layout.transition_names) + 1)).astype(np.int64)
-        x = (segment.x0 if segment else s.matrices.init).astype(float).copy()
-        xd = np.zeros(n)
-        marking = (segment.marking if segment else s.layout.marking0).astype(np.int64).copy()
-        stats = np.zeros(4)
-        info = np.zeros(8)
-        fired_log = np.zeros(4096, np.int64)
-        xprev = np.zeros(2 * n)  # the kernel's last two points, kept between chunks
+        jp = np.searchsorted(jr, np.arange(len(lay.transition_names) + 1)).astype(np.int64)
+        model = K.Model(f_src=fn.f_src, f_nl=fn.f_nl, f_jac=fn.f_jac, f_guard=fn.f_guard,
+                        f_res=fn.f_res)
+        pat = K.Pattern(is_state=lay.is_state, Gp=Gp, Gc=Gc, Gv=Gv, Dp=Dp, Dc=Dc, Dv=Dv, jr=jr, jp=jp,
+                        jc=jc, row_mode_ptr=rmp, row_mode_idx=rmi, has_nl=has_nl)
+        events = K.Events(in_ptr=eip, in_idx=eii, out_ptr=eop, out_idx=eoi)
+        opts = K.Options(rtol=float(o.rtol), atol=float(o.atol), max_newton=int(o.max_newton),
+                         max_firings=int(o.max_firings), damp_steps=int(o.damp_steps),
+                         every=int(every))
+        # the point, the marking and the kernel's choices, kept between chunks; after a firing
+        # that changed the structure, the damped steps due after it
+        carried = K.carried(segment.x0 if segment else s.matrices.init,
+                            segment.marking if segment else lay.marking0,
+                            damp=int(o.damp_steps) if segment else 0)
+        x, marking = carried.x, carried.marking
+        rec = K.records(nrec, n)
+        stats = rec.stats
         # each slot holds a dense n x n factorisation: bound the memory to about 200 MB
-        nslots = max(2, min(64 if s.layout.mode_names else 4, int(2.5e7 // max(n * n, 1))))
-        from .kernel import workspace
-        ws = workspace(n, len(s.layout.mode_names), nslots)
+        nslots = max(2, min(64 if lay.mode_names else 4, int(2.5e7 // max(n * n, 1))))
+        sl = K.workspace(n, len(lay.mode_names), nslots)
         # the generated LU: none until the first chunk has found a row order (never called then)
-        none = (s.functions.f_src, s.functions.f_src, np.zeros(0, np.int64), np.zeros(0, np.int64))
+        none = K.GeneratedLU(fn.f_src, fn.f_src, np.zeros(0, np.int64), np.zeros(0, np.int64))
         gen = none
         flops_seen: dict = {}
         t0_wall = _time.perf_counter()
         krec = 0
         done = segment.step if segment else 0
-        if segment:
-            info[6] = o.damp_steps  # damped steps after the firing that changed the structure
         chunk = max(1, min(nsteps, self.FIRST_CHUNK))
         reason = None
         self.t = self._t(done)
         # the steps of the full length; a shorter last step (see _grid) is a call of its own
         nfull = nsteps if self.h_last == h else nsteps - 1
 
-        fn = s.functions
-
         def call(h_, tstart, step0, todo, total, init, predict):
-            return fn.kernel(
-                fn.f_src, fn.f_nl, fn.f_jac, fn.f_guard, fn.f_res, *gen, x, xd, marking,
-                s.layout.is_state, Gp, Gc, Gv, Dp, Dc, Dv, rmp, rmi, has_nl, jr, jp, jc,
-                eip, eii, eop, eoi, h_, tstart, step0, todo, total, init, every,
-                int(o.damp_steps), o.rtol, o.atol, int(o.max_newton), int(o.max_firings), *ws,
-                rec_t, rec_x, krec, stats, info, fired_log, predict, xprev)
+            span = K.Span(h=float(h_), tstart=float(tstart), step0=int(step0), nsteps=int(todo),
+                          nsteps_total=int(total), do_init=bool(init), predict=bool(predict))
+            status, last, krec = fn.kernel(model, gen, pat, events, opts, span, sl, carried, rec)
+            return K.KernelStatus(status), last, krec
 
         try:
             first = True
@@ -1087,32 +1089,33 @@ class _CompiledRun(_Run):
                     # the shorter last step: step 1 of a call from the point before it, with its
                     # own factors (those kept are for the full step's matrix) and the plain first
                     # guess (the extrapolation assumes equal steps)
-                    from .kernel import KS_FRESH
-                    ws[9][KS_FRESH] = 1  # kstate, in workspace()'s layout
+                    carried.kstate[K.KS_FRESH] = 1
                     t_prev = self._t(done)
                     todo = 1
                     status, last, krec = call(o.stop - t_prev, t_prev, 0, 1, 1, False, False)
                     last = nsteps if last >= 1 else done
                 self.step_no = last
                 self.t = self._t(last)
-                if status != 0:
-                    if status in (2, 5) and not s.index1(marking):
+                if status != K.KernelStatus.DONE:
+                    if (status in (K.KernelStatus.SINGULAR, K.KernelStatus.ACTIVE_ROWS)
+                            and not s.index1(marking)):
                         # a firing changed which states are tied: the run goes on in the system
                         # reduced for the new marking (simulate); x is the point before it
                         self._counts(stats)
                         r = _Restructure(marking.copy())
-                        r.partial = self._finish(rec_t[:krec], rec_x[:krec], None,
+                        r.partial = self._finish(rec.t[:krec], rec.x[:krec], None,
                                                  _time.perf_counter() - t0_wall)
                         r.step, r.time = last, self._t(last)
                         r.values = self._values(x, r.time)
                         raise r
-                    reason = self._kernel_error(status, info, fired_log, stats, marking, last)
+                    reason = self._kernel_error(status, K.failure(rec), rec.fired, stats, marking,
+                                                last)
                     break
                 if not first:
                     done += todo
                     if gen is none and done < nfull:
-                        gen = _generated_lu(s, ws, (Gp, Gc, Gv, Dp, Dc, Dv, jp, jc), none, stats, done,
-                                            nfull - done, flops_seen)
+                        gen = _generated_lu(s, sl, pat, carried, none, stats, done, nfull - done,
+                                            flops_seen)
                         if gen is not none:
                             self.generated_lu_from = done
                     if self.progress is not None:
@@ -1125,50 +1128,55 @@ class _CompiledRun(_Run):
         except KeyboardInterrupt:
             reason = RunError(f"interrupted at t = {self.t:.9g} s")
         self._counts(stats)
-        return self._finish(rec_t[:krec], rec_x[:krec], reason, _time.perf_counter() - t0_wall)
+        return self._finish(rec.t[:krec], rec.x[:krec], reason, _time.perf_counter() - t0_wall)
 
     def _counts(self, stats: np.ndarray) -> None:
-        self.newton_iters = int(stats[0])
-        self.nfactor = int(stats[1])
-        self.firings = int(stats[2])
-        self.refreshes = int(stats[3])
+        from .kernel import ST_FACTORISATIONS, ST_FIRINGS, ST_NEWTON, ST_REFRESHES
+        self.newton_iters = int(stats[ST_NEWTON])
+        self.nfactor = int(stats[ST_FACTORISATIONS])
+        self.firings = int(stats[ST_FIRINGS])
+        self.refreshes = int(stats[ST_REFRESHES])
 
-    def _kernel_error(self, status, info, fired_log, stats, marking, step) -> RunError:
+    def _kernel_error(self, status, fail, fired_log, stats, marking, step) -> RunError:
+        """The error a failed call of the kernel stands for: status a KernelStatus, fail its
+        account (kernel.Failure)."""
+        from .kernel import ST_FIRINGS, KernelStatus
         s = self.s
-        t = float(info[0])
-        if status == 1:
-            row = int(info[1])
-            origin = s.layout.transition_origins[row]
-            if not np.isfinite(info[2]):
-                return _nan_error(s.layout.transition_names[row], origin, t, step)
+        lay = s.layout
+        t = fail.time
+        if status == KernelStatus.NEWTON_FAILED:
+            row = fail.row
+            origin = lay.transition_origins[row]
+            if not np.isfinite(fail.size):
+                return _nan_error(lay.transition_names[row], origin, t, step)
             return RunError(
-                f"Newton did not converge at t = {t:.9g} s (step {step}, {int(info[3])} iterations, "
-                f"residual norm {info[2]:.3g}); largest residual in relation "
-                f"'{s.layout.transition_names[row]}'" + (f" ({origin})" if origin else ""),
+                f"Newton did not converge at t = {t:.9g} s (step {step}, {fail.iterations} iterations, "
+                f"residual norm {fail.size:.3g}); largest residual in relation "
+                f"'{lay.transition_names[row]}'" + (f" ({origin})" if origin else ""),
                 hint="try a smaller step, or check that relation for a discontinuity")
-        if status == 2 and info[2] > 0.5:
-            row, col = int(info[1]), int(info[4])
-            origin = s.layout.transition_origins[row]
-            return RunError(f"the derivative of relation '{s.layout.transition_names[row]}'"
+        if status == KernelStatus.SINGULAR and fail.nonfinite:
+            row, col = fail.row, fail.place
+            origin = lay.transition_origins[row]
+            return RunError(f"the derivative of relation '{lay.transition_names[row]}'"
                             + (f" ({origin})" if origin else "")
-                            + f" with respect to '{s.layout.names[col]}' is not a number at t = {t:.9g} s "
+                            + f" with respect to '{lay.names[col]}' is not a number at t = {t:.9g} s "
                             f"(step {step})", hint="a function used at a point where it has no "
                             "derivative (sqrt at 0, a division by zero): guard it with if()")
-        if status in (2, 5):
+        if status in (KernelStatus.SINGULAR, KernelStatus.ACTIVE_ROWS):
             return self._singular(marking, t)
-        if status == 3:
-            return RunError(f"the value of place '{s.layout.names[int(info[4])]}' became non-finite at "
+        if status == KernelStatus.NOT_FINITE:
+            return RunError(f"the value of place '{lay.names[fail.place]}' became non-finite at "
                             f"t = {t:.9g} s (step {step})",
                             hint="a division by zero or an unstable model; try a smaller step")
-        if status == 6:
-            row = int(info[1])
-            return _accuracy_error(s.layout.transition_names[row], s.layout.transition_origins[row],
-                                   s.layout.names[int(info[4])], t, step, float(info[2]), int(info[3]))
-        k = int(stats[2])
-        ne = len(s.layout.event_names)
+        if status == KernelStatus.ACCURACY_LOST:
+            return _accuracy_error(lay.transition_names[fail.row], lay.transition_origins[fail.row],
+                                   lay.names[fail.place], t, step, fail.size, fail.iterations)
+        assert status == KernelStatus.CHATTERING, status
+        k = int(stats[ST_FIRINGS])
+        ne = len(lay.event_names)
         recent = [int(fired_log[i % len(fired_log)]) for i in range(max(0, k - 2 * ne - 2), k)]
-        names = sorted({s.layout.event_names[e] for e in recent})
-        desc = ", ".join(f"{nm} ({s.layout.event_origins[s.layout.event_names.index(nm)]})" for nm in names)
+        names = sorted({lay.event_names[e] for e in recent})
+        desc = ", ".join(f"{nm} ({lay.event_origins[lay.event_names.index(nm)]})" for nm in names)
         return RunError(f"the discrete net keeps firing at t = {t:.9g} s (chattering): more than "
                         f"{self.o.max_firings} firings in one step, among: {desc}",
                         hint="the guards of these transitions re-enable each other; add hysteresis "

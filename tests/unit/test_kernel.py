@@ -28,9 +28,19 @@ def _csr(A):
     return c.indptr.astype(np.int64), c.indices.astype(np.int64), c.data.astype(float)
 
 
+def pattern(Gp, Gc, Gv, Dp, Dc, Dv, jp, jc, is_state):
+    """The kernel's Pattern of J = G + alpha·D + Jac (no modes, no derivative rows needed by the
+    factorisation: jr empty, every row always active)."""
+    m = len(Gp) - 1
+    empty = np.zeros(0, np.int64)
+    return K.Pattern(is_state=is_state, Gp=Gp, Gc=Gc, Gv=Gv, Dp=Dp, Dc=Dc, Dv=Dv, jr=empty, jp=jp,
+                     jc=jc, row_mode_ptr=np.zeros(m + 1, np.int64), row_mode_idx=empty,
+                     has_nl=np.zeros(m, np.bool_))
+
+
 def _factor(A, Gv=None):
     """Pivot, find the pattern and factorise A; with Gv, refactorise new values of the same
-    pattern in the row order of A."""
+    pattern in the row order of A. The factors: one slot of the kernel's Slots."""
     n = A.shape[0]
     Gp, Gc, Gv0 = _csr(A)
     empty = np.zeros(0, np.int64)
@@ -40,23 +50,20 @@ def _factor(A, Gv=None):
     is_state = np.zeros(n, np.bool_)
     pvec = np.zeros(n, np.int64)
     assert K._pivot_rows(A.copy(), pvec)
-    cap = n * n + 1
-    f = dict(LUv=np.zeros((1, cap)), LUc=np.zeros((1, cap), np.int64),
-             Lptr=np.zeros((1, n + 1), np.int64), Uptr=np.zeros((1, n + 1), np.int64),
-             dinv=np.zeros((1, n)), perm=pvec.reshape(1, n).copy())
+    f = K.workspace(n, 0, 1)
+    f.perm[0] = pvec
     w, colmax = np.zeros(n), np.zeros(n)
-    K._symbolic(0, pvec, act, 1.0, False, is_state, Gp, Gc, Gv0, Dp, Dc, Dv, jp, jc, jbuf, w,
-                f["LUc"], f["Lptr"], f["Uptr"])
+    K._symbolic(0, pvec, act, 1.0, False, pattern(Gp, Gc, Gv0, Dp, Dc, Dv, jp, jc, is_state), jbuf,
+                w, f)
     vals = Gv0 if Gv is None else Gv
-    ok = K._refactor(0, pvec, act, 1.0, False, is_state, Gp, Gc, vals, Dp, Dc, Dv, jp, jc, jbuf, w,
-                     colmax, f["LUv"], f["LUc"], f["Lptr"], f["Uptr"], f["dinv"], 1e-9)
+    ok = K._refactor(0, pvec, act, 1.0, False, pattern(Gp, Gc, vals, Dp, Dc, Dv, jp, jc, is_state),
+                     jbuf, w, colmax, f, 1e-9)
     return ok, f, (Gp, Gc)
 
 
 def _solve(f, b):
     x = b.copy()
-    K._solve_slot(0, f["LUv"], f["LUc"], f["Lptr"], f["Uptr"], f["perm"], f["dinv"], x,
-                  np.zeros(len(b)))
+    K._solve_slot(0, f, x, np.zeros(len(b)))
     return x
 
 
@@ -80,7 +87,7 @@ def test_the_factors_of_a_banded_matrix_stay_banded():
          + np.diag(rng.standard_normal(n - 1), -1))
     ok, f, _ = _factor(A)
     assert ok
-    assert f["Lptr"][0, n] <= 3 * n  # off-diagonal entries of L and U (dense: n² - n)
+    assert f.Lptr[0, n] <= 3 * n  # off-diagonal entries of L and U (dense: n² - n)
     b = rng.random(n)
     ref = np.linalg.solve(A, b)
     assert np.max(np.abs(_solve(f, b) - ref)) <= 1e-10 * np.max(np.abs(ref))

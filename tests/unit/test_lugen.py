@@ -18,6 +18,7 @@ import scipy.sparse as sp
 from eleves_cir.codegen import llvm as llvmgen
 from eleves_cir.codegen.pysource import CodegenError
 from eleves_cir.stepping import kernel as K
+from tests.unit.test_kernel import pattern
 
 NAN, INF = math.nan, math.inf
 SMALL = 1e-9  # the kernel's pivot threshold
@@ -45,9 +46,10 @@ class Net:
         self.is_state = np.zeros(n, np.bool_)
 
     def args(self, alpha, jbuf, Gv=None):
-        """The arguments of _symbolic and _refactor from act to jbuf."""
-        return (self.act, alpha, False, self.is_state, self.Gp, self.Gc,
-                self.Gv if Gv is None else Gv, self.Dp, self.Dc, self.Dv, self.jp, self.jc, jbuf)
+        """The arguments of _symbolic and _refactor from act to jbuf (the kernel's Pattern)."""
+        pat = pattern(self.Gp, self.Gc, self.Gv if Gv is None else Gv, self.Dp, self.Dc, self.Dv,
+                      self.jp, self.jc, self.is_state)
+        return (self.act, alpha, False, pat, jbuf)
 
     def dense(self, alpha, jbuf):
         J = np.zeros((self.n, self.n))
@@ -84,12 +86,11 @@ class Slot:
             perm = np.zeros(n, np.int64)
             assert K._pivot_rows(net.dense(alpha, jbuf), perm)
         self.perm = np.asarray(perm, np.int64)
-        cap = n * n + 1
-        self.LUv, self.LUc = np.zeros((1, cap)), np.zeros((1, cap), np.int64)
-        self.Lptr, self.Uptr = np.zeros((1, n + 1), np.int64), np.zeros((1, n + 1), np.int64)
-        self.dinv = np.zeros((1, n))
-        K._symbolic(0, self.perm, *net.args(alpha, jbuf), np.zeros(n), self.LUc, self.Lptr,
-                    self.Uptr)
+        self.sl = K.workspace(n, 0, 1)  # one slot of the kernel's
+        self.sl.perm[0] = self.perm
+        self.LUv, self.LUc, self.Lptr, self.Uptr = self.sl.LUv, self.sl.LUc, self.sl.Lptr, self.sl.Uptr
+        self.dinv = self.sl.dinv
+        K._symbolic(0, self.perm, *net.args(alpha, jbuf), np.zeros(n), self.sl)
         self.nnz = int(self.Lptr[0, n])
 
     def pattern(self):
@@ -99,13 +100,12 @@ class Slot:
         """_refactor's verdict and its output laid out as f_factor's."""
         n = self.net.n
         ok = K._refactor(0, self.perm, *self.net.args(alpha, jbuf, Gv), np.zeros(n), np.zeros(n),
-                         self.LUv, self.LUc, self.Lptr, self.Uptr, self.dinv, SMALL)
+                         self.sl, SMALL)
         return ok, np.concatenate([self.LUv[0, :self.nnz], self.dinv[0], [1.0 if ok else 0.0]])
 
     def solve(self, b):
         x = b.copy()
-        K._solve_slot(0, self.LUv, self.LUc, self.Lptr, self.Uptr, self.perm.reshape(1, -1),
-                      self.dinv, x, np.zeros(len(b)))
+        K._solve_slot(0, self.sl, x, np.zeros(len(b)))
         return x
 
     def compile(self, Gv=None):

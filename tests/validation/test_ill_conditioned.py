@@ -491,7 +491,6 @@ def test_transposed_solve_with_the_kernels_factors():
         assert ok
         b = np.random.default_rng(seed).random(n)
         y = b.copy()
-        K._solve_slot_t(0, f["LUv"], f["LUc"], f["Lptr"], f["Uptr"], f["perm"], f["dinv"], False,
-                        y, np.zeros(n))
+        K._solve_slot_t(0, f, False, y, np.zeros(n))
         ref = np.linalg.solve(A.T, b)
         assert np.max(np.abs(y - ref)) <= 1e-12 * np.max(np.abs(ref))
