@@ -51,6 +51,8 @@ class _ToAst(Transformer_NonRecursive):
         self.file = file
         self.shift = shift  # parse_text puts a newline in front of the text
         self.diags: list[Diagnostic] = []
+        # id of a reduction's call -> the error it is outside a metric (see _reduction)
+        self.reductions: dict[int, Diagnostic] = {}
 
     def _error(self, message: str, span: Span, hint: str | None = None) -> None:
         self.diags.append(Diagnostic(message, span, hint))
@@ -102,9 +104,13 @@ class _ToAst(Transformer_NonRecursive):
         fn, *args = children
         args = tuple(a for a in args if a is not None)
         span = self._span(meta)
+        if str(fn) in E.REDUCTIONS:
+            node = E.Call(str(fn), args, span=span)
+            if E.is_reduction(node):
+                return self._reduction(node, self._tok(fn))
         if str(fn) not in E.FUNCTIONS:
             self._error(f"unknown function '{fn}'", self._tok(fn),
-                        did_you_mean(str(fn), E.FUNCTIONS)
+                        did_you_mean(str(fn), [*E.FUNCTIONS, *E.REDUCTIONS])
                         or "functions: " + ", ".join(sorted(E.FUNCTIONS)))
             return E.Call(str(fn), args, span=span)
         lo, hi = E.FUNCTIONS[str(fn)]
@@ -113,6 +119,37 @@ class _ToAst(Transformer_NonRecursive):
             self._error(f"{fn}() takes {want} argument{'s' if hi > 1 else ''}, "
                         f"{len(args)} given", span)
         return E.Call(str(fn), args, span=span)
+
+    def _reduction(self, node: E.Call, at: Span) -> E.Call:
+        """A reduction (``final(vx)``, ``max(x, t0, t1)``): its number of arguments is checked
+        now; that it stands in a metric, by the statement that holds it (:meth:`metric`: the
+        error kept here for it is dropped; :func:`_build` reports the others)."""
+        counts = E.REDUCTIONS[node.fn]
+        if len(node.args) not in counts:
+            self._error(f"{node.fn}() takes {_counts(node.fn, counts)}, {len(node.args)} given",
+                        node.span)
+            return node
+        arity = E.FUNCTIONS.get(node.fn)
+        if arity is not None:  # max, min: the functions of two values outside a metric
+            msg = f"{node.fn}() takes {arity[0]} arguments, {len(node.args)} given"
+        else:
+            msg = f"{node.fn}() is a reduction of a result's column over time"
+        self.reductions[id(node)] = Diagnostic(
+            msg, at, f"{node.fn}({'x' if len(node.args) == 1 else 'x, ...'}) reduces a series "
+            "to a number: it is allowed only in a '.metric' (or elevesc sweep --metric)")
+        return node
+
+    @v_args(meta=True)
+    def metric(self, meta, children):
+        name, expr = children[0], children[1]
+        self.accept_reductions(expr)
+        return S.Metric(str(name), expr, self._unit(children), self._doc(children),
+                        self._span(meta))
+
+    def accept_reductions(self, expr: E.Expr) -> None:
+        """The reductions of ``expr`` stand in a metric, where they are allowed."""
+        for n in E.walk(expr):
+            self.reductions.pop(id(n), None)
 
     def _bin(op):  # noqa: N805 - a factory of methods
         @v_args(meta=True)
@@ -326,6 +363,52 @@ class _ToAst(Transformer_NonRecursive):
     def options(self, meta, children):
         return S.Analysis("options", tuple(children), self._span(meta))
 
+    @v_args(meta=True)
+    def ac_setting(self, meta, children):
+        key, *values = children
+        if len(values) == 1:
+            value = values[0]
+            if isinstance(value, Token):
+                value = str(value)[1:-1]
+            return S.Setting(str(key), value, self._span(meta))
+        # a comma list (out=vc,il): names only
+        bad = next((v for v in values if not isinstance(v, E.Sym)), None)
+        if bad is not None:
+            self._error(f"'.ac {key}=': a list holds names separated by commas",
+                        getattr(bad, "span", None) or self._span(meta),
+                        "for instance out=vc,il")
+            return S.Setting(str(key), values[0] if isinstance(values[0], E.Expr) else "",
+                             self._span(meta))
+        return S.Setting(str(key), ",".join(v.name for v in values), self._span(meta))
+
+    @v_args(meta=True)
+    def ac(self, meta, children):
+        values = [c for c in children if isinstance(c, tuple)]
+        settings = [c for c in children if isinstance(c, S.Setting)]
+        if values:
+            settings = self._positional_ac(values, self._span(meta)) + settings
+        return S.Analysis("ac", tuple(settings), self._span(meta))
+
+    def _positional_ac(self, written: list[tuple[E.Expr, str]], span: Span) -> list:
+        """SPICE's ``.ac dec N FSTART FSTOP`` as named settings (points, fstart, fstop); the
+        decade sweep is the only one (``lin`` and ``oct`` are refused with the form to write)."""
+        values = [v for v, _ in written]
+        first = values[0]
+        if not (isinstance(first, E.Sym) and first.name.lower() == "dec"):
+            word = first.name if isinstance(first, E.Sym) else None
+            self._error("'.ac' sweeps by decades: write '.ac dec N FSTART FSTOP'",
+                        first.span or span,
+                        f"'{word}' sweeps are not supported" if word in ("lin", "oct", "LIN", "OCT")
+                        else "for instance: .ac dec 20 1 100k in=V1 out=vc")
+            return []
+        rest = values[1:]
+        if len(rest) != 3 or any(isinstance(v, E.Sym) for v in rest):
+            self._error("'.ac dec' takes three values in order: points a decade, the first and the "
+                        "last frequency", span, "for instance: .ac dec 20 1 100k in=V1 out=vc")
+            return []
+        keys = ("points", "fstart", "fstop")
+        return [S.Setting(k, v, v.span or span) for k, v in zip(keys, rest)]
+
     def end(self, children):
         return None  # SPICE's '.end': nothing follows it (the grammar allows comments only)
 
@@ -349,7 +432,15 @@ def written_suffix(num: E.Num) -> str:
     return getattr(num, "written", None) or num.unit or ""
 
 
-def _build(tree, file: str, shift: int):
+def _counts(fn: str, counts: tuple[int, ...]) -> str:
+    """``1 or 3 arguments (the series, or the series and a window t0, t1)``."""
+    words = {"at": "the series and the time", "time_to": "the series and the level"}
+    first = words.get(fn, "the series")
+    window = ", then optionally a window t0, t1" if len(counts) > 1 else ""
+    return f"{' or '.join(map(str, counts))} arguments ({first}{window})"
+
+
+def _build(tree, file: str, shift: int, metric: bool = False):
     t = _ToAst(file, shift)
     try:
         out = t.transform(tree)
@@ -357,6 +448,10 @@ def _build(tree, file: str, shift: int):
         if isinstance(exc.orig_exc, ModelError):
             raise ModelError(t.diags + list(exc.orig_exc.diagnostics)) from None
         raise
+    if metric:
+        t.accept_reductions(out)
+    if t.reductions:  # reductions outside a metric, in the order of their positions
+        t.diags.extend(sorted(t.reductions.values(), key=lambda d: (d.span.line, d.span.col)))
     if t.diags:
         raise ModelError(t.diags)
     return out
@@ -374,9 +469,10 @@ def statements(tree, file: str, text: str) -> list:
     return out
 
 
-def expression(tree, file: str) -> E.Expr:
-    """One expression parsed from its text as it is (no newline in front)."""
-    return _build(tree, file, 0)
+def expression(tree, file: str, metric: bool = False) -> E.Expr:
+    """One expression parsed from its text as it is (no newline in front); ``metric``: a
+    metric's, where the reductions (``final(vx)``) are allowed."""
+    return _build(tree, file, 0, metric)
 
 
 def doc_after(lines: list[str], header_line: int) -> str:

@@ -141,6 +141,9 @@ class Functions:
     start_from: Callable[[Mapping[str, float]], np.ndarray]
     f_res: Callable | None = None         # numba: the linear and nonlinear parts of a step's rows
     kernel: Callable | None = None        # numba: the compiled stepping kernel (kernel.py)
+    # the net's relations with the values in, before any reduction, when explicit formulas
+    # compute some places: a run's accepted points are checked against them (accuracy.py)
+    relations: tuple = ()
 
 
 @dataclass(frozen=True, eq=False)
@@ -308,6 +311,7 @@ def build_system(net: Net, overrides: Mapping[str, float] | None = None,
     part of the index reduction (``numeric=True``: hidden constraints, or the named error)."""
     from ..reduction.elimination import Reduction, eliminate_aliases, eliminate_explicit, eliminate_terminal
     num, all_names, rows, states, declared, start = _numeric_rows(net, overrides)
+    relations = tuple(rows)  # no pass changes a row in place: they make new ones
     if reduce:
         red = eliminate_aliases(rows, all_names, states, frozenset(declared - states))
         rows, names = red.rows, red.kept
@@ -329,7 +333,7 @@ def build_system(net: Net, overrides: Mapping[str, float] | None = None,
         else:
             red = Reduction(rows, names, red.eliminated, red.removed_rows)
         if explicit:
-            red = eliminate_explicit(red, states)
+            red = eliminate_explicit(red, states, units={p.name: p.unit for p in net.places})
             red = eliminate_terminal(red, states)
         rows, names, elim = red.rows, red.kept, red.eliminated
     else:
@@ -411,7 +415,8 @@ def build_system(net: Net, overrides: Mapping[str, float] | None = None,
         nl_exprs=tuple(nl_assign), src_exprs=tuple(src_assign),
         elim_exprs={k: kept(E.Sym(k)) for k in elim},
         start_from=lambda values: np.array([restart(values).get(nm, 0.0) for nm in names]),
-        f_res=funcs.get("f_res"), kernel=_kernel() if backend == "numba" else None)
+        f_res=funcs.get("f_res"), kernel=_kernel() if backend == "numba" else None,
+        relations=relations if reduce and explicit else ())
     system = System(layout=layout, matrices=Matrices(G=G, D=D, init=init), functions=functions,
                     diagnostics=Diagnostics(index_reduction=index_report, warnings=tuple(warnings)))
     if not numeric and n <= 1000:
