@@ -105,7 +105,7 @@ class Workspace:
             return self._nan_rows(x, t)
 
     def _nan_rows(self, x, t):
-        from .solver import codegen_eval
+        from .system import codegen_eval
         out = np.zeros(self.m)
         for k, e in self.s.functions.nl_exprs:
             try:
@@ -117,7 +117,8 @@ class Workspace:
 
     def src(self, t: float, step_no: int = 0) -> np.ndarray:
         """The sources s(t) of every row; a source that is not a number is a RunError."""
-        from .solver import _nan_error, codegen_eval
+        from .solver import _nan_error
+        from .system import codegen_eval
         self.sbuf[:] = 0.0
         try:
             return self.s.functions.f_src(self.fbuf, t, self.sbuf)
@@ -172,7 +173,7 @@ class Workspace:
         try:
             return s.functions.f_all(x, t, out)
         except (ArithmeticError, ValueError):
-            from .solver import codegen_eval
+            from .system import codegen_eval
             for j, nm in enumerate(s.layout.all_names):
                 e = s.functions.elim_exprs.get(nm)
                 try:
@@ -554,6 +555,8 @@ class _Path:
     rtol: float
     atol: float
     counter: list[int] = field(default_factory=lambda: [0])
+    hold_mask: np.ndarray | None = None   # dc: further places held (free places), by column
+    drop_rows: np.ndarray | None = None   # dc: rows left out (over-determined, checked after)
 
     def set(self, lam: float, g: float) -> None:
         idx = self.system.layout.index
@@ -583,9 +586,6 @@ class _Path:
             return False
         self.x = eq.point(z)
         return True
-
-    hold_mask: np.ndarray = None      # dc: further places held (free places), by column
-    drop_rows: np.ndarray = None      # dc: rows left out (over-determined, checked after)
 
 
 def homotopy_path(net, overrides: Mapping[str, float] | None, marking: np.ndarray, t: float,

@@ -362,3 +362,33 @@ def test_the_sweep_keeps_one_pivot_order_and_renews_it_where_it_fails():
         x = sw.solve(w, b2)
         assert np.allclose((M2 + 1j * w * D2) @ x, b2, rtol=0, atol=1e-12)
     assert sw.fresh == 2 and sw.refactored == 3
+
+
+def test_the_ac_directive_in_the_net(tmp_path):
+    from eleves_cir.analyses.ac import ac_options
+    from eleves_cir.net import read_net, write_net
+    net = compile_text(tmp_path, RLC + ".ac dec 20 10 100k in=V1 out=vc,il\n")
+    text = write_net(net)
+    for line in ("ac | points | 20", "ac | fstart | 10", "ac | fstop | 100000", "ac | in | V1",
+                 "ac | out | vc,il"):
+        assert line in text
+    o = ac_options(read_net(text, "x.net"))
+    assert (o.points, o.fstart, o.fstop, o.inp, o.out) == (20, 10.0, 1e5, "V1", "vc,il")
+    named = compile_text(tmp_path, RLC + ".ac points=5 fstart=1k fstop=10k in=V1 out=vc\n")
+    assert ac_options(named).fstart == 1000.0
+    assert ac_options(named, fstart=2000.0).fstart == 2000.0
+
+
+@pytest.mark.parametrize("line, message", [
+    (".ac lin 10 1 1k in=V1 out=vc", "sweeps by decades"),
+    (".ac dec 10 1 in=V1 out=vc", "three values in order"),
+    (".ac dec 10 1 1k in=V1 out=1,2", "a list holds names"),
+    (".ac dec 10 1 1k in=V1 out=vc freq=3", "'.ac' has no setting 'freq'"),
+    (".ac dec 0 1 1k in=V1 out=vc", "'.ac points' must be positive"),
+])
+def test_a_bad_ac_directive_is_an_error_at_its_line(tmp_path, line, message):
+    from eleves_cir.errors import ModelError
+    with pytest.raises(ModelError) as exc:
+        compile_text(tmp_path, RLC + line + "\n")
+    text = exc.value.render()
+    assert message in text and "c.cir:11:" in text
