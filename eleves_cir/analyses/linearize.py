@@ -259,7 +259,8 @@ def _point(net, s, at, overrides, time: float):
     if T == o.start:
         Ga, Da = N.row_matrices(ws, act, sparse=True)
         nl = bool(len(s.layout.nl_rows) and np.any(act[s.layout.nl_rows]))
-        residual, jacobian, z0, unpack = N.init_equations(ws, s.matrices.init.copy(), T, Ga, Da, act, nl)
+        residual, jacobian, z0, unpack = N.init_equations(ws, s.matrices.init.copy(), T, Ga, Da,
+                                                          act, nl)
         z = N.damped_newton(residual, jacobian, z0, o.rtol, o.atol, N.DAMPED_ITERATIONS, ws)
         if z is None:
             raise RunError(f"the consistent initialisation at t = {T:g} s does not converge")
@@ -280,9 +281,16 @@ def _point(net, s, at, overrides, time: float):
                 mk[i] += 1
         marking[0] = mk
 
-    opts = run_options(net, stop=T, interval=T - o.start, backend="numpy")
-    sb = dataclasses.replace(s, layout=dataclasses.replace(s.layout, net=bare, output_names=()))
-    r = simulate(bare, overrides, opts, system=sb, on_fire=on_fire if s.layout.event_names else None)
+    if s.layout.event_names:
+        # the firings are followed by the Python loop (on_fire), on this system
+        opts = run_options(net, stop=T, interval=T - o.start, backend="numpy")
+        sb = dataclasses.replace(s, layout=dataclasses.replace(s.layout, net=bare, output_names=()))
+        r = simulate(bare, overrides, opts, system=sb, on_fire=on_fire)
+    else:
+        # no events: the compiled kernel (the same reduction: the places by name)
+        from ..stepping.solver import build_system
+        opts = run_options(net, stop=T, interval=T - o.start, backend="numba")
+        r = simulate(bare, overrides, opts, system=build_system(bare, overrides, "numba"))
     if r.meta.get("restructures"):
         raise RunError(f"the structure of the net changed before t = {T:g} s (a firing tied other "
                        "states): linearize before it")
@@ -464,8 +472,11 @@ class LinearModel:
                  f"output{'s' if len(self.outputs) != 1 else ''}"]
         lines.append("  inputs:  " + ", ".join(_named(n, u) for n, u in zip(self.inputs, self.input_units)))
         lines.append("  outputs: " + ", ".join(_named(n, u) for n, u in zip(self.outputs, self.output_units)))
-        lines.append("  states:  " + ", ".join(_named(n, u) for n, u in zip(self.states, self.state_units)))
-        lines.append(f"  {'eigenvalue [1/s]':<34} {'frequency [Hz]':>14} {'damping':>9}  states taking part")
+        lines.append("  states:  " + (", ".join(_named(n, u) for n, u in zip(self.states, self.state_units))
+                                      or "none (a static gain: D)"))
+        if self.states:
+            lines.append(f"  {'eigenvalue [1/s]':<34} {'frequency [Hz]':>14} {'damping':>9}  "
+                         "states taking part")
         for m in self.modes():
             lam = m["eigenvalue"]
             ev = f"{lam.real:.6g}" + (f" {'+' if lam.imag >= 0 else '-'} {abs(lam.imag):.6g}j"
