@@ -32,7 +32,7 @@ import numpy as np
 def _sign(x):
     return 1.0 if x > 0 else (-1.0 if x < 0 else 0.0)
 
-# the slope of a table: the reference evaluation's own function (one definition)
+# the slope of a table: expr.table_slope, one definition for both
 from eleves_cir.language.expr import table_slope
 
 def _slope(x, xs, ys):
