@@ -714,7 +714,7 @@ def bench_analyses(args) -> tuple[str, dict]:
     lines = [table(["analysis", "compile s", "build s", "op solve s", "sweep s", "note"], rows), ""]
     lines.append(f"- {r['components']:,} components; 'build' of the sweep is its small-signal "
                  "system: the augmented net's build_system (numpy backend) and its operating point")
-    lines.append(f"- the sweep refactors in one pivot order (analyses/sweep_lu.py, numba: compiled "
+    lines.append(f"- the sweep refactors in one pivot order (analyses/ac_lu.py, numba: compiled "
                  f"once a machine, {r['sweep_jit_s']:.1f} s here with an empty cache, not in the "
                  "sweep's time)")
     if r.get("ngspice_ac_s") is not None:
@@ -752,7 +752,7 @@ def analyses_worker(spec: dict) -> dict:
     # fresh cache here), measured apart from the sweep
     import scipy.sparse as sp
 
-    from eleves_cir.analyses.sweep_lu import SweepLU
+    from eleves_cir.analyses.ac_lu import SweepLU
     t = time.perf_counter()
     warm = SweepLU(sp.eye(2, format="csc"), sp.eye(2, format="csc"))
     warm.solve(1.0, np.ones(2))   # SuperLU: the order

@@ -6,7 +6,7 @@ At each frequency f (ω = 2π·f) the descriptor system of :mod:`.linearize` at 
 
 is solved directly on the full sparse system (the algebraic places are not eliminated, no
 inverse is formed): one sparse LU of the complex matrix a frequency, refactored in the pivot
-order of an earlier frequency while that order holds (:mod:`.sweep_lu`, as SPICE does; SuperLU
+order of an earlier frequency while that order holds (:mod:`.ac_lu`, as SPICE does; SuperLU
 for the first frequency and where the order fails), a dense LU below 300 places.  An input that
 enters through a derivative (a capacitor straight across the source) is exact here, where the
 state-space form would need the input's derivative.  The response of each output is reported as
@@ -189,7 +189,7 @@ def response(ssys: SmallSignal, freq_hz: np.ndarray, k: int = 0) -> np.ndarray:
     if dense:
         Md, Dd = M.toarray(), Dm.toarray()
     else:
-        from .sweep_lu import SweepLU
+        from .ac_lu import SweepLU
         sweep = SweepLU(M, Dm)
     for i, f in enumerate(freq_hz):
         w = 2.0 * math.pi * float(f)

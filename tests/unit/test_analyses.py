@@ -334,12 +334,12 @@ def test_the_public_names():
 
 
 def test_the_sweep_keeps_one_pivot_order_and_renews_it_where_it_fails():
-    """eleves_cir/analyses/sweep_lu.py: a random sparse pencil over a sweep against SuperLU at each
+    """eleves_cir/analyses/ac_lu.py: a random sparse pencil over a sweep against SuperLU at each
     frequency; a pivot that vanishes (jω on the diagonal, ω going to 0) takes a new order."""
     import scipy.sparse as sp
     import scipy.sparse.linalg as spla
 
-    from eleves_cir.analyses.sweep_lu import SweepLU
+    from eleves_cir.analyses.ac_lu import SweepLU
     rng = np.random.default_rng(7)
     n = 400
     M = sp.random(n, n, density=0.01, random_state=rng, format="csc") + sp.eye(n) * 0.5
