@@ -39,6 +39,7 @@ How it is laid out, and why:
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import hashlib
 import itertools
@@ -681,40 +682,66 @@ def _in_process(tasks, texts, on_done) -> None:
 def _processes(tasks, texts, jobs: int, on_done) -> None:
     """``jobs`` spawned worker processes; a pool whose process died (killed, out of memory) is
     made again for the runs not done, and a run in flight at three such deaths is a failed row."""
+    pending = {t.run_id: t for t in tasks}
+    deaths: dict[str, int] = {}
+    with _one_thread_each():  # the environment the workers start in (spawned on demand)
+        while pending:
+            _pool_round(pending, deaths, texts, jobs, on_done)
+
+
+def _pool_round(pending: dict, deaths: dict, texts, jobs: int, on_done) -> None:
+    """One pool for the runs pending; returns when they are all done or the pool broke."""
     import multiprocessing as mp
     from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
     from concurrent.futures.process import BrokenProcessPool
-    pending = {t.run_id: t for t in tasks}
-    deaths: dict[str, int] = {}
-    while pending:
-        pool = ProcessPoolExecutor(max_workers=min(jobs, len(pending)),
-                                   mp_context=mp.get_context("spawn"),
-                                   initializer=_init_worker, initargs=(texts,))
-        broken = False
-        try:
-            futs = {pool.submit(run_task, t): t for t in pending.values()}
-            while futs:
-                done, _ = wait(futs, return_when=FIRST_COMPLETED)
-                for f in done:
-                    t = futs.pop(f)
-                    try:
-                        rec = f.result()
-                    except BrokenProcessPool:
-                        broken = True
-                        deaths[t.run_id] = deaths.get(t.run_id, 0) + 1
-                        if deaths[t.run_id] >= 3:
-                            pending.pop(t.run_id)
-                            on_done(_lost(t, "the worker process running it died 3 times"))
-                        continue
-                    pending.pop(t.run_id, None)
-                    on_done(rec)
-        except BaseException:
-            _stop_pool(pool)
-            raise
-        if broken:
-            _stop_pool(pool)
-        else:
-            pool.shutdown(wait=True)
+    pool = ProcessPoolExecutor(max_workers=min(jobs, len(pending)),
+                               mp_context=mp.get_context("spawn"),
+                               initializer=_init_worker, initargs=(texts,))
+    broken = False
+    try:
+        futs = {pool.submit(run_task, t): t for t in pending.values()}
+        while futs:
+            done, _ = wait(futs, return_when=FIRST_COMPLETED)
+            for f in done:
+                t = futs.pop(f)
+                try:
+                    rec = f.result()
+                except BrokenProcessPool:
+                    broken = True
+                    deaths[t.run_id] = deaths.get(t.run_id, 0) + 1
+                    if deaths[t.run_id] >= 3:
+                        pending.pop(t.run_id)
+                        on_done(_lost(t, "the worker process running it died 3 times"))
+                    continue
+                pending.pop(t.run_id, None)
+                on_done(rec)
+    except BaseException:
+        _stop_pool(pool)
+        raise
+    if broken:
+        _stop_pool(pool)
+    else:
+        pool.shutdown(wait=True)
+
+
+# The worker processes are the parallelism: a thread pool of the linear algebra in each would
+# only compete for the same cores (Dask's nanny sets the same variables for its workers).
+_THREAD_VARIABLES = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS",
+                     "NUMBA_NUM_THREADS")
+
+
+@contextlib.contextmanager
+def _one_thread_each():
+    """The environment the spawned workers start in: one thread each for OpenMP, OpenBLAS, MKL
+    and numba, unless this process's environment says otherwise; restored afterwards."""
+    added = [v for v in _THREAD_VARIABLES if v not in os.environ]
+    for v in added:
+        os.environ[v] = "1"
+    try:
+        yield
+    finally:
+        for v in added:
+            os.environ.pop(v, None)
 
 
 def _stop_pool(pool) -> None:

@@ -228,3 +228,30 @@ def test_ctrl_c_stops_the_sweep_and_records_no_interrupted_run(net, reference, t
                            capture_output=True, text=True, timeout=600)
     assert again.returncode == 0, again.stderr
     _same(read_study(out)[0], reference)
+
+
+def test_a_worker_process_killed_mid_sweep_loses_no_run(net, reference, tmp_path):
+    """--jobs 2: one of the sweep's own worker processes killed; its pool is made again for the
+    runs not done, the one it was running included."""
+    psutil = pytest.importorskip("psutil")
+    out = tmp_path / "w.parquet"
+    p = subprocess.Popen(_cmd(net, *ARGS, "-o", out, "--jobs", "2"), env=_env(),
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                         start_new_session=True)
+    try:
+        deadline = time.monotonic() + 300
+        while _records(out) < 2 and p.poll() is None and time.monotonic() < deadline:
+            time.sleep(0.02)
+        assert p.poll() is None, "the sweep ended before a worker could be killed"
+        workers = [c for c in psutil.Process(p.pid).children(recursive=True)
+                   if "spawn_main" in " ".join(c.cmdline()) and "resource_tracker" not in
+                   " ".join(c.cmdline())]
+        assert workers, "no worker process found"
+        workers[0].kill()
+        stdout, stderr = p.communicate(timeout=600)
+    finally:
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(p.pid, signal.SIGKILL)
+    assert p.returncode == 0, stderr
+    assert "(12 run now, 0 from the journal)" in stdout
+    _same(read_study(out)[0], reference)
