@@ -331,8 +331,8 @@ def plan(models: Sequence[str], grid=None, sample=None, samples: int | None = No
     for name, opt in seen.items():
         have = [{p.name: p.unit for p in n.params} for n in loaded]
         if not any(name in h for h in have):
-            which = f"'{paths[0]}' has" if len(loaded) == 1 else "none of the models has"
-            raise UsageError(f"{opt} {name}: {which} no parameter '{name}'",
+            which = f"'{paths[0]}' has no" if len(loaded) == 1 else "none of the models has a"
+            raise UsageError(f"{opt} {name}: {which} parameter '{name}'",
                              hint=did_you_mean(name, set().union(*have)))
         for p, h in zip(paths, have):
             if name not in h:

@@ -338,3 +338,12 @@ def test_a_compiled_net_carries_its_metrics_to_the_sweep(study, rc, tmp_path):
     _sweep([net, *GRID, *sum((["--metric", m] for m in METRICS), []), "-o", out, "--jobs", "1"])
     df = read_study(out)[0]
     _same(df, study[0])  # the same run ids too: the .net is the model, not its file
+
+
+def test_a_parameter_no_model_has(rc, tmp_path):
+    a = tmp_path / "rc_b.cir"
+    a.write_text(RC.replace("R=1k", "R=2k"), encoding="utf-8")
+    r = CliRunner().invoke(main, ["sweep", str(rc), str(a), "--grid", "Vx=1,2", "-o",
+                                  str(tmp_path / "x.csv")])
+    assert r.exit_code == 2
+    assert "--grid Vx: none of the models has a parameter 'Vx'" in r.output and "'V'" in r.output
