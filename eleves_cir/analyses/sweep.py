@@ -32,7 +32,11 @@ How it is laid out, and why:
   starts a ``LocalCluster``, an address ``tcp://HOST:PORT`` uses a running scheduler).  A Dask
   worker that dies mid-run has its run moved to another worker by the scheduler (it gives up
   after ``distributed.scheduler.allowed-failures`` deaths, 3 by default: the run is then a row
-  with that error).  The table is the same, bit for bit but ``wall_s``, whatever ran it.
+  with that error); a worker process of ``jobs`` that dies has its pool made again for the
+  runs not done (a run in flight at three deaths is a row with that error).  The workers start
+  with one thread each for OpenMP, OpenBLAS, MKL and numba: the processes are the parallelism.
+  Ctrl-C stops the workers; the runs in flight are not recorded.  The table is the same, bit for
+  bit but ``wall_s``, whatever ran it.
 * **Failures are rows**: a run that fails (Newton, NaN, chattering, a parameter that does not
   evaluate) is a row with its message and NaN metrics, and the sweep goes on.
 """
