@@ -690,11 +690,18 @@ def _processes(tasks, texts, jobs: int, on_done) -> None:
     deaths: dict[str, int] = {}
     with _one_thread_each():  # the environment the workers start in (spawned on demand)
         while pending:
-            _pool_round(pending, deaths, texts, jobs, on_done)
+            before = len(pending)
+            broken = _pool_round(pending, deaths, texts, jobs, on_done)
+            if broken and len(pending) == before == len(tasks):
+                raise RunError(
+                    "the sweep's worker processes died before they finished any run",
+                    hint="from a Python script, call eleves_cir.sweep(..., jobs=N) under "
+                    "'if __name__ == \"__main__\":' (the workers are spawned processes, which "
+                    "import the script); else --jobs 1 shows what ends them")
 
 
-def _pool_round(pending: dict, deaths: dict, texts, jobs: int, on_done) -> None:
-    """One pool for the runs pending; returns when they are all done or the pool broke."""
+def _pool_round(pending: dict, deaths: dict, texts, jobs: int, on_done) -> bool:
+    """One pool for the runs pending, until they are all done or the pool broke (True)."""
     import multiprocessing as mp
     from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
     from concurrent.futures.process import BrokenProcessPool
@@ -726,6 +733,7 @@ def _pool_round(pending: dict, deaths: dict, texts, jobs: int, on_done) -> None:
         _stop_pool(pool)
     else:
         pool.shutdown(wait=True)
+    return broken
 
 
 # The worker processes are the parallelism: a thread pool of the linear algebra in each would
@@ -1062,6 +1070,9 @@ def sweep(models: str | Sequence[str], *, grid=None, sample=None, samples: int |
     (``<run_id>.parquet``); ``jobs``: worker processes (default: every core; 1 runs in this
     process); ``dask``: ``"local"`` or a scheduler's address.  Failed runs are rows (their
     ``status``); ``df.attrs["failed"]`` counts them.
+
+    With ``jobs`` > 1 the workers are spawned processes, which import the calling script: as for
+    any multiprocessing code, a script calls this under ``if __name__ == "__main__":``.
     """
     if isinstance(models, (str, Path)):
         models = [str(models)]
