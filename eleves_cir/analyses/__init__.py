@@ -9,6 +9,11 @@ Jacobians as the run (:mod:`eleves_cir.stepping.numerics`).
   ratios and participation factors.
 - :mod:`.ac`: the small-signal frequency response, ``elevesc ac`` and ``.ac``: the descriptor
   system (jω·D + G + ∂f/∂x) solved sparsely at each frequency.
+- :mod:`.metrics`: figures of merit of a run's result, expressions of its columns with
+  reductions (``final(vx)``, ``mean(r, 20, 35)``); the ``.metric`` directive.
+- :mod:`.sweep`: design-space sweeps, ``elevesc sweep`` and ``eleves_cir.sweep``: many runs of
+  one or more models over grids and quasi-random designs, one table of metrics, on worker
+  processes or a Dask cluster, resumable from a journal.
 
 The inputs of the last two are an independent source's value or a signal source's output (a
 held place ``@in.NAME`` added to its relations, :func:`eleves_cir.stepping.numerics.augmented_net`)

@@ -32,13 +32,18 @@ How it is laid out, and why:
   starts a ``LocalCluster``, an address ``tcp://HOST:PORT`` uses a running scheduler).  A Dask
   worker that dies mid-run has its run moved to another worker by the scheduler (it gives up
   after ``distributed.scheduler.allowed-failures`` deaths, 3 by default: the run is then a row
-  with that error).  The table is the same, bit for bit but ``wall_s``, whatever ran it.
+  with that error); a worker process of ``jobs`` that dies has its pool made again for the
+  runs not done (a run in flight at three deaths is a row with that error).  The workers start
+  with one thread each for OpenMP, OpenBLAS, MKL and numba: the processes are the parallelism.
+  Ctrl-C stops the workers; the runs in flight are not recorded.  The table is the same, bit for
+  bit but ``wall_s``, whatever ran it.
 * **Failures are rows**: a run that fails (Newton, NaN, chattering, a parameter that does not
   evaluate) is a row with its message and NaN metrics, and the sweep goes on.
 """
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import hashlib
 import itertools
@@ -330,8 +335,8 @@ def plan(models: Sequence[str], grid=None, sample=None, samples: int | None = No
     for name, opt in seen.items():
         have = [{p.name: p.unit for p in n.params} for n in loaded]
         if not any(name in h for h in have):
-            which = f"'{paths[0]}' has" if len(loaded) == 1 else "none of the models has"
-            raise UsageError(f"{opt} {name}: {which} no parameter '{name}'",
+            which = f"'{paths[0]}' has no" if len(loaded) == 1 else "none of the models has a"
+            raise UsageError(f"{opt} {name}: {which} parameter '{name}'",
                              hint=did_you_mean(name, set().union(*have)))
         for p, h in zip(paths, have):
             if name not in h:
@@ -681,40 +686,74 @@ def _in_process(tasks, texts, on_done) -> None:
 def _processes(tasks, texts, jobs: int, on_done) -> None:
     """``jobs`` spawned worker processes; a pool whose process died (killed, out of memory) is
     made again for the runs not done, and a run in flight at three such deaths is a failed row."""
+    pending = {t.run_id: t for t in tasks}
+    deaths: dict[str, int] = {}
+    with _one_thread_each():  # the environment the workers start in (spawned on demand)
+        while pending:
+            before = len(pending)
+            broken = _pool_round(pending, deaths, texts, jobs, on_done)
+            if broken and len(pending) == before == len(tasks):
+                raise RunError(
+                    "the sweep's worker processes died before they finished any run",
+                    hint="from a Python script, call eleves_cir.sweep(..., jobs=N) under "
+                    "'if __name__ == \"__main__\":' (the workers are spawned processes, which "
+                    "import the script); else --jobs 1 shows what ends them")
+
+
+def _pool_round(pending: dict, deaths: dict, texts, jobs: int, on_done) -> bool:
+    """One pool for the runs pending, until they are all done or the pool broke (True)."""
     import multiprocessing as mp
     from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
     from concurrent.futures.process import BrokenProcessPool
-    pending = {t.run_id: t for t in tasks}
-    deaths: dict[str, int] = {}
-    while pending:
-        pool = ProcessPoolExecutor(max_workers=min(jobs, len(pending)),
-                                   mp_context=mp.get_context("spawn"),
-                                   initializer=_init_worker, initargs=(texts,))
-        broken = False
-        try:
-            futs = {pool.submit(run_task, t): t for t in pending.values()}
-            while futs:
-                done, _ = wait(futs, return_when=FIRST_COMPLETED)
-                for f in done:
-                    t = futs.pop(f)
-                    try:
-                        rec = f.result()
-                    except BrokenProcessPool:
-                        broken = True
-                        deaths[t.run_id] = deaths.get(t.run_id, 0) + 1
-                        if deaths[t.run_id] >= 3:
-                            pending.pop(t.run_id)
-                            on_done(_lost(t, "the worker process running it died 3 times"))
-                        continue
-                    pending.pop(t.run_id, None)
-                    on_done(rec)
-        except BaseException:
-            _stop_pool(pool)
-            raise
-        if broken:
-            _stop_pool(pool)
-        else:
-            pool.shutdown(wait=True)
+    pool = ProcessPoolExecutor(max_workers=min(jobs, len(pending)),
+                               mp_context=mp.get_context("spawn"),
+                               initializer=_init_worker, initargs=(texts,))
+    broken = False
+    try:
+        futs = {pool.submit(run_task, t): t for t in pending.values()}
+        while futs:
+            done, _ = wait(futs, return_when=FIRST_COMPLETED)
+            for f in done:
+                t = futs.pop(f)
+                try:
+                    rec = f.result()
+                except BrokenProcessPool:
+                    broken = True
+                    deaths[t.run_id] = deaths.get(t.run_id, 0) + 1
+                    if deaths[t.run_id] >= 3:
+                        pending.pop(t.run_id)
+                        on_done(_lost(t, "the worker process running it died 3 times"))
+                    continue
+                pending.pop(t.run_id, None)
+                on_done(rec)
+    except BaseException:
+        _stop_pool(pool)
+        raise
+    if broken:
+        _stop_pool(pool)
+    else:
+        pool.shutdown(wait=True)
+    return broken
+
+
+# The worker processes are the parallelism: a thread pool of the linear algebra in each would
+# only compete for the same cores (Dask's nanny sets the same variables for its workers).
+_THREAD_VARIABLES = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS",
+                     "NUMBA_NUM_THREADS")
+
+
+@contextlib.contextmanager
+def _one_thread_each():
+    """The environment the spawned workers start in: one thread each for OpenMP, OpenBLAS, MKL
+    and numba, unless this process's environment says otherwise; restored afterwards."""
+    added = [v for v in _THREAD_VARIABLES if v not in os.environ]
+    for v in added:
+        os.environ[v] = "1"
+    try:
+        yield
+    finally:
+        for v in added:
+            os.environ.pop(v, None)
 
 
 def _stop_pool(pool) -> None:
@@ -1031,6 +1070,9 @@ def sweep(models: str | Sequence[str], *, grid=None, sample=None, samples: int |
     (``<run_id>.parquet``); ``jobs``: worker processes (default: every core; 1 runs in this
     process); ``dask``: ``"local"`` or a scheduler's address.  Failed runs are rows (their
     ``status``); ``df.attrs["failed"]`` counts them.
+
+    With ``jobs`` > 1 the workers are spawned processes, which import the calling script: as for
+    any multiprocessing code, a script calls this under ``if __name__ == "__main__":``.
     """
     if isinstance(models, (str, Path)):
         models = [str(models)]

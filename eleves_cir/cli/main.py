@@ -777,6 +777,7 @@ def _plot_study(result: str, output: str, columns: tuple[str, ...], x, z, hue) -
     df, meta = read_study(result)
     click.echo(f"wrote {plot_study(df, meta, x, columns[0], out, hue=hue, z=z)}")
 
+
 # the analyses' commands (op, linearize, ac) register themselves on the group
 from . import analyses as _analyses  # noqa: E402,F401
 
