@@ -110,26 +110,20 @@ class Plan:
 def _value(text: str, unit: str | None, what: str) -> float:
     """One value as ``--set`` reads it: the netlist's number syntax or a constant expression; a
     unit word is converted to the parameter's unit (and must match it)."""
-    from ..language import expr as E
-    from ..language.parser import parse_expr
-    from ..language.units import UnitError, convert
+    from ..language.values import ValueProblem, constant_value
     try:
-        tree = parse_expr(text.strip(), what)
-    except ModelError as exc:
-        raise UsageError(f"{what}: '{text}': {exc.diagnostics[0].message}") from None
-    if isinstance(tree, E.Num) and tree.unit is not None:
-        try:
-            return convert(tree.value, tree.unit, unit)
-        except UnitError as exc:
-            raise UsageError(f"{what}: '{text}': {exc}",
+        v = constant_value(text, unit, what)
+    except ValueProblem as p:
+        if p.kind == "syntax":
+            raise UsageError(f"{what}: '{text}': {p.detail}") from None
+        if p.kind == "unit":
+            raise UsageError(f"{what}: '{text}': {p.detail}",
                              hint=f"the parameter's unit is {unit}" if unit else
                              "the parameter declares no unit: give the bare number") from None
-    if any(isinstance(n, E.Num) and n.unit is not None for n in E.walk(tree)):
-        raise UsageError(f"{what}: '{text}': a unit word is allowed only on a bare value")
-    try:
-        v = float(E.evaluate(E.fold(tree), {}))
-    except (E.ExprError, ArithmeticError) as exc:
-        raise UsageError(f"{what}: '{text}': the value must be a constant ({exc})") from None
+        if p.kind == "unit inside":
+            raise UsageError(f"{what}: '{text}': a unit word is allowed only on a bare value"
+                             ) from None
+        raise UsageError(f"{what}: '{text}': the value must be a constant ({p.detail})") from None
     if not math.isfinite(v):
         raise UsageError(f"{what}: '{text}' is not a finite number")
     return v
@@ -450,14 +444,8 @@ def _load(path: str, include_dirs: Sequence[str], notice):
 
 
 def _check_size(net, opts) -> None:
-    from ..stepping.limits import check_analysis, check_resolution, check_run_size
-    check_analysis(opts.step, opts.stop, opts.start, opts.interval)
-    span = opts.stop - opts.start
-    nsteps = span / opts.step
-    every = max(1, round(opts.interval / opts.step)) if opts.interval else 1
-    check_run_size(nsteps, nsteps / every + 1, 1 + len(net.places) + 2 * len(net.outputs),
-                   opts.step, span, stop=opts.stop, start=opts.start)
-    check_resolution(opts.step, opts.stop, opts.start)
+    from ..stepping.limits import check_run
+    check_run(net, opts)
 
 
 # ---------------------------------------------------------------------------------------------

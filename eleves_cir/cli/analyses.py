@@ -9,30 +9,25 @@ from pathlib import Path
 
 import click
 
-from ..errors import ModelError, UsageError
+from ..errors import UsageError
 from .main import _load_net, _parse_sets, _Seconds, main
 
 
 def parse_quantity(text: str, option: str, unit: str) -> float:
     """A number on the command line in the netlist's syntax (``1k``, ``10meg``, ``2.5e3``, a
     constant expression); a unit word must be one of ``unit`` (``1kHz`` -> 1000)."""
-    from ..language import expr as E
-    from ..language.parser import parse_expr
-    from ..language.units import UnitError, convert
+    from ..language.values import ValueProblem, constant_value
     what = f"{option} '{text}'"
     try:
-        tree = parse_expr(text.strip(), option)
-    except ModelError as exc:
-        raise UsageError(f"{what}: {exc.diagnostics[0].message}") from None
-    if isinstance(tree, E.Num) and tree.unit is not None:
-        try:
-            return convert(tree.value, tree.unit, unit)
-        except UnitError:
-            raise UsageError(f"{what}: '{tree.unit}' is not a unit of {unit}") from None
-    try:
-        return float(E.evaluate(E.fold(tree), {}))
-    except E.ExprError as exc:
-        raise UsageError(f"{what}: the value must be a constant ({exc})") from None
+        return constant_value(text, unit, option)
+    except ValueProblem as p:
+        if p.kind == "syntax":
+            raise UsageError(f"{what}: {p.detail}") from None
+        if p.kind == "unit":
+            raise UsageError(f"{what}: '{p.unit_word}' is not a unit of {unit}") from None
+        if p.kind == "unit inside":
+            raise UsageError(f"{what}: a unit word is allowed only on a bare value") from None
+        raise UsageError(f"{what}: the value must be a constant ({p.detail})") from None
 
 
 def _at(text: str | None) -> str | float:

@@ -264,30 +264,21 @@ def parse_seconds(text: str, option: str = "--stop") -> float:
     """A time on the command line, in the netlist's number syntax: ``10m``, ``5ms``, ``2.5e-6``,
     ``10u``, a constant expression (``1/50``); a unit word must be one of time and is converted
     to seconds (``5ms`` -> 0.005; ``10V`` is refused).  UsageError when it is not."""
-    from ..language import expr as E
-    from ..language.parser import parse_expr
-    from ..language.units import UnitError, convert
+    from ..language.values import ValueProblem, constant_value
     what = f"{option} '{text}'"
     try:
-        tree = parse_expr(text.strip(), option)
-    except ModelError as exc:
-        raise UsageError(f"{what}: {exc.diagnostics[0].message}") from None
-    if isinstance(tree, E.Num) and tree.unit is not None:
-        try:
-            return convert(tree.value, tree.unit, "s")
-        except UnitError as exc:
-            why = str(exc)
-            if "does not match" in why:
-                why = f"'{tree.unit}' is not a unit of time"
+        return constant_value(text, "s", option)
+    except ValueProblem as p:
+        if p.kind == "syntax":
+            raise UsageError(f"{what}: {p.detail}") from None
+        if p.kind == "unit":
+            why = f"'{p.unit_word}' is not a unit of time" if "does not match" in p.detail else p.detail
             raise UsageError(f"{what}: {why}", hint="a time: 5ms, 10us, 2.5m or 2.5e-3 (seconds)"
                              ) from None
-    if any(isinstance(n, E.Num) and n.unit is not None for n in E.walk(tree)):
-        raise UsageError(f"{what}: a unit word is allowed only on a bare value",
-                         hint="write 5ms, or the number of seconds") from None
-    try:
-        return float(E.evaluate(E.fold(tree), {}))
-    except E.ExprError as exc:
-        raise UsageError(f"{what}: the value must be a constant ({exc})") from None
+        if p.kind == "unit inside":
+            raise UsageError(f"{what}: a unit word is allowed only on a bare value",
+                             hint="write 5ms, or the number of seconds") from None
+        raise UsageError(f"{what}: the value must be a constant ({p.detail})") from None
 
 
 class _Seconds(click.ParamType):
@@ -405,17 +396,8 @@ def _write_kept(write_result, result, out: Path) -> tuple[Path, str | None]:
 
 
 def _check_size(net, opts) -> None:
-    """Refuse, before the net is built, a run whose steps cannot be counted or whose samples
-    cannot be held in memory (the solver checks the exact numbers again before allocating)."""
-    from ..stepping.limits import check_analysis, check_resolution, check_run_size
-    check_analysis(opts.step, opts.stop, opts.start, opts.interval)
-    span = opts.stop - opts.start
-    nsteps = span / opts.step
-    every = max(1, round(opts.interval / opts.step)) if opts.interval else 1
-    # at least the time, every place and the outputs (twice) at each sample
-    check_run_size(nsteps, nsteps / every + 1, 1 + len(net.places) + 2 * len(net.outputs),
-                   opts.step, span, stop=opts.stop, start=opts.start)
-    check_resolution(opts.step, opts.stop, opts.start)
+    from ..stepping.limits import check_run
+    check_run(net, opts)
 
 
 def _read_result(read_result, path: str):

@@ -138,3 +138,17 @@ def check_run_size(nsteps: float, nrec: float, values: int, step: float, span: f
                          f"{step:g} s, recording {_count(nrec)} samples of {values} values, "
                          f"{need:.3g} bytes ({human_bytes(need)}): {have}",
                          hint=f"{fix}, or take a larger step (--step){fine}")
+
+
+def check_run(net, opts) -> None:
+    """Refuse, before the net is built, a run whose steps cannot be counted or whose samples
+    cannot be held in memory (the solver checks the exact numbers again before allocating).
+    ``net``: the :class:`eleves_cir.net.Net`; ``opts``: its ``RunOptions``."""
+    check_analysis(opts.step, opts.stop, opts.start, opts.interval)
+    span = opts.stop - opts.start
+    nsteps = span / opts.step
+    every = max(1, round(opts.interval / opts.step)) if opts.interval else 1
+    # at least the time, every place and the outputs (twice) at each sample
+    check_run_size(nsteps, nsteps / every + 1, 1 + len(net.places) + 2 * len(net.outputs),
+                   opts.step, span, stop=opts.stop, start=opts.start)
+    check_resolution(opts.step, opts.stop, opts.start)
