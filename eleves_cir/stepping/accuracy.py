@@ -26,7 +26,7 @@ wide family that came out wrong (seeds 97, 114, 150, 153) are each caught, and r
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 
 import numpy as np
@@ -76,11 +76,12 @@ def _elementwise(fn, args: list[np.ndarray]) -> np.ndarray:
 
 
 def magnitude(e: E.Expr, env: Mapping[str, np.ndarray], tables: Mapping[str, tuple],
-              memo: dict | None = None) -> tuple:
+              memo: dict | None = None, nums: Callable[[E.Num], float] | None = None) -> tuple:
     """(value, magnitude) of a tree over arrays of samples (iterative: deep trees are fine).
     ``memo`` (id of a node -> its pair) shares the sub-trees that several formulas hold: the
     explicit elimination substitutes one definition into many (3,826 nodes, 1,964 distinct,
-    in the paper EV's formulas)."""
+    in the paper EV's formulas).  ``nums``: the values of the numbers that depend on
+    parameters, for other values than the build's (:func:`eleves_cir.language.expr.evaluate`)."""
     vals: list[tuple[np.ndarray, np.ndarray]] = []
     stack: list[tuple[E.Expr, int]] = [(e, 0)]
     n_samples = len(next(iter(env.values())))
@@ -92,7 +93,7 @@ def magnitude(e: E.Expr, env: Mapping[str, np.ndarray], tables: Mapping[str, tup
                 vals.append(memo[id(n)][1])
                 continue
             if isinstance(n, E.Num):
-                v = np.full(n_samples, n.value)
+                v = np.full(n_samples, n.value if nums is None or n.tree is None else nums(n))
                 vals.append((v, np.abs(v)))
             elif isinstance(n, E.Sym):
                 v = np.asarray(env[n.name], float)
@@ -147,7 +148,8 @@ def magnitude(e: E.Expr, env: Mapping[str, np.ndarray], tables: Mapping[str, tup
 
 def inexact_place(formulas: Mapping[str, E.Expr], names: list[str], ts: np.ndarray,
                   xs: np.ndarray, rtol: float, atol: float,
-                  tables: Mapping[str, tuple] | None = None) -> InexactPlace | None:
+                  tables: Mapping[str, tuple] | None = None,
+                  nums: Callable[[E.Num], float] | None = None) -> InexactPlace | None:
     """The worst computed place of a run, if one is not determined to the tolerance.
 
     ``formulas``: computed place -> its formula in the solved places ``names`` (the columns of
@@ -160,7 +162,7 @@ def inexact_place(formulas: Mapping[str, E.Expr], names: list[str], ts: np.ndarr
     worst, found = 1.0, None
     memo: dict = {}
     for place, formula in formulas.items():
-        v, m = magnitude(formula, env, tables or {}, memo)
+        v, m = magnitude(formula, env, tables or {}, memo, nums)
         with np.errstate(invalid="ignore", divide="ignore"):
             ratio = EPS * m / (atol + rtol * np.abs(v))
         ratio = np.where(np.isfinite(ratio), ratio, 0.0)
@@ -198,7 +200,8 @@ class UnmetRelation:
 
 
 def unmet_relation(rows, names_all: list[str], ts: np.ndarray, full: np.ndarray, rtol: float,
-                   atol: float, tables: Mapping[str, tuple] | None = None) -> UnmetRelation | None:
+                   atol: float, tables: Mapping[str, tuple] | None = None,
+                   nums: Callable[[E.Num], float] | None = None) -> UnmetRelation | None:
     """The relation of the net (``rows``: the relations with values in, before any reduction)
     that the accepted points (``full``: samples × every place of ``names_all``) satisfy worst,
     if one fails ``|r| <= SLACK · (rtol · Σ|terms| + atol · Σ|coefficients|)``: the bound a
@@ -224,12 +227,14 @@ def unmet_relation(rows, names_all: list[str], ts: np.ndarray, full: np.ndarray,
         terms = np.zeros(len(pick))
         coef = 0.0
         for p, w in row.lin.items():
+            w = w if not isinstance(w, E.Num) else (w.value if nums is None or w.tree is None
+                                                    else nums(w))
             res += w * values[:, col[p]]
             terms += np.abs(w * values[:, col[p]])
             coef += abs(w)
         for e, sign in ((row.nonlinear, 1.0), (row.source, -1.0)):
             if e != E.ZERO:
-                v, m = magnitude(e, env, tables or {})
+                v, m = magnitude(e, env, tables or {}, None, nums)
                 res += sign * v
                 terms += m
         with np.errstate(invalid="ignore", divide="ignore"):
