@@ -108,7 +108,7 @@ def test_the_groups_have_the_signatures_types():
         "PATTERN_TYPE": K.Pattern(bv, iv, iv, v, iv, iv, v, iv, iv, iv, iv, iv, bv),
         "EVENTS_TYPE": K.Events(iv, iv, iv, iv),
         "OPTIONS_TYPE": K.Options(rtol=1e-8, atol=1e-8, max_newton=50, max_firings=50,
-                                  damp_steps=2, every=1),
+                                  damp_steps=2, every=1, locate=1, href=1e-5),
         "SPAN_TYPE": K.Span(h=1e-5, tstart=0.0, step0=0, nsteps=10, nsteps_total=10,
                             do_init=True, predict=False),
         "SLOTS_TYPE": K.workspace(n, modes, 2),
