@@ -73,10 +73,14 @@ class Case:
     horizon: float | None = None    # the horizon the figures are reported for (extrapolated)
     note: str = ""
     outputs: tuple[str, ...] = ()   # final values compared with the reference
+    options: dict | None = None     # RunOptions beyond the netlist's (locate_events=0)
 
 
 def cases(args) -> list[Case]:
-    hyst_stop = 35.0 if args.full else (0.2 if args.quick else 1.0)
+    # the hysteresis EV at its step of 125 us (located switching instants) takes its whole 35 s;
+    # at the 5 us of the grid it fired on before (issue 17), 1 s extrapolated unless --full
+    hyst_stop = 2.0 if args.quick else 35.0
+    grid_stop = 35.0 if args.full else (0.2 if args.quick else 1.0)
     out = [
         Case("rlc_series", "netlists/examples/rlc_series.cir", step=1e-8, stop=1e-2,
              note="1 M steps of 10 ns over the example's 10 ms", outputs=("il", "vc")),
@@ -85,7 +89,10 @@ def cases(args) -> list[Case]:
         Case("paper_avg", "netlists/ev4wd_paper.cir", stop=7.0 if args.quick else None,
              horizon=35.0 if args.quick else None, note="35 s at 1e-4", outputs=("vx", "vy", "r", "w1")),
         Case("paper_hysteresis", "netlists/ev4wd_paper_hysteresis.cir", stop=hyst_stop,
-             horizon=35.0, note="35 s at 5e-6 = 7 M steps"),
+             horizon=35.0, note="35 s at 125 us = 280 k steps, switching instants located"),
+        Case("paper_hysteresis_grid", "netlists/ev4wd_paper_hysteresis.cir", step=5e-6,
+             stop=grid_stop, horizon=35.0, options={"locate_events": 0},
+             note="35 s at 5e-6 = 7 M steps, firing on the step grid (before issue 17)"),
     ]
     udds = ROOT / "netlists" / "ev_udds.cir"
     if udds.exists():
@@ -114,8 +121,10 @@ def worker(spec: dict) -> dict:
     t = time.perf_counter()
     system = build_system(net, backend="numba")
     out["codegen_s"] = time.perf_counter() - t
-    full = run_options(net, step=spec["step"], stop=spec["stop"], backend="numba")
-    tiny = run_options(net, step=full.step, stop=full.start + 10 * full.step, backend="numba")
+    extra = spec.get("options") or {}
+    full = run_options(net, step=spec["step"], stop=spec["stop"], backend="numba", **extra)
+    tiny = run_options(net, step=full.step, stop=full.start + 10 * full.step, backend="numba",
+                       **extra)
     t = time.perf_counter()
     simulate(net, options=tiny, system=system)
     out["jit_s"] = time.perf_counter() - t
@@ -240,7 +249,7 @@ def bench_cases(args, sel: list[Case]) -> list[CaseResult]:
     for c in sel:
         print(f"  {c.name} ...", end="", flush=True)
         spec = {"path": c.path, "step": c.step, "stop": c.stop, "summary": c.name == "ev_udds",
-                "repeat": REPEATS}
+                "repeat": REPEATS, "options": c.options}
         tmp = tempfile.mkdtemp(prefix="eleves-bench-")
         cache, numba_cache = os.path.join(tmp, "a"), os.path.join(tmp, "numba")
         try:
@@ -1189,7 +1198,8 @@ def targets(res: list[CaseResult], scaling: dict, big: dict, full: bool) -> str:
         w = r.warm["compile_s"] + r.warm["codegen_jit_s"] + r.warm["run_s"] * r.scale
         note = ("" if r.scale == 1.0
                 else f"extrapolated from {r.warm['steps']:,} steps (--full runs it)")
-        row("paper hysteresis, 35 s at 5e-6: warm, all included < 15 s", f"{w:.1f} s", w < 15.0, note)
+        row("paper hysteresis, 35 s at its step: warm, all included < 15 s", f"{w:.1f} s", w < 15.0,
+            note)
     if "rlc_series" in by:
         r = by["rlc_series"]
         us = r.warm["stepping_s"] / r.warm["steps"] * 1e6
@@ -1274,6 +1284,7 @@ def main(argv: list[str] | None = None) -> int:
                     "rebind,startup,sweep (default: all of these), firstrun (a fresh install's first "
                     "run; builds wheels)")
     ap.add_argument("--json", help="also write the raw measurements to this JSON file")
+    ap.add_argument("--cases", help="comma-separated case names (default: all)")
     ap.add_argument("--worker", help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.worker:
@@ -1300,7 +1311,8 @@ def main(argv: list[str] | None = None) -> int:
     res: list[CaseResult] = []
     if sections & {"cases", "refs"}:
         print("cases (each in a cold and a warm process):")
-        res = bench_cases(args, cases(args))
+        want = set(args.cases.split(",")) if args.cases else None
+        res = bench_cases(args, [c for c in cases(args) if want is None or c.name in want])
         report.append("## Cases\n\n" + print_cases(res, args.quick))
         raw["cases"] = {r.case.name: {"cold": r.cold, "warm": r.warm, "scale": r.scale} for r in res}
     if "refs" in sections:

@@ -1229,26 +1229,28 @@ def kernel(model, glu, pat, events, opts, span, sl, carried, records):
         f_src(x.ctypes.data, t, sbuf.ctypes.data)
         # unknowns z: the new point (steps) or [state derivatives | algebraic places] (init)
         extrapolated = kind != 0 and kind != 3 and predict and not plain_guess
-        for j in range(n):
-            if kind == 0:
-                z[j] = 0.0 if is_state[j] else x[j]
-            elif kind == 3:
-                # a part step: one Euler step of its length for the states
+        if kind == 3:
+            # a part step: one Euler step of its length for the states
+            for j in range(n):
                 z[j] = x[j] + (t - t_x) * xd[j] if is_state[j] else x[j]
-            elif not extrapolated:
-                z[j] = x[j]
-            elif have_prev >= 2:
-                # quadratic extrapolation through the last three points: the first guess one
-                # step ahead, off by O(h³) on a smooth stretch
-                z[j] = 3.0 * (x[j] - xprev[j]) + xprev2[j]
-            elif have_prev == 1:
-                z[j] = 2.0 * x[j] - xprev[j]  # linear extrapolation
-            elif is_state[j]:
-                # just after a consistent initialisation (t = 0 or a firing): one Euler step with
-                # the derivatives it solved; the algebraic places start where they are
-                z[j] = x[j] + h * xd[j]
-            else:
-                z[j] = x[j]
+        else:
+            for j in range(n):
+                if kind == 0:
+                    z[j] = 0.0 if is_state[j] else x[j]
+                elif not extrapolated:
+                    z[j] = x[j]
+                elif have_prev >= 2:
+                    # quadratic extrapolation through the last three points: the first guess one
+                    # step ahead, off by O(h³) on a smooth stretch
+                    z[j] = 3.0 * (x[j] - xprev[j]) + xprev2[j]
+                elif have_prev == 1:
+                    z[j] = 2.0 * x[j] - xprev[j]  # linear extrapolation
+                elif is_state[j]:
+                    # just after a consistent initialisation (t = 0 or a firing): one Euler step with
+                    # the derivatives it solved; the algebraic places start where they are
+                    z[j] = x[j] + h * xd[j]
+                else:
+                    z[j] = x[j]
         if kind != 0:
             for k in range(n):
                 r = act[k]
@@ -1257,11 +1259,13 @@ def kernel(model, glu, pat, events, opts, span, sl, carried, records):
                     c = Dc[q]
                     acc += Dv[q] * (alpha * x[c] + beta * xd[c])
                 hist[k] = acc
-                if kind == 3:
-                    acc = 0.0
-                    for q in range(Dp[r], Dp[r + 1]):
-                        acc += Dv[q] * xd[Dc[q]]
-                    hist_b[k] = beta * acc
+        if kind == 3:
+            for k in range(n):
+                r = act[k]
+                acc = 0.0
+                for q in range(Dp[r], Dp[r + 1]):
+                    acc += Dv[q] * xd[Dc[q]]
+                hist_b[k] = beta * acc
         # the factorisation slot of this marking and step kind; without one, borrow the last
         # slot of this step kind as a chord approximation (a marking change often leaves the
         # matrix nearly the same), and factorise anew only if Newton then contracts slowly

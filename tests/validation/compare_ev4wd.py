@@ -64,8 +64,8 @@ def main() -> None:
           f"{avg.meta['steps']} steps, {avg.meta['newton_iterations']} Newton iterations")
     if a.hysteresis:
         hyst, wall_h = run("ev4wd_paper_hysteresis", a.stop)
-        print(f"netlist run (hysteresis, step 5e-6 s): {wall_h:.1f} s wall, {hyst.meta['steps']} steps,"
-              f" {hyst.meta['firings']} firings")
+        print(f"netlist run (hysteresis, step {hyst.meta['step']:g} s): {wall_h:.1f} s wall, "
+              f"{hyst.meta['steps']} steps, {hyst.meta['firings']} firings")
         table(hyst, avg, TOLS["hysteresis"], "hysteresis against avg (spec: the two levels)")
         figures(hyst, "hysteresis")
     else:
