@@ -12,8 +12,10 @@ same discrete solution and a cheaper way to reach it:
   a step when the last use contracted slowly. Newton stops on an update within the tolerance,
   or on an error estimated from the contraction rate (rho / (1 - rho) · |update|, as in IDA
   and RADAU5) once the update is within SIZE_CAP tolerances;
-- the discrete part: guards after each step, firings in name order, and a consistent re-solve
-  of the algebraic places with the states held.
+- the discrete part: guards after each step, a guard turned true within the step located on
+  the step's interpolant and fired there (then the rest of the step, a fourth step kind),
+  firings in name order, and a consistent re-solve of the algebraic places with the states
+  held (solver.py's _Run._to_grid is the reference).
 
 Linear algebra: a new slot (or a row order that no longer gives good pivots) takes a dense LU
 with partial pivoting, for its row order only; the pattern of the factors in that order is then

@@ -25,18 +25,21 @@ damped steps, a fraction (1 + h/τ)^-damp_steps, then decays under the trapezoid
 Initialisation at t = 0 (and after each firing) is consistent: the states keep their values and
 the algebraic places and the state derivatives are solved from all active relations at once.
 
-Discrete part: after each accepted step the guards are evaluated on the new point; every enabled
-event (inputs marked, guard true) fires, in the order of its name, skipping one whose input tokens
-an earlier firing of the same round took; then the algebraic places are re-solved with the new
-marking (states unchanged) and the guards are evaluated again, up to ``max_firings`` firings a step
-(more is reported as chattering, naming the events).  The new marking holds from the next step.
+Discrete part: after each step the guards are evaluated on the new point (at their right limit,
+a snap after it); a guard that turned true within the step is located there and fires at its
+instant, the rest of the step following (:meth:`_Run._to_grid`, option ``locate_events``);
+every enabled event (inputs marked, guard true) fires, in the order of its name, skipping one
+whose input tokens an earlier firing of the same round took; then the algebraic places are
+re-solved with the new marking (states unchanged) and the guards are evaluated again, up to
+``max_firings`` firings an instant (more is reported as chattering, naming the events).
 A recorded sample at a firing time holds the values after the firings (the right limit).
 A firing loses nothing: the states (inductor currents, capacitor voltages) keep their values to
 the bit.  ``simulate(..., on_fire=f)`` calls ``f(t, names, x_before, x_after)`` after the firings
 of a step (``names`` in firing order, ``x`` indexed like ``System.layout.names``).
 Factorisations are cached by (kind, marking): ``Result.meta['factorisations']`` is bounded by three
 per marking met (consistent initialisation, trapezoidal step, backward-Euler step) whatever the
-number of steps; ``meta['markings']`` counts the distinct markings met.
+number of steps, plus one for each part step after a located event (its length is its own);
+``meta['markings']`` counts the distinct markings met.
 """
 
 from __future__ import annotations
