@@ -199,7 +199,7 @@ def _print_explain(net, limit: int = 64, err: bool = False) -> None:
     """The index reduction of each marking reachable from the initial one (at most ``limit``);
     on standard error when the .net goes to standard output."""
     echo = functools.partial(click.echo, err=err)
-    from ..stepping.solver import index_analysis, reachable_markings
+    from ..stepping.system import index_analysis, reachable_markings
     markings, more = reachable_markings(net, limit)
     plain = 0
     for (report, warnings) in index_analysis(net, markings=markings):
@@ -662,7 +662,7 @@ def check_cmd(source: str, include_dir: tuple[str, ...]) -> None:
         raise ModelError([Diagnostic(m, None, notes=n) for m, n in problems])
     # the index reduction of every reachable marking (at most 16): what is singular however
     # the relations are differentiated is an error here, not at t = 0 of a run
-    from ..stepping.solver import index_analysis, reachable_markings
+    from ..stepping.system import index_analysis, reachable_markings
     (reduced, warnings), *_ = index_analysis(net, markings=reachable_markings(net, 16)[0])
     for w in warnings:
         click.echo(f"warning: {w}", err=True)

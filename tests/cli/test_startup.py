@@ -1,0 +1,82 @@
+"""Start-up (issue 13): the commands that need no compiled kernel do not import it, nor what it
+needs.  Structure, not time: each command runs in a process of its own, as the ``elevesc``
+command does (its exit handlers run before the process ends), and says which modules it loaded.
+The times themselves are benchmarks/run.py's start-up row."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+from tests.conftest import EXAMPLES, NETLISTS, ROOT
+
+RC = EXAMPLES / "rc_step.cir"
+
+# what a command that does not step should not pay for (measured with python -X importtime,
+# warm: numpy 0.05 s, scipy.sparse or scipy.linalg 0.17 s, numba 0.13 s)
+KERNEL = ("numba", "llvmlite", "eleves_cir.stepping.kernel", "eleves_cir.stepping.solver",
+          "eleves_cir.codegen.llvm")
+SCIPY = ("scipy.sparse", "scipy.linalg", "scipy.sparse.csgraph")
+ARRAYS = ("numpy", "scipy")
+PLOTS = ("matplotlib", "pyarrow", "pandas")
+
+
+def _loaded(*args: str) -> tuple[list[str], subprocess.CompletedProcess]:
+    code = ("import atexit, json, sys\n"
+            "atexit.register(lambda: print('MODULES ' + json.dumps(sorted(sys.modules)), "
+            "file=sys.stderr))\n"
+            f"sys.argv = ['elevesc'] + {list(args)!r}\n"
+            "from eleves_cir.cli.main import main\n"
+            "main()\n")
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    lines = [ln for ln in p.stderr.splitlines() if ln.startswith("MODULES ")]
+    assert lines, p.stderr
+    return json.loads(lines[-1][len("MODULES "):]), p
+
+
+def _imported(modules: list[str], names: tuple[str, ...]) -> list[str]:
+    return [n for n in names if n in modules]
+
+
+@pytest.mark.parametrize("args", [("--help",), ("lib",), ("lib", "inertia"), ("--version",)])
+def test_help_and_lib_load_no_arrays(args):
+    modules, p = _loaded(*args)
+    assert p.returncode == 0, p.stderr
+    assert _imported(modules, ARRAYS + KERNEL + PLOTS) == []
+    if args[0] != "lib":  # lib reads the library's netlists
+        assert "lark" not in modules
+
+
+@pytest.mark.parametrize("model", [RC, NETLISTS / "ev4wd_paper.cir"], ids=["rc_step", "ev"])
+def test_check_loads_neither_scipy_nor_the_kernel(model):
+    """check: the compile, the structural analysis and the index reduction of every reachable
+    marking (matching and a small LU in numpy), with no scipy and no stepping code."""
+    modules, p = _loaded("check", str(model))
+    assert p.returncode == 0 and ": ok (" in p.stdout, p.stderr
+    assert _imported(modules, SCIPY + KERNEL + PLOTS) == []
+
+
+def test_compile_loads_neither_scipy_nor_the_kernel(tmp_path):
+    modules, p = _loaded("compile", str(RC), "-o", str(tmp_path / "rc.net"))
+    assert p.returncode == 0, p.stderr
+    assert (tmp_path / "rc.net").is_file()
+    assert _imported(modules, SCIPY + KERNEL + PLOTS) == []
+
+
+def test_a_structural_error_is_reported_without_scipy():
+    """An over-determined net: the error names its relations as before, with no scipy."""
+    bad = ROOT / "tests" / "errors" / "cases" / "102_over_determined.cir"
+    modules, p = _loaded("check", str(bad))
+    assert p.returncode == 1 and "over-determined" in p.stderr and "X1.e2" in p.stderr, p.stderr
+    assert _imported(modules, SCIPY + KERNEL) == []
+
+
+def test_run_loads_the_kernel_but_no_plotting(tmp_path):
+    """The contrast: run does load the kernel (numba), and still none of the plotting."""
+    modules, p = _loaded("run", str(RC), "-o", str(tmp_path / "r.csv"), "--stop", "1m")
+    assert p.returncode == 0, p.stderr
+    assert "eleves_cir.stepping.kernel" in modules and "numba" in modules
+    assert _imported(modules, PLOTS) == []
