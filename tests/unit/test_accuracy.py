@@ -54,3 +54,57 @@ def test_an_unmet_relation_is_named_with_its_line():
     found = A.unmet_relation(rows, names, ts, off, rtol=1e-8, atol=1e-8)
     assert found is not None and found.relation == "R1.e1" and found.time == ts[2]
     assert "lib/electrical.cir:8" in found.message()
+
+
+def _tape_pairs(texts, env, tables=None):
+    names = [n for n in env if n != "time"]
+    x = np.array([env[n] for n in names])
+    formulas = {f"p{k}": parse_expr(t) for k, t in enumerate(texts)}
+    tape = A._tape(formulas, names, tables or {})
+    assert tape is not None
+    got = A._run_tape(tape, x, env["time"], tables or {}, None)
+    return [got[k] for k in range(len(texts))]
+
+
+def test_the_tape_gives_the_tree_walks_values_and_magnitudes_for_every_function():
+    """Each function and operator of the language, lowered once into the tape the check runs
+    per build, gives over the samples the value and the magnitude that walking the tree gives
+    (to 1e-14 relative: numpy's sin may differ from math's in the last bit; NaN where the
+    tree walk's scalar function fails, e.g. sqrt of a negative number); a ^ 2,
+    which the lowering writes as a square, carries the product's magnitude, |a|·|a|."""
+    env = {"a": np.array([1e14, 3.0, -2.0, 0.0, 0.5]), "b": np.array([1e14 - 2.0, 1.0, 4.0, -1.5, 0.5]),
+           "time": np.linspace(0.0, 1.0, 5)}
+    tables = {"tb": (np.array([0.0, 1.0, 2.0]), np.array([0.0, 10.0, 5.0]))}
+    texts = ["a + b", "a - b", "a * b", "a / b", "a ^ 3", "a ^ 0.5", "-a", "a < b", "a <= b",
+             "a > b", "a >= b", "a == b", "a != b", "if(a > b, a - b, b * 2)", "and(a, b)",
+             "or(a, b)", "not(a)", "min(a, b)", "max(a, b)", "clamp(a, -1, 1)",
+             "limit(b, 0, 2)", "step(b)", "sign(a - b)", "abs(a - b)", "floor(b)", "mod(a, 3)",
+             "sin(a)", "cos(b)", "tan(b)", "atan(a)", "atan2(a, b)", "asin(b / 5)",
+             "acos(b / 5)", "sinh(b)", "cosh(b)", "tanh(a)", "exp(b)", "log(b)", "log10(b)",
+             "sqrt(b)", "lookup(tb, b)", "lookup_slope(tb, b)", "time * a"]
+    functions = {f.name for f in E.TABLE.values() if f.kind != "lowered" and f.name != "der"}
+    used = {n for t in texts for n in functions if n in t.replace(" ", "")}
+    assert functions - used - {"neg"} == set()  # every function has its case
+    for text, (v, m) in zip(texts, _tape_pairs(texts, env, tables)):
+        wv, wm = A.magnitude(parse_expr(text), env, tables)
+        # numpy's transcendental functions may differ from math's in the last bit
+        np.testing.assert_allclose(v, wv, rtol=1e-14, atol=0, err_msg=text)
+        np.testing.assert_allclose(m, wm, rtol=1e-14, atol=0, err_msg=text)
+    (v, m), = _tape_pairs(["(a - b) ^ 2"], env)
+    np.testing.assert_array_equal(v, (env["a"] - env["b"]) ** 2)
+    np.testing.assert_array_equal(m, (np.abs(env["a"]) + np.abs(env["b"])) ** 2)
+
+
+def test_the_tape_is_lowered_once_per_build_and_reads_the_runs_parameter_values():
+    """The same formulas (one build) give the same tape at the next run; a number that depends
+    on a parameter is read through ``nums`` (the values a system is bound to), not the build's."""
+    r = E.Num(1e3, tree=E.Sym("R"))
+    formulas = {"i": E.binop("/", parse_expr("v1 - v2"), r)}
+    names = ["v1", "v2"]
+    assert A._tape(formulas, names, {}) is A._tape(formulas, names, {})
+    ts = np.linspace(0, 1, 5)
+    xs = np.column_stack([np.full(5, 277.0), np.full(5, 277.0 - 1e-11)])
+    assert A.inexact_place(formulas, names, ts, xs, rtol=1e-8, atol=1e-8) is None
+    found = A.inexact_place(formulas, names, ts, xs, rtol=1e-8, atol=1e-8,
+                            nums=lambda n: 1e-12 if n is r else n.value)
+    assert found is not None and found.place == "i"
