@@ -943,7 +943,9 @@ def bench_startup(args) -> tuple[str, dict]:
     parser, Python's bytecode), so that the figures are a user's second and later runs."""
     tmp = tempfile.mkdtemp(prefix="eleves-startup-")
     # this run's caches; bytecode kept (under the run's folder) even if the environment says not
-    # to write it: an installed package has its .pyc, and a checkout writes them on first use
+    # to write it: an installed package has its .pyc, and a checkout writes them on first use.
+    # With PYTHONDONTWRITEBYTECODE=1 (set in some shells and CI) every process would compile the
+    # package's 40-odd modules from source again, 0.12 s of each command that no user pays
     env = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
     env.update(ELEVES_CACHE=os.path.join(tmp, "cache"), NUMBA_CACHE_DIR=os.path.join(tmp, "numba"),
                PYTHONPYCACHEPREFIX=os.path.join(tmp, "pycache"))
@@ -985,6 +987,7 @@ def bench_startup(args) -> tuple[str, dict]:
                          "-" if rest is None else f"{rest:.3f}",
                          "-" if ng is None else f"{ng:.3f}",
                          "-" if ng is None else f"{best[0] / ng:.3g}"])
+        shares = _startup_shares(env, tmp)  # with the caches the rows above filled
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
     head = ["command (warm)", "wall s", "cpu s", "stepping s", "all but the stepping s",
@@ -997,7 +1000,76 @@ def bench_startup(args) -> tuple[str, dict]:
              "values printed to standard output" + ("" if ngspice else "; not on PATH here")]
     lines = [table(head, rows), ""] + ["- " + n for n in notes]
     lines += ["", "Targets (issue 13, whole process, warm)", "", _startup_targets(data)]
+    if shares:
+        data["shares"] = shares
+        lines += ["", "Where the time of a command goes (one warm process under python -X "
+                  "importtime, its own figures; 'work': the rest of the process, the compile, "
+                  "the build, the stepping and the writing)", "", _shares_table(shares),
+                  "", "- " + SHARES_NOTE]
     return "\n".join(lines), data
+
+
+# the commands whose import costs the start-up row breaks down, and the groups of modules
+SHARE_COMMANDS = [("elevesc check rc_step.cir", ["check", "netlists/examples/rc_step.cir"]),
+                  ("elevesc run rc_step.cir", ["run", "netlists/examples/rc_step.cir", "-o",
+                                               "rc_step.csv"]),
+                  ("elevesc run ev4wd_paper.cir", ["run", "netlists/ev4wd_paper.cir", "-o",
+                                                   "ev4wd.csv"])]
+SHARE_GROUPS = [("numpy", ("numpy",)), ("scipy", ("scipy",)),
+                ("numba, llvmlite", ("numba", "llvmlite")),
+                ("kernel load", ("eleves_cir.stepping.kernel",)), ("eleves_cir", ("eleves_cir",))]
+SHARES_NOTE = ("each module's own import time (python -X importtime's 'self'), summed by package, "
+               "whoever imported it: scipy.linalg comes with numba (numba.np.arraymath checks for "
+               "BLAS by importing scipy.linalg.cython_blas) and scipy 1.17's array-API layer "
+               "imports numpy.f2py and numpy.testing with it; 'kernel load' is the kernel module's "
+               "own time, numba loading the kernel from its cache (its target context's refresh, "
+               "which registers every numba implementation, then the object code); "
+               "'eleves_cir': the package's own modules; 'other': the standard library, click, "
+               "lark. Loading numpy.f2py and numpy.testing lazily (importlib.util.LazyLoader) was "
+               "tried: 0.05 s less in scipy, 0.02 s more in numba, 0.03 s in all")
+
+
+def _startup_shares(env: dict, cwd: str) -> dict:
+    """Per command of SHARE_COMMANDS, seconds: the wall time of one warm process under
+    ``python -X importtime`` (the least of 3), the import time of each group of SHARE_GROUPS,
+    the other imports and the rest ('work').  Empty when a command fails so."""
+    out = {}
+    for label, argv in SHARE_COMMANDS:
+        cmd = [sys.executable, "-X", "importtime", "-m", "eleves_cir"] + [
+            str(ROOT / a) if a.startswith("netlists/") else a for a in argv]
+        best = None
+        for _ in range(3):
+            wall, p = _wall(cmd, env, cwd)
+            if p.returncode != 0:
+                return {}
+            if best is None or wall < best[0]:
+                best = (wall, p.stderr)
+        wall, err = best
+        own: dict[str, float] = {}
+        for ln in err.splitlines():
+            if not ln.startswith("import time:") or "|" not in ln:
+                continue
+            parts = ln[len("import time:"):].split("|")
+            try:
+                self_us = int(parts[0])
+            except ValueError:  # the header line
+                continue
+            name = parts[2].strip()
+            group = next((g for g, prefixes in SHARE_GROUPS if any(
+                name == p or name.startswith(p + ".") for p in prefixes)), "other")
+            own[group] = own.get(group, 0.0) + self_us * 1e-6
+        d = {"wall_s": wall, **{g: own.get(g, 0.0) for g, _ in SHARE_GROUPS},
+             "other": own.get("other", 0.0)}
+        d["work"] = wall - sum(own.values())
+        out[label] = d
+    return out
+
+
+def _shares_table(shares: dict) -> str:
+    cols = [g for g, _ in SHARE_GROUPS] + ["other", "work"]
+    rows = [[label, f"{d['wall_s']:.3f}"] + [f"{d[c]:.3f}" for c in cols]
+            for label, d in shares.items()]
+    return table(["command", "wall s"] + [f"{c} s" for c in cols], rows)
 
 
 def bench_firstrun(args) -> tuple[str, dict]:
