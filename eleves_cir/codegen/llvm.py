@@ -207,16 +207,17 @@ class _Module:
         folder = _disk_dir()
         path = folder / f"{key}.o" if folder is not None else None
         cached = _objects.get(key)
+        if cached is None and path is not None:
+            cached = _disk_read(path)
         if cached is not None:
-            # machine code made in this process from this very IR: the execution engine loads
-            # it in place of the module's (the object cache's answer), so a stand-in module
-            # will do (parsing the paper EV's IR again took 10 ms of the 24 of a load)
+            # machine code made from this very IR (in this process, or kept on disk): the
+            # execution engine loads it in place of the module's (the object cache's answer),
+            # so a stand-in module will do (parsing and verifying the paper EV's IR again took
+            # 10 ms of the 24 of a load)
             mod = llvm.parse_assembly("")
         else:
             mod = llvm.parse_assembly(ir_text)
             mod.verify()
-            if path is not None:
-                cached = _disk_read(path)
         if optimize and cached is None:
             pto = llvm.create_pipeline_tuning_options(speed_level=2)
             pb = llvm.create_pass_builder(tm, pto)

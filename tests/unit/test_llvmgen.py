@@ -320,6 +320,38 @@ def test_machine_code_is_kept_on_disk_and_a_damaged_object_is_compiled_again(tmp
     assert llvmgen._disk_read(files[0]) is not None  # written again, whole
 
 
+def test_a_disk_hit_does_not_parse_the_ir_and_a_truncated_object_is_rewritten(tmp_path,
+                                                                              monkeypatch):
+    """Machine code found on disk is loaded with a stand-in module: the IR is neither parsed nor
+    verified again (10 ms of the paper EV's 24 ms load).  A file cut short is no hit."""
+    monkeypatch.setenv("ELEVES_CACHE", str(tmp_path))
+    fns = [("g", [(0, bop("*", call("cos", bop("+", A, T)), E.Num(0.987654321)))])]
+    x = np.array([0.25, 0.0, 0.0])
+    want = math.cos(2.25) * 0.987654321
+    f = native(fns)["g"]
+    assert not f._module.from_disk and f(x, 2.0, np.zeros(1))[0] == want
+    (path,) = (tmp_path / "native").glob("*.o")
+    del f
+    parsed = []
+    real_parse = llvmgen.llvm.parse_assembly
+    monkeypatch.setattr(llvmgen.llvm, "parse_assembly",
+                        lambda text: parsed.append(len(text)) or real_parse(text))
+    for damage in (None, "truncated"):
+        llvmgen._cache.clear()  # as in a new process
+        llvmgen._objects.clear()
+        parsed.clear()
+        if damage:
+            path.write_bytes(path.read_bytes()[:20])
+        g = native(fns)["g"]
+        assert g(x, 2.0, np.zeros(1))[0] == want
+        if damage is None:
+            assert g._module.from_disk and parsed == [0]  # the stand-in only
+        else:
+            assert not g._module.from_disk and parsed and parsed[0] > 0  # the IR, compiled
+            assert llvmgen._disk_read(path) is not None  # and written again, whole
+        del g
+
+
 # ---------------------------------------------------------------------------------------------
 # random trees (hypothesis)
 
