@@ -381,8 +381,12 @@ def _elaborate_params(ir: IR, scope: _Scope, overrides: dict[str, tuple[E.Expr, 
     declared = {d.name for d in decls}
     for name, (_, ov) in overrides.items():
         if name not in declared:
+            listed = ", ".join(d.name for d in decls)
+            hint = did_you_mean(name, declared) or (f"the parameters of '{comp.name}' are "
+                                                    f"{listed}" if listed else
+                                                    f"'{comp.name}' has no parameters")
             ir.diags.error(f"component '{comp.name}' has no parameter '{name}' (instance "
-                           f"'{path}')", ov.span, did_you_mean(name, declared))
+                           f"'{path}')", ov.span, hint)
     seen: set[str] = set()
     for d in decls:
         if d.name in seen:
@@ -930,6 +934,36 @@ def connect(ir: IR) -> None:
         ir.relations.append(Relation(f"{node_id}.kcl", total, E.ZERO, (), node.span))
         if node.span is not None:
             ir.spans.setdefault(f"{node_id}.kcl", node.span)
+    _port_across_names(ir)
+
+
+def _port_across_names(ir: IR) -> None:
+    """``R1.p.v`` read from outside R1 (Modelica's spelling): the across variable of the node
+    that port p of R1 is on.  A name written that way and used (it is among the names left to
+    check) becomes a variable with the relation ``R1.p.v = node.v``, which the reduction
+    removes; a signal port ``X1.u`` reads its net the same way."""
+    wanted = {sym.name for sym, _, _, _ in ir.deferred if sym.name not in ir.places}
+    if not wanted:
+        return
+    for name, place, unit, use in _port_across(ir):
+        if name in wanted and name not in ir.places:
+            ir.places[name] = NetPlace(name, "var", E.ZERO, unit, ir.origin(use.span))
+            ir.relations.append(Relation(f"{name}.port", E.Sym(name), E.Sym(place), (), use.span))
+
+
+def _port_across(ir: IR):
+    """(``R1.p.v``, the node's place, its unit, the port's use) of every port on a node."""
+    for node_id, node in sorted(ir.nodes.items()):
+        if node.domain not in DOMAINS:
+            continue
+        across, _, aunit, _ = DOMAINS[node.domain]
+        signal = node.domain == "signal"
+        place = node_id if signal else f"{node_id}.{across}"
+        if place not in ir.places:
+            continue
+        for u in node.uses + node.composite_uses:
+            yield (f"{u.instance}.{u.port.name}" if signal
+                   else f"{u.instance}.{u.port.name}.{across}"), place, aunit, u
 
 
 def _ground_domains(ir: IR, node: Node, uses: list[PortUse]) -> bool:
@@ -1085,13 +1119,17 @@ def _check_names(ir: IR) -> None:
     """Names that resolved to no parameter, table or place: one error per written name."""
     known = set(ir.places) | set(ir.params) | set(ir.tables) | set(ir.modes) | {E.TIME}
     reported: set[tuple[str, Span | None]] = set()
+    ports: set[str] | None = None
     for sym, what, written, scope in ir.deferred:
         if sym.name in known or (written, sym.span) in reported:
             continue
         reported.add((written, sym.span))
+        if ports is None:  # the ports' across names are good hints too (R1.p.v for R1.q.v)
+            ports = {name for name, _, _, _ in _port_across(ir)}
+            known_hints = known | ports
         where = what if what.startswith("in ") else f"in {what}"
         ir.diags.error(f"unknown name '{written}' {where}", sym.span,
-                       did_you_mean(written, _scope_names(ir, scope, known))
+                       did_you_mean(written, _scope_names(ir, scope, known_hints))
                        or (f"in a component, names are its parameters, states, variables, modes "
                            f"and port variables ({_port_vars_text(scope.comp)})"
                            if scope.path else None))

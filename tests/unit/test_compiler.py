@@ -158,3 +158,43 @@ G0 gnd ground
     assert np.allclose(r1["v"], 2 * r0["v"], rtol=1e-12, atol=1e-15)
     o = run_options(net, stop=1e-3)
     assert simulate(net, options=o)["time"][-1] == pytest.approx(1e-3)
+
+
+def test_a_ports_across_variable_reads_its_node_from_outside(tmp_path):
+    """``R1.p.v`` at the top level (Modelica's spelling) is the voltage of the node port p of
+    R1 is on, bit for bit the node's own ``b.v``; through a composite's port (``X1.a.v``) and on
+    the ground (``R2.n.v``, 0) as well; a signal port (``S1.y``) reads its net.  A net that reads
+    no such name gets no extra place (the golden .net files stay as they are)."""
+    text = HEADER + """
+.include "signals.cir"
+.component divider (a g : electrical)
+  R1 a m resistor R=1k
+  R2 m g resistor R=3k
+.ends
+V1 in gnd vsine VA=10 f=50
+R1 in b resistor R=1k
+C1 b gnd capacitor C=1u
+X1 b gnd divider
+R2 b gnd resistor R=10k
+S1 k signal_sine amp=2 f=10
+G0 gnd ground
+.output vb = b.v
+.output vb_port = R1.n.v
+.output vb_comp = X1.a.v
+.output vgnd = R2.n.v
+.output s = S1.y
+.output k = k
+.tran step=10u stop=20m interval=1m
+"""
+    net = compile_text(tmp_path, text).net
+    r = simulate(net, options=run_options(net, backend="numpy"))
+    np.testing.assert_array_equal(r["vb_port"], r["vb"])
+    np.testing.assert_array_equal(r["vb_comp"], r["vb"])
+    np.testing.assert_array_equal(r["vgnd"], np.zeros_like(r["vb"]))
+    np.testing.assert_array_equal(r["s"], r["k"])
+    assert np.max(np.abs(r["vb"])) > 1.0
+    plain = compile_text(tmp_path, text.replace(".output vb_port = R1.n.v\n", "")
+                         .replace(".output vb_comp = X1.a.v\n", "")
+                         .replace(".output vgnd = R2.n.v\n", "").replace(".output s = S1.y\n", ""),
+                         name="plain.cir").net
+    assert not [p.name for p in plain.places if p.name.endswith((".n.v", ".a.v", ".y"))]
