@@ -106,7 +106,8 @@ def describe(name: str, comps: list[ComponentDoc] | None = None) -> str:
     if through is not None:
         across, thr = (n for n, _ in _VARIABLES[through.domain])
         lines.append(f"A port's {thr} is X1.{through.name}.{thr}; its node's {across} is "
-                     f"NODE.{across}, the node named on the instance line.")
+                     f"NODE.{across}, the node named on the instance line (or "
+                     f"X1.{through.name}.{across}).")
     return "\n".join(lines)
 
 

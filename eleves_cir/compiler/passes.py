@@ -1318,6 +1318,12 @@ def lower(ir: IR) -> Net:
                tuple(m for _, m in ir.metrics)).canonical()
 
 
+def _across_word(place: str) -> str:
+    """'voltage' for ``a.v``, 'speed' for ``shaft.w``: the across variable of a node, in words."""
+    var = place.rpartition(".")[2]
+    return {"v": "voltage", "w": "speed"}.get(var, f"'{var}'")
+
+
 def square_check(ir: IR, net: Net) -> None:
     """Structural check: one relation per place in the initial marking (bipartite matching).
 
@@ -1331,11 +1337,19 @@ def square_check(ir: IR, net: Net) -> None:
         sp = ir.spans.get(name)
         return f"  ({sp})" if sp is not None else ""
 
+    inst_span = {i.path: i.span for i in ir.instances if i.span is not None}
+
     def pick(names: list[str]) -> Span | None:
         spans = [ir.spans[n] for n in names if n in ir.spans]
         own = [sp for sp in spans if sp.file not in lib]
+        if not own:  # a library's line: the line of the instance it belongs to, outermost first
+            for n in names:
+                parts = n.split(".")
+                own += [inst_span[p] for p in (".".join(parts[:k]) for k in range(1, len(parts)))
+                        if p in inst_span and inst_span[p].file not in lib][:1]
         return min(own or spans, key=_span_key, default=None)
 
+    kind = {p.name: p.kind for p in net.places}
     for issue in structural_issues(net):
         places = [net.places[j].name for j in issue.places]
         rels = [net.transitions[i].name for i in issue.relations]
@@ -1354,6 +1368,13 @@ def square_check(ir: IR, net: Net) -> None:
             span = pick(free) or pick(places) or pick(rels)
             hint = ("every place needs a relation that determines it: add the missing equation, "
                     "or remove the variable")
+            nodes = [n.rpartition(".")[0] for n in free if kind.get(n) == "across"]
+            if nodes:
+                hint = (f"nothing fixes the {_across_word(free[0])} of node(s) "
+                        f"{', '.join(map(repr, nodes[:6]))}: every element on it imposes its "
+                        "through variable (current sources in series, or alone on a node, do); "
+                        "connect an element that takes it from the node's own value (a "
+                        "resistance, a capacitance, a damper) or a source of the across variable")
         else:
             free = [net.transitions[i].name for i in issue.free_relations]
             msg = (f"{issue.message}: {', '.join(free[:8])}" + (" ..." if len(free) > 8 else ""))
@@ -1368,6 +1389,15 @@ def square_check(ir: IR, net: Net) -> None:
             span = pick(free) or pick(rels)
             hint = ("these relations determine the same places twice: remove one, or turn a "
                     "variable into a parameter")
+            across = [n for n in places if kind.get(n) == "across"]
+            if across and len(across) == len(places):
+                imposing = sorted({n.rpartition(".")[0] for n in rels if "." in n
+                                   and not n.endswith((".kcl", ".ground", ".default"))})
+                hint = (f"the {_across_word(across[0])} of node(s) "
+                        f"{', '.join(repr(n.rpartition('.')[0]) for n in across[:6])} is imposed "
+                        f"more than once, by {', '.join(imposing[:6])}: a loop of elements that "
+                        "each impose it (ideal voltage sources in parallel, two speed sources "
+                        "on one shaft); put a resistance in series with one, or remove one")
         ir.diags.error(msg, span or Span(ir.program.root, 1, 1), hint, notes=notes)
 
 
