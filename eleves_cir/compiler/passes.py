@@ -381,8 +381,12 @@ def _elaborate_params(ir: IR, scope: _Scope, overrides: dict[str, tuple[E.Expr, 
     declared = {d.name for d in decls}
     for name, (_, ov) in overrides.items():
         if name not in declared:
+            listed = ", ".join(d.name for d in decls)
+            hint = did_you_mean(name, declared) or (f"the parameters of '{comp.name}' are "
+                                                    f"{listed}" if listed else
+                                                    f"'{comp.name}' has no parameters")
             ir.diags.error(f"component '{comp.name}' has no parameter '{name}' (instance "
-                           f"'{path}')", ov.span, did_you_mean(name, declared))
+                           f"'{path}')", ov.span, hint)
     seen: set[str] = set()
     for d in decls:
         if d.name in seen:
@@ -930,6 +934,36 @@ def connect(ir: IR) -> None:
         ir.relations.append(Relation(f"{node_id}.kcl", total, E.ZERO, (), node.span))
         if node.span is not None:
             ir.spans.setdefault(f"{node_id}.kcl", node.span)
+    _port_across_names(ir)
+
+
+def _port_across_names(ir: IR) -> None:
+    """``R1.p.v`` read from outside R1 (Modelica's spelling): the across variable of the node
+    that port p of R1 is on.  A name written that way and used (it is among the names left to
+    check) becomes a variable with the relation ``R1.p.v = node.v``, which the reduction
+    removes; a signal port ``X1.u`` reads its net the same way."""
+    wanted = {sym.name for sym, _, _, _ in ir.deferred if sym.name not in ir.places}
+    if not wanted:
+        return
+    for name, place, unit, use in _port_across(ir):
+        if name in wanted and name not in ir.places:
+            ir.places[name] = NetPlace(name, "var", E.ZERO, unit, ir.origin(use.span))
+            ir.relations.append(Relation(f"{name}.port", E.Sym(name), E.Sym(place), (), use.span))
+
+
+def _port_across(ir: IR):
+    """(``R1.p.v``, the node's place, its unit, the port's use) of every port on a node."""
+    for node_id, node in sorted(ir.nodes.items()):
+        if node.domain not in DOMAINS:
+            continue
+        across, _, aunit, _ = DOMAINS[node.domain]
+        signal = node.domain == "signal"
+        place = node_id if signal else f"{node_id}.{across}"
+        if place not in ir.places:
+            continue
+        for u in node.uses + node.composite_uses:
+            yield (f"{u.instance}.{u.port.name}" if signal
+                   else f"{u.instance}.{u.port.name}.{across}"), place, aunit, u
 
 
 def _ground_domains(ir: IR, node: Node, uses: list[PortUse]) -> bool:
@@ -1085,13 +1119,17 @@ def _check_names(ir: IR) -> None:
     """Names that resolved to no parameter, table or place: one error per written name."""
     known = set(ir.places) | set(ir.params) | set(ir.tables) | set(ir.modes) | {E.TIME}
     reported: set[tuple[str, Span | None]] = set()
+    ports: set[str] | None = None
     for sym, what, written, scope in ir.deferred:
         if sym.name in known or (written, sym.span) in reported:
             continue
         reported.add((written, sym.span))
+        if ports is None:  # the ports' across names are good hints too (R1.p.v for R1.q.v)
+            ports = {name for name, _, _, _ in _port_across(ir)}
+            known_hints = known | ports
         where = what if what.startswith("in ") else f"in {what}"
         ir.diags.error(f"unknown name '{written}' {where}", sym.span,
-                       did_you_mean(written, _scope_names(ir, scope, known))
+                       did_you_mean(written, _scope_names(ir, scope, known_hints))
                        or (f"in a component, names are its parameters, states, variables, modes "
                            f"and port variables ({_port_vars_text(scope.comp)})"
                            if scope.path else None))
@@ -1280,6 +1318,12 @@ def lower(ir: IR) -> Net:
                tuple(m for _, m in ir.metrics)).canonical()
 
 
+def _across_word(place: str) -> str:
+    """'voltage' for ``a.v``, 'speed' for ``shaft.w``: the across variable of a node, in words."""
+    var = place.rpartition(".")[2]
+    return {"v": "voltage", "w": "speed"}.get(var, f"'{var}'")
+
+
 def square_check(ir: IR, net: Net) -> None:
     """Structural check: one relation per place in the initial marking (bipartite matching).
 
@@ -1293,11 +1337,19 @@ def square_check(ir: IR, net: Net) -> None:
         sp = ir.spans.get(name)
         return f"  ({sp})" if sp is not None else ""
 
+    inst_span = {i.path: i.span for i in ir.instances if i.span is not None}
+
     def pick(names: list[str]) -> Span | None:
         spans = [ir.spans[n] for n in names if n in ir.spans]
         own = [sp for sp in spans if sp.file not in lib]
+        if not own:  # a library's line: the line of the instance it belongs to, outermost first
+            for n in names:
+                parts = n.split(".")
+                own += [inst_span[p] for p in (".".join(parts[:k]) for k in range(1, len(parts)))
+                        if p in inst_span and inst_span[p].file not in lib][:1]
         return min(own or spans, key=_span_key, default=None)
 
+    kind = {p.name: p.kind for p in net.places}
     for issue in structural_issues(net):
         places = [net.places[j].name for j in issue.places]
         rels = [net.transitions[i].name for i in issue.relations]
@@ -1316,6 +1368,13 @@ def square_check(ir: IR, net: Net) -> None:
             span = pick(free) or pick(places) or pick(rels)
             hint = ("every place needs a relation that determines it: add the missing equation, "
                     "or remove the variable")
+            nodes = [n.rpartition(".")[0] for n in free if kind.get(n) == "across"]
+            if nodes:
+                hint = (f"nothing fixes the {_across_word(free[0])} of node(s) "
+                        f"{', '.join(map(repr, nodes[:6]))}: every element on it imposes its "
+                        "through variable (current sources in series, or alone on a node, do); "
+                        "connect an element that takes it from the node's own value (a "
+                        "resistance, a capacitance, a damper) or a source of the across variable")
         else:
             free = [net.transitions[i].name for i in issue.free_relations]
             msg = (f"{issue.message}: {', '.join(free[:8])}" + (" ..." if len(free) > 8 else ""))
@@ -1330,6 +1389,15 @@ def square_check(ir: IR, net: Net) -> None:
             span = pick(free) or pick(rels)
             hint = ("these relations determine the same places twice: remove one, or turn a "
                     "variable into a parameter")
+            across = [n for n in places if kind.get(n) == "across"]
+            if across and len(across) == len(places):
+                imposing = sorted({n.rpartition(".")[0] for n in rels if "." in n
+                                   and not n.endswith((".kcl", ".ground", ".default"))})
+                hint = (f"the {_across_word(across[0])} of node(s) "
+                        f"{', '.join(repr(n.rpartition('.')[0]) for n in across[:6])} is imposed "
+                        f"more than once, by {', '.join(imposing[:6])}: a loop of elements that "
+                        "each impose it (ideal voltage sources in parallel, two speed sources "
+                        "on one shaft); put a resistance in series with one, or remove one")
         ir.diags.error(msg, span or Span(ir.program.root, 1, 1), hint, notes=notes)
 
 
