@@ -209,8 +209,7 @@ def _motor_params(T: _Text, motor: str) -> None:
         T.param("Ls", "0.5m*n_motors", "H", "synchronous inductance (Ld = Lq)")
         T.param("Rs", "12m*n_motors", "ohm", "phase resistance")
         T.param("Imax", "600/n_motors", "A", "peak phase current")
-        T.param("Ron", "2m*n_motors", "ohm", "inverter, conduction resistance per phase")
-        T.param("ksw", "0.004", "1", "inverter, switching losses per volt and ampere [W/(V*A)]")
+        _inverter_params(T)
     elif motor == "dc":
         T.section("motors: DC, separately excited at constant field")
         T.param("Kdc", "0.3", "V*s/rad", "EMF and torque constant")
@@ -228,8 +227,14 @@ def _motor_params(T: _Text, motor: str) -> None:
         T.param("wb", "280", "rad/s", "base speed: field weakening above it")
         T.param("sLs", "Lls + Lm - Lm^2/(Llr + Lm)", "H", "transient inductance sigma*Ls (for the "
                 "current loops)")
-        T.param("Ron", "2m*n_motors", "ohm", "inverter, conduction resistance per phase")
-        T.param("ksw", "0.004", "1", "inverter, switching losses per volt and ampere [W/(V*A)]")
+        _inverter_params(T)
+
+
+def _inverter_params(T: _Text) -> None:
+    """The parameters of the AC motors' field-oriented inverters (inverter_foc): PMSM or
+    induction."""
+    T.param("Ron", "2m*n_motors", "ohm", "inverter, conduction resistance per phase")
+    T.param("ksw", "0.004", "1", "inverter, switching losses per volt and ampere [W/(V*A)]")
 
 
 def _supply_params(T: _Text, supply: str) -> None:
@@ -304,15 +309,8 @@ def _supply(T: _Text, supply: str) -> None:
         T.output("P_batt", "BAT.voc*BAT.I")
         T.output("E_loss_battery", "e_lsup")
     elif supply == "ultracapacitor":
-        T.line("UC bus gnd ultracapacitor C=C_uc Rs=Rs_uc Rleak=Rleak_uc v0=V_uc")
-        p_out = "(-UC.vc*UC.p.i + UC.vc^2/Rleak_uc)"
-        T.meter("e_so", "energy out of the capacitance", f"max({p_out}, 0)")
-        T.meter("e_si", "energy back into the capacitance", f"max(-{p_out}, 0)")
-        T.meter("e_lsup", "ultracapacitor resistance and leakage",
-                "Rs_uc*UC.p.i^2 + UC.vc^2/Rleak_uc")
-        T.output("soc", "(UC.vc/V_uc)^2")
-        T.output("P_batt", p_out)
-        T.output("E_loss_ultracapacitor", "e_lsup")
+        _ultracapacitor_bank(T, "(-UC.vc*UC.p.i + UC.vc^2/Rleak_uc)",
+                             "energy out of the capacitance")
     elif supply == "fuel_cell":
         T.line("FC fcp gnd fuel_cell N=N_fc Acell=A_fc")
         T.line("LF fcp bus inductor L=L_f i0=I_fc0")
@@ -325,7 +323,8 @@ def _supply(T: _Text, supply: str) -> None:
                 "max(-FC.I*(fcp.v - gnd.v), 0)")
         T.output("P_batt", "FC.I*(fcp.v - gnd.v)")
     else:
-        T.line("UC bus gnd ultracapacitor C=C_uc Rs=Rs_uc Rleak=Rleak_uc v0=V_uc")
+        _ultracapacitor_bank(T, "(-UC.vc*UC.p.i + UC.vc^2/Rleak_uc + FC.I*(fcp.v - gnd.v))",
+                             "energy out of the supplies (capacitance, stack)")
         T.line("FC fcp gnd fuel_cell N=N_fc Acell=A_fc")
         T.line("VF fcp gnd vfc voltage_sensor")
         T.line("CS fcp fci ifc current_sensor")
@@ -335,19 +334,25 @@ def _supply(T: _Text, supply: str) -> None:
         T.line("PB ebus ifc_ref pi kp=kp_bus ki=ki_bus ymin=I_fc0 ymax=I_fc kaw=ki_bus/kp_bus "
                "xi0=I_fc0")
         T.line("CC vfc vbus ifc ifc_ref dfc boost_current_control kc=L_dc*wc")
-        p_out = "(-UC.vc*UC.p.i + UC.vc^2/Rleak_uc + FC.I*(fcp.v - gnd.v))"
-        T.meter("e_so", "energy out of the supplies (capacitance, stack)", f"max({p_out}, 0)")
-        T.meter("e_si", "energy back into the capacitance", f"max(-{p_out}, 0)")
-        T.meter("e_lsup", "ultracapacitor resistance and leakage",
-                "Rs_uc*UC.p.i^2 + UC.vc^2/Rleak_uc")
         T.meter("e_ldc", "boost converter inductor", "RL_dc*DC.i^2")
-        T.output("soc", "(UC.vc/V_uc)^2")
-        T.output("P_batt", p_out)
-        T.output("E_loss_ultracapacitor", "e_lsup")
         T.output("E_loss_dcdc", "e_ldc")
     T.output("E_batt_out", "e_so")
     T.output("E_batt_in", "e_si")
     T.output("V_bus", "vbus")
+
+
+def _ultracapacitor_bank(T: _Text, p_out: str, out_doc: str) -> None:
+    """The ultracapacitor on the bus, alone or recharged by a fuel cell: ``p_out`` [W] is the
+    power the supplies give the bus (its positive part metered as ``e_so``, described by
+    ``out_doc``, the negative part as ``e_si``)."""
+    T.line("UC bus gnd ultracapacitor C=C_uc Rs=Rs_uc Rleak=Rleak_uc v0=V_uc")
+    T.meter("e_so", out_doc, f"max({p_out}, 0)")
+    T.meter("e_si", "energy back into the capacitance", f"max(-{p_out}, 0)")
+    T.meter("e_lsup", "ultracapacitor resistance and leakage",
+            "Rs_uc*UC.p.i^2 + UC.vc^2/Rleak_uc")
+    T.output("soc", "(UC.vc/V_uc)^2")
+    T.output("P_batt", p_out)
+    T.output("E_loss_ultracapacitor", "e_lsup")
 
 
 def _drive(T: _Text, motor: str, k: int) -> None:
@@ -360,7 +365,6 @@ def _drive(T: _Text, motor: str, k: int) -> None:
         T.line("+   kp=Ls*wc ki=Rs*wc Ron=Ron ksw=ksw")
         T.line(f"M{k} a{k} b{k} c{k} sh{k}m th{k} pmsm_dq Ld=Ls Lq=Ls Rs=Rs K=K p=p")
         T.meter(f"e_lm{k}", f"motor {k} copper", f"1.5*Rs*(M{k}.id^2 + M{k}.iq^2)")
-        T.meter(f"e_li{k}", f"inverter {k}", f"INV{k}.Ploss")
     elif motor == "dc":
         T.line(f"TL{k} tcmd wm{k} te{k} torque_limit Tmax=Tmax Pmax=Pmax")
         T.line(f"KI{k} te{k} iar{k} gain k=1/Kdc")
@@ -378,6 +382,7 @@ def _drive(T: _Text, motor: str, k: int) -> None:
                "Lm=Lm p=p")
         T.meter(f"e_lm{k}", f"motor {k} copper, stator and rotor",
                 f"1.5*(Rs*(M{k}.isd^2 + M{k}.isq^2) + Rr*(M{k}.ird^2 + M{k}.irq^2))")
+    if motor != "dc":  # the AC motors' inverters
         T.meter(f"e_li{k}", f"inverter {k}", f"INV{k}.Ploss")
     T.line(f"SM{k} sh{k}m wm{k} speed_sensor")
     T.line(f"GR{k} sh{k}m sh{k} gear N=N eta=eta_gear")
