@@ -141,10 +141,8 @@ class _ToAst(Transformer_NonRecursive):
 
     @v_args(meta=True)
     def metric(self, meta, children):
-        name, expr = children[0], children[1]
-        self.accept_reductions(expr)
-        return S.Metric(str(name), expr, self._unit(children), self._doc(children),
-                        self._span(meta))
+        self.accept_reductions(children[1])
+        return self._declaration(S.Metric, meta, children, children[1])
 
     def accept_reductions(self, expr: E.Expr) -> None:
         """The reductions of ``expr`` stand in a metric, where they are allowed."""
@@ -182,30 +180,32 @@ class _ToAst(Transformer_NonRecursive):
         s = self._opt(children, "STRING")
         return str(s)[1:-1] if s is not None else None
 
+    def _declaration(self, cls, meta, children, value):
+        """``cls(name, value, unit, doc, span)``: a ``.param``, ``.state``, ``.var`` or
+        ``.metric`` (its name the first child; its unit and description where written)."""
+        return cls(str(children[0]), value, self._unit(children), self._doc(children),
+                   self._span(meta))
+
     @v_args(meta=True)
     def include(self, meta, children):
         return S.Include(str(children[0])[1:-1], self._span(meta))
 
     @v_args(meta=True)
     def param_decl(self, meta, children):
-        return S.ParamDecl(str(children[0]), children[1], self._unit(children), self._doc(children),
-                           self._span(meta))
+        return self._declaration(S.ParamDecl, meta, children, children[1])
 
     @v_args(meta=True)
     def param_required(self, meta, children):
-        return S.ParamDecl(str(children[0]), None, self._unit(children), self._doc(children),
-                           self._span(meta))
+        return self._declaration(S.ParamDecl, meta, children, None)
 
     @v_args(meta=True)
     def state_decl(self, meta, children):
-        return S.StateDecl(str(children[0]), children[1], self._unit(children), self._doc(children),
-                           self._span(meta))
+        return self._declaration(S.StateDecl, meta, children, children[1])
 
     @v_args(meta=True)
     def var_decl(self, meta, children):
         guess = next((c for c in children[1:] if isinstance(c, E.Expr)), None)
-        return S.VarDecl(str(children[0]), guess, self._unit(children), self._doc(children),
-                         self._span(meta))
+        return self._declaration(S.VarDecl, meta, children, guess)
 
     @v_args(meta=True)
     def mode_decl(self, meta, children):

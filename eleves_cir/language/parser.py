@@ -302,13 +302,7 @@ def parse_expr(text: str, file: str = "<expr>") -> E.Expr:
         value = float(text)
         if math.isfinite(value):
             return E.Num(value, None, span=Span(file, 1, 1, 1, len(text) + 1))
-    grammar = _lark()
-    try:
-        tree = grammar.parse(text, start="expr")
-    except lark.exceptions.UnexpectedInput as exc:
-        lines = [ln.rstrip("\r") for ln in text.split("\n")]
-        raise ModelError(syntax_error(exc, file, lines, grammar, shift=0)[0]) from None
-    return ast_builder.expression(tree, file)
+    return ast_builder.expression(_expr_tree(text, file), file)
 
 
 def parse_metric(text: str, file: str = "<metric>") -> E.Expr:
@@ -316,10 +310,14 @@ def parse_metric(text: str, file: str = "<metric>") -> E.Expr:
     ``mean(r, 20, 35)``: :data:`~eleves_cir.language.expr.REDUCTIONS`) allowed."""
     if _PLAIN_NAME.fullmatch(text) or _PLAIN_NUMBER.fullmatch(text):
         return parse_expr(text, file)
+    return ast_builder.expression(_expr_tree(text, file), file, metric=True)
+
+
+def _expr_tree(text: str, file: str) -> lark.Tree:
+    """The parse tree of one expression; a syntax error is a ModelError at its position."""
     grammar = _lark()
     try:
-        tree = grammar.parse(text, start="expr")
+        return grammar.parse(text, start="expr")
     except lark.exceptions.UnexpectedInput as exc:
         lines = [ln.rstrip("\r") for ln in text.split("\n")]
         raise ModelError(syntax_error(exc, file, lines, grammar, shift=0)[0]) from None
-    return ast_builder.expression(tree, file, metric=True)
