@@ -49,6 +49,21 @@ def _names(values: tuple[str, ...]) -> list[str]:
     return out
 
 
+def _check_output(output: str | Path, what: str, suffixes: tuple[str, ...]) -> None:
+    """-o OUTPUT: one of the ``suffixes`` and a file that may be written (``what`` it holds)."""
+    from .destination import check_file
+    if Path(output).suffix.lower() not in suffixes:
+        raise UsageError(f"-o {output}: {what} is written as {' or '.join(suffixes)}")
+    check_file(Path(output), what)
+
+
+def _outputs(default: str = ""):
+    """--out of linearize and ac (``default``: what the help says is taken when none is given)."""
+    return click.option("--out", "outputs", multiple=True, metavar="NAME",
+                        help="an output (repeatable, or comma separated): an .output name or a "
+                             "place" + default)
+
+
 _MODEL = click.argument("model", type=click.Path(dir_okay=False))
 _SET = click.option("--set", "sets", multiple=True, metavar="NAME=VALUE",
                     help="override a parameter (repeatable), e.g. --set R1.R=20")
@@ -72,11 +87,8 @@ def op_cmd(model, sets, time, output, include_dir):
     """The operating point of MODEL: every derivative zero, the sources at --time."""
     from ..analyses.op import operating_point
     from ..net import atomic_write
-    from .destination import check_file
     if output:
-        if Path(output).suffix.lower() != ".json":
-            raise UsageError(f"-o {output}: the operating point is written as .json")
-        check_file(Path(output), "the operating point")
+        _check_output(output, "the operating point", (".json",))
     net = _load_net(model, include_dir)
     overrides = _parse_sets(sets, net)
     op = operating_point(net, overrides, time or 0.0)
@@ -91,8 +103,7 @@ def op_cmd(model, sets, time, output, include_dir):
 @click.option("--in", "inputs", multiple=True, metavar="NAME",
               help="an input (repeatable, or comma separated): a source instance (its value's "
                    "small-signal perturbation: V1, a signal_const) or a parameter (R1.R)")
-@click.option("--out", "outputs", multiple=True, metavar="NAME",
-              help="an output (repeatable, or comma separated): an .output name or a place")
+@_outputs()
 @_AT
 @_SET
 @_TIME
@@ -102,11 +113,8 @@ def op_cmd(model, sets, time, output, include_dir):
 def linearize_cmd(model, inputs, outputs, at, sets, time, output, include_dir):
     """The linear state-space model of MODEL around the operating point or a transient's state."""
     from ..analyses.linearize import linearize
-    from .destination import check_file
     if output:
-        if Path(output).suffix.lower() not in (".npz", ".mat"):
-            raise UsageError(f"-o {output}: the linear model is written as .npz or .mat")
-        check_file(Path(output), "the linear model")
+        _check_output(output, "the linear model", (".npz", ".mat"))
     point = _at(at)
     net = _load_net(model, include_dir)
     overrides = _parse_sets(sets, net)
@@ -121,9 +129,7 @@ def linearize_cmd(model, inputs, outputs, at, sets, time, output, include_dir):
 @_MODEL
 @click.option("--in", "inp", metavar="NAME", help="the input: a source instance or a parameter "
               "(default: the netlist's .ac in=)")
-@click.option("--out", "outputs", multiple=True, metavar="NAME",
-              help="an output (repeatable, or comma separated): an .output name or a place "
-                   "(default: the netlist's .ac out=)")
+@_outputs(" (default: the netlist's .ac out=)")
 @click.option("--from", "f_from", metavar="F1", help="the first frequency [Hz] (1, 10k, 1meg)")
 @click.option("--to", "f_to", metavar="F2", help="the last frequency [Hz]")
 @click.option("--points-per-decade", "points", type=int, default=None,
@@ -142,9 +148,7 @@ def ac_cmd(model, inp, outputs, f_from, f_to, points, at, sets, time, output, pl
     from ..analyses.ac import ac_options, ac_run
     from .destination import check_file, check_folder
     out = Path(output) if output else Path(Path(model).stem + "_ac.csv")
-    if out.suffix.lower() != ".csv":
-        raise UsageError(f"-o {out}: the frequency response is written as .csv")
-    check_file(out, "the frequency response")
+    _check_output(out, "the frequency response", (".csv",))
     check_file(out.with_name(out.name + ".json"), "its metadata")
     if plot_dir:
         check_folder(plot_dir, "the Bode plots")
