@@ -144,10 +144,7 @@ def grid_values(spec: str | Sequence, unit: str | None, what: str) -> tuple[floa
     if not text:
         raise UsageError(f"{what}: no values", hint="a list 1,2,3 or a range LO:HI:N")
     if ":" in text:
-        parts = [p.strip() for p in text.split(":")]
-        log = len(parts) == 4 and parts[3].lower() == "log"
-        if len(parts) not in (3, 4) or (len(parts) == 4 and not log):
-            raise UsageError(f"{what}: '{text}': a range is LO:HI:N or LO:HI:N:log")
+        parts, log = _fields(text, 3, what, "a range is LO:HI:N or LO:HI:N:log")
         lo, hi = _value(parts[0], unit, what), _value(parts[1], unit, what)
         try:
             n = int(parts[2])
@@ -180,13 +177,20 @@ def grid_values(spec: str | Sequence, unit: str | None, what: str) -> tuple[floa
     return tuple(_value(p, unit, what) for p in items)
 
 
+def _fields(text: str, n: int, what: str, form: str) -> tuple[list[str], bool]:
+    """``text`` split at its colons into ``n`` fields, perhaps followed by ``log``: (the fields,
+    whether ``log`` ends it); any other count is an error that says the ``form``."""
+    parts = [p.strip() for p in text.split(":")]
+    log = len(parts) == n + 1 and parts[n].lower() == "log"
+    if len(parts) not in (n, n + 1) or (len(parts) == n + 1 and not log):
+        raise UsageError(f"{what}: '{text}': {form}")
+    return parts, log
+
+
 def sample_box(spec: str | Sequence, unit: str | None, what: str) -> tuple[float, float, bool]:
     """``LO:HI`` or ``LO:HI:log`` of a ``--sample`` (or a pair of numbers): (lo, hi, log)."""
     if isinstance(spec, str):
-        parts = [p.strip() for p in spec.split(":")]
-        log = len(parts) == 3 and parts[2].lower() == "log"
-        if len(parts) not in (2, 3) or (len(parts) == 3 and not log):
-            raise UsageError(f"{what}: '{spec}': a box is LO:HI or LO:HI:log")
+        parts, log = _fields(spec, 2, what, "a box is LO:HI or LO:HI:log")
         lo, hi = _value(parts[0], unit, what), _value(parts[1], unit, what)
     else:
         vals = list(spec)

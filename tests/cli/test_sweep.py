@@ -197,8 +197,12 @@ def test_failed_runs_are_rows_and_the_exit_status_says_how_many(tmp_path):
     (["--grid", "V=2:1:3"], "a reversed range (HI = 1 is below LO = 2)", None),
     (["--grid", "V=1:1:3"], "an empty range (LO = HI = 1)", None),
     (["--grid", "V=1:2:0"], "an empty range (N = 0)", None),
+    (["--grid", "V=1:2"], "--grid V: '1:2': a range is LO:HI:N or LO:HI:N:log", None),
+    (["--grid", "V=1:2:3:lin"], "a range is LO:HI:N or LO:HI:N:log", None),
     (["--grid", "V="], "--grid V: no values", None),
     (["--sample", "V=3:1", "--samples", "4"], "a reversed range", None),
+    (["--sample", "V=1:2:3", "--samples", "4"], "--sample V: '1:2:3': a box is LO:HI or "
+     "LO:HI:log", None),
     (["--sample", "V=1:3"], "--sample needs --samples N", None),
     (["--grid", "V=1,2", "--set", "V=3"], "'V' is already given by --grid", None),
     (["--set", "tauu=1m"], "--set tauu: 'X' has no parameter 'tauu'", "did you mean 'tau'"),
