@@ -34,6 +34,8 @@ import numpy as np
 
 SKIP_REASON = "ngspice not on PATH: apt-get install -y ngspice"
 OPTIONS = ".options method=trap reltol=1e-6 abstol=1e-12 vntol=1e-9"
+# before ``wrdata``: one time (or frequency) column, the vectors' names as a header, 15 digits
+_WRDATA = ("set wr_singlescale", "set wr_vecnames", "option numdgt=15")
 
 # log lines that mean the run is not to be trusted, whatever the exit status
 _BAD = re.compile(r"error|timestep too small|singular matrix|aborted|no convergence|"
@@ -95,9 +97,7 @@ def deck_text(circuit: str, vectors: Mapping[str, str], step: float, stop: float
              OPTIONS,
              f".tran {step:.12g} {stop:.12g} 0 {max_step:.12g}" + (" UIC" if uic else ""),
              ".control",
-             "set wr_singlescale",
-             "set wr_vecnames",
-             "option numdgt=15",
+             *_WRDATA,
              "run",
              f"wrdata {out} " + " ".join(vectors[n] for n in names),
              "quit 0",
@@ -106,23 +106,30 @@ def deck_text(circuit: str, vectors: Mapping[str, str], step: float, stop: float
     return "\n".join(lines)
 
 
-def run(circuit: str, vectors: Mapping[str, str], step: float, stop: float,
-        max_step: float | None = None, uic: bool = True, timeout: float = 120) -> Waves:
-    """Simulate ``circuit`` (element lines only) in ngspice and return the named vectors."""
+def _run_deck(deck: str, out: str | None, timeout: float = 120) -> tuple[str, str | None]:
+    """Run a whole deck in a temporary folder: (the log, the text of the file ``out`` it wrote)."""
     exe = require()
-    deck = deck_text(circuit, vectors, step, stop, max_step, uic)
     with tempfile.TemporaryDirectory(prefix="eleves-ngspice-") as d:
         path = Path(d) / "deck.cir"
         path.write_text(deck, encoding="utf-8")
         p = subprocess.run([exe, "-b", str(path)], capture_output=True, text=True,
                            timeout=timeout, cwd=d)
         log = p.stdout + p.stderr
-        out = Path(d) / "waves.txt"
         bad = [ln for ln in log.splitlines() if _BAD.search(ln)]
-        if p.returncode != 0 or bad or not out.exists():
+        text = (Path(d) / out).read_text(encoding="utf-8") if out and (Path(d) / out).exists() \
+            else None
+        if p.returncode != 0 or bad or (out and text is None):
             raise NgspiceError(f"ngspice exit {p.returncode}: " + "; ".join(bad[:5]) +
                                f"\n--- deck\n{deck}\n--- log\n{log[-3000:]}")
-        text = out.read_text(encoding="utf-8").splitlines()
+    return log, text
+
+
+def run(circuit: str, vectors: Mapping[str, str], step: float, stop: float,
+        max_step: float | None = None, uic: bool = True, timeout: float = 120) -> Waves:
+    """Simulate ``circuit`` (element lines only) in ngspice and return the named vectors."""
+    deck = deck_text(circuit, vectors, step, stop, max_step, uic, out="waves.txt")
+    log, text = _run_deck(deck, "waves.txt", timeout)
+    text = text.splitlines()
     header = text[0].split()
     data = np.loadtxt(text[1:], ndmin=2)
     if header[0] != "time" or data.shape[1] != len(vectors) + 1:
@@ -147,24 +154,6 @@ def peak_error(ours: np.ndarray, ref: np.ndarray) -> float:
 
 # ---------------------------------------------------------------------------------------------
 # .op and .ac (the analyses of eleves_cir/analyses: tests/validation/test_analyses_ngspice.py)
-
-def _run_deck(deck: str, out: str | None, timeout: float = 120) -> tuple[str, str | None]:
-    """Run a whole deck in a temporary folder: (the log, the text of the file ``out`` it wrote)."""
-    exe = require()
-    with tempfile.TemporaryDirectory(prefix="eleves-ngspice-") as d:
-        path = Path(d) / "deck.cir"
-        path.write_text(deck, encoding="utf-8")
-        p = subprocess.run([exe, "-b", str(path)], capture_output=True, text=True,
-                           timeout=timeout, cwd=d)
-        log = p.stdout + p.stderr
-        bad = [ln for ln in log.splitlines() if _BAD.search(ln)]
-        text = (Path(d) / out).read_text(encoding="utf-8") if out and (Path(d) / out).exists() \
-            else None
-        if p.returncode != 0 or bad or (out and text is None):
-            raise NgspiceError(f"ngspice exit {p.returncode}: " + "; ".join(bad[:5]) +
-                               f"\n--- deck\n{deck}\n--- log\n{log[-3000:]}")
-    return log, text
-
 
 OP_OPTIONS = ".options reltol=1e-9 abstol=1e-15 vntol=1e-12"
 
@@ -205,8 +194,8 @@ def run_ac(circuit: str, vectors: Mapping[str, str], points: int, f1: float, f2:
     complex value of each vector at ngspice's frequencies."""
     names = list(vectors)
     deck = "\n".join(["* eleves-cir validation deck (tests/validation/ngspice.py, ac)",
-                      circuit.strip("\n"), ".control", "set wr_singlescale", "set wr_vecnames",
-                      "option numdgt=15", f"ac dec {points} {f1:.12g} {f2:.12g}",
+                      circuit.strip("\n"), ".control", *_WRDATA,
+                      f"ac dec {points} {f1:.12g} {f2:.12g}",
                       "wrdata ac.txt " + " ".join(vectors[n] for n in names), "quit 0", ".endc",
                       ".end", ""])
     _, text = _run_deck(deck, "ac.txt", timeout)
