@@ -1340,22 +1340,17 @@ def main(argv: list[str] | None = None) -> int:
     report.append("## Targets (issue 6)\n\n" + targets(res, scaling, big, args.full))
     if analyses:
         report.append("## Targets (issue 18)\n\n" + analyses_targets(analyses))
-    if "rebind" in sections:
-        print("run-time parameters:")
-        text, raw["rebind"] = bench_rebind(args)
-        report.append("## Run-time parameters (issue 15)\n\n" + text)
-    if "startup" in sections:
-        print("start-up (whole processes):")
-        text, raw["startup"] = bench_startup(args)
-        report.append("## Start-up (whole processes)\n\n" + text)
-    if "sweep" in sections:
-        print("sweeps (the paper EV, 64 runs):")
-        text, raw["sweep"] = bench_sweep(args)
-        report.append("## Sweeps (issue 16)\n\n" + text)
-    if "firstrun" in sections:
-        print("first run after an install:")
-        text, raw["firstrun"] = bench_firstrun(args)
-        report.append("## First run after an install\n\n" + text)
+    # the sections after the targets, in their order: (name, what is printed, bench, heading)
+    for name, doing, bench, heading in (
+            ("rebind", "run-time parameters:", bench_rebind, "Run-time parameters (issue 15)"),
+            ("startup", "start-up (whole processes):", bench_startup, "Start-up (whole processes)"),
+            ("sweep", "sweeps (the paper EV, 64 runs):", bench_sweep, "Sweeps (issue 16)"),
+            ("firstrun", "first run after an install:", bench_firstrun,
+             "First run after an install")):
+        if name in sections:
+            print(doing)
+            text, raw[name] = bench(args)
+            report.append(f"## {heading}\n\n" + text)
     elapsed = time.perf_counter() - t_start
     if code_digest() != digest0:
         report.append(f"WARNING: the code changed during the run (now at {code_state()}): the figures "
