@@ -70,9 +70,7 @@ def net(tmp_path_factory):
 @pytest.fixture(scope="module")
 def reference(net, tmp_path_factory):
     out = tmp_path_factory.mktemp("ref") / "ref.parquet"
-    p = subprocess.run(_cmd(net, *ARGS, "-o", out, "--jobs", "1"), env=_env(), capture_output=True,
-                       text=True, timeout=600)
-    assert p.returncode == 0, p.stderr
+    _sweep(net, out, "--jobs", "1")
     return read_study(out)[0]
 
 
@@ -83,17 +81,37 @@ def _records(out: Path) -> int:
         return 0
 
 
+def _sweep(net: Path, out: Path, *more: str) -> subprocess.CompletedProcess:
+    """The sweep of ``net`` (ARGS) to ``out``, run to its end; it succeeds."""
+    p = subprocess.run(_cmd(net, *ARGS, "-o", out, *more), env=_env(), capture_output=True,
+                       text=True, timeout=600)
+    assert p.returncode == 0, p.stderr
+    return p
+
+
+def _start(net: Path, out: Path, *more: str, session: bool = True) -> subprocess.Popen:
+    """The same sweep started (in a session of its own unless ``session`` is False: its group
+    can then be signalled as a whole)."""
+    return subprocess.Popen(_cmd(net, *ARGS, "-o", out, *more), env=_env(),
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            start_new_session=session)
+
+
+def _wait_for_records(p: subprocess.Popen, out: Path, n: int, before: str) -> None:
+    """Wait until ``n`` runs are in the journal of ``out``; the sweep must still be running."""
+    deadline = time.monotonic() + 300
+    while _records(out) < n and p.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.02)
+    assert p.poll() is None, f"the sweep ended before {before}"
+
+
 @pytest.mark.parametrize("jobs", ["1", "2"])
 def test_a_sweep_killed_mid_way_runs_the_rest_and_keeps_each_run_once(net, reference, tmp_path,
                                                                       jobs):
     out = tmp_path / "s.parquet"
-    p = subprocess.Popen(_cmd(net, *ARGS, "-o", out, "--jobs", jobs), env=_env(),
-                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, start_new_session=True)
+    p = _start(net, out, "--jobs", jobs)
     try:
-        deadline = time.monotonic() + 300
-        while _records(out) < 3 and p.poll() is None and time.monotonic() < deadline:
-            time.sleep(0.02)
-        assert p.poll() is None, "the sweep ended before it could be killed"
+        _wait_for_records(p, out, 3, "it could be killed")
         os.kill(p.pid, signal.SIGKILL)  # the sweep's own process, at whatever it was doing
         p.wait(timeout=30)
     finally:
@@ -101,9 +119,7 @@ def test_a_sweep_killed_mid_way_runs_the_rest_and_keeps_each_run_once(net, refer
             os.killpg(p.pid, signal.SIGKILL)  # its worker processes, if any are left
     done = _records(out)
     assert 3 <= done < 12 and not out.exists()
-    again = subprocess.run(_cmd(net, *ARGS, "-o", out, "--jobs", jobs), env=_env(),
-                           capture_output=True, text=True, timeout=600)
-    assert again.returncode == 0, again.stderr
+    again = _sweep(net, out, "--jobs", jobs)
     assert f"({12 - done} run now, {done} from the journal)" in again.stdout
     df = read_study(out)[0]
     assert df["run_id"].is_unique and len(df) == 12
@@ -163,9 +179,7 @@ def _cluster(tmp_path: Path, workers: int = 2):
 def test_a_dask_cluster_gives_the_table_of_one_process(net, reference, tmp_path):
     with _cluster(tmp_path) as (address, _):
         out = tmp_path / "d.csv"
-        p = subprocess.run(_cmd(net, *ARGS, "-o", out, "--dask", address), env=_env(),
-                           capture_output=True, text=True, timeout=600)
-        assert p.returncode == 0, p.stderr
+        p = _sweep(net, out, "--dask", address)
         assert f"dask: 2 worker(s) at {address}" in p.stderr
     _same(read_study(out)[0], reference)
 
@@ -173,13 +187,9 @@ def test_a_dask_cluster_gives_the_table_of_one_process(net, reference, tmp_path)
 def test_a_worker_killed_mid_sweep_loses_no_run(net, reference, tmp_path):
     with _cluster(tmp_path) as (address, procs):
         out = tmp_path / "k.parquet"
-        p = subprocess.Popen(_cmd(net, *ARGS, "-o", out, "--dask", address), env=_env(),
-                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        p = _start(net, out, "--dask", address, session=False)
         try:
-            deadline = time.monotonic() + 300
-            while _records(out) < 2 and p.poll() is None and time.monotonic() < deadline:
-                time.sleep(0.02)
-            assert p.poll() is None, "the sweep ended before a worker could be killed"
+            _wait_for_records(p, out, 2, "a worker could be killed")
             os.killpg(procs[1].pid, signal.SIGKILL)  # the first worker, its nanny with it
             stdout, stderr = p.communicate(timeout=600)
         finally:
@@ -197,9 +207,7 @@ def test_a_worker_killed_mid_sweep_loses_no_run(net, reference, tmp_path):
 def test_a_local_dask_cluster_gives_the_same_table(net, reference, tmp_path):
     pytest.importorskip("distributed")
     out = tmp_path / "l.parquet"
-    p = subprocess.run(_cmd(net, *ARGS, "-o", out, "--dask", "local", "--jobs", "2"), env=_env(),
-                       capture_output=True, text=True, timeout=600)
-    assert p.returncode == 0, p.stderr
+    p = _sweep(net, out, "--dask", "local", "--jobs", "2")
     assert "dask: 2 worker(s)" in p.stderr and "dashboard" in p.stderr
     _same(read_study(out)[0], reference)
 
@@ -207,14 +215,9 @@ def test_a_local_dask_cluster_gives_the_same_table(net, reference, tmp_path):
 @pytest.mark.parametrize("jobs", ["1", "2"])
 def test_ctrl_c_stops_the_sweep_and_records_no_interrupted_run(net, reference, tmp_path, jobs):
     out = tmp_path / "c.parquet"
-    p = subprocess.Popen(_cmd(net, *ARGS, "-o", out, "--jobs", jobs), env=_env(),
-                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                         start_new_session=True)
+    p = _start(net, out, "--jobs", jobs)
     try:
-        deadline = time.monotonic() + 300
-        while _records(out) < 2 and p.poll() is None and time.monotonic() < deadline:
-            time.sleep(0.02)
-        assert p.poll() is None, "the sweep ended before it could be interrupted"
+        _wait_for_records(p, out, 2, "it could be interrupted")
         os.killpg(p.pid, signal.SIGINT)  # Ctrl-C: the terminal signals the whole group
         _, stderr = p.communicate(timeout=60)
     finally:
@@ -224,9 +227,7 @@ def test_ctrl_c_stops_the_sweep_and_records_no_interrupted_run(net, reference, t
     assert "interrupted: the finished runs are kept in" in stderr and "Traceback" not in stderr
     text = journal_path(out).read_text()
     assert "interrupted at t" not in text  # the run cut short is not a row
-    again = subprocess.run(_cmd(net, *ARGS, "-o", out, "--jobs", jobs), env=_env(),
-                           capture_output=True, text=True, timeout=600)
-    assert again.returncode == 0, again.stderr
+    _sweep(net, out, "--jobs", jobs)
     _same(read_study(out)[0], reference)
 
 
@@ -235,14 +236,9 @@ def test_a_worker_process_killed_mid_sweep_loses_no_run(net, reference, tmp_path
     runs not done, the one it was running included."""
     psutil = pytest.importorskip("psutil")
     out = tmp_path / "w.parquet"
-    p = subprocess.Popen(_cmd(net, *ARGS, "-o", out, "--jobs", "2"), env=_env(),
-                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                         start_new_session=True)
+    p = _start(net, out, "--jobs", "2")
     try:
-        deadline = time.monotonic() + 300
-        while _records(out) < 2 and p.poll() is None and time.monotonic() < deadline:
-            time.sleep(0.02)
-        assert p.poll() is None, "the sweep ended before a worker could be killed"
+        _wait_for_records(p, out, 2, "a worker could be killed")
         workers = [c for c in psutil.Process(p.pid).children(recursive=True)
                    if "spawn_main" in " ".join(c.cmdline()) and "resource_tracker" not in
                    " ".join(c.cmdline())]
