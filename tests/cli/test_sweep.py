@@ -18,22 +18,11 @@ from eleves_cir.analyses.sweep import journal_path, read_study
 from eleves_cir.cli.main import main
 from eleves_cir.results.formats import read_result
 
+from ..circuits import RC_SWEPT
 from ..conftest import NETLISTS
 
-RC = """* an RC step, two parameters, its own metrics
-.include "electrical.cir"
-.param V = 10 [V] "step height"
-.param tau = 1m [s] "time constant"
-V1 in gnd vstep V1=V
-R1 in out resistor R=1k
-C1 out gnd capacitor C=tau/1k
-G0 gnd ground
-.output vc = out.v
-.output i = R1.p.i
-.metric v_end = final(vc)
-.metric t63 = time_to(vc, 0.632*V) [s]
-.tran step=10u stop=5m interval=20u
-"""
+RC = ("* an RC step, two parameters, its own metrics\n" + RC_SWEPT +
+      ".metric t63 = time_to(vc, 0.632*V) [s]\n.tran step=10u stop=5m interval=20u\n")
 METRICS = ["q=integral(i) [C]", "i_mean=mean(i, 1m, 4m)", "vmax=max(vc)"]
 GRID = ["--grid", "V=5,10V,20", "--grid", "tau=0.5m:2m:3"]
 

@@ -18,6 +18,7 @@ from eleves_cir.cli.main import main
 from eleves_cir.compiler.passes import compile_file
 from eleves_cir.errors import RunError
 from eleves_cir.stepping.solver import build_system, index_analysis, reachable_markings, run_options, simulate
+from tests.circuits import HIDDEN_CONSTRAINT, HIDDEN_INDUCTORS
 from tests.conftest import NETLISTS
 
 HEAD = '.include "electrical.cir"\n.include "rotational.cir"\n.include "mechanics.cir"\n'
@@ -111,21 +112,9 @@ def test_a_hidden_constraint_two_inductors_through_a_parallel_rc(tmp_path):
     """L1 - (R || C) - L2: no relation says L1.i = L2.i, the two junction laws do together.
     The combination is found numerically, differentiated, and L2 becomes algebraic; the net
     equals one inductor L1 + L2 in series with the R || C (to rounding)."""
-    body = """
-V1 top gnd vsine VA=1 f=2k
-R0 top n1 resistor R=10
-{inductors}
-R2 n2 n3 resistor R=4.7
-C1 n2 n3 capacitor C=10u
-G0 gnd ground
-.output i = V1.p.i
-.output vc = C1.v
-.tran step=1u stop=2m
-"""
-    tied = net_of(tmp_path, body.format(inductors="L1 n1 n2 inductor L=1m\nL2 n3 gnd inductor L=0.22m"),
-                  "tied.cir")
-    hand = net_of(tmp_path, body.format(inductors="L1 n1 n2 inductor L=1.22m\nW0 n3 gnd resistor R=0"),
-                  "hand.cir")
+    tied = net_of(tmp_path, HIDDEN_CONSTRAINT.format(inductors=HIDDEN_INDUCTORS), "tied.cir")
+    hand = net_of(tmp_path, HIDDEN_CONSTRAINT.format(
+        inductors="L1 n1 n2 inductor L=1.22m\nW0 n3 gnd resistor R=0"), "hand.cir")
     s = build_system(tied)
     assert s.diagnostics.index_reduction.combined, "the combination of junction laws was not found"
     assert int(s.layout.is_state.sum()) == 2  # one inductor current and the capacitor voltage

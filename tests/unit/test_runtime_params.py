@@ -18,6 +18,7 @@ from eleves_cir.net import Net, load_net
 from eleves_cir.stepping import build as B
 from eleves_cir.stepping.solver import build_system, param_values, run_options, simulate
 
+from ..circuits import HIDDEN_CONSTRAINT, HIDDEN_INDUCTORS
 from ..conftest import EXAMPLES, NETLISTS
 
 ELEC = '.include "electrical.cir"\n'
@@ -68,19 +69,9 @@ CASES = [
 
 
 def hidden_constraint(tmp_path) -> Net:
-    """L1 - (R || C) - L2: no relation says L1.i = L2.i, the two junction laws do together (the
-    numeric part of the index reduction finds it: its weights come from values)."""
-    return compile_text(tmp_path, "hidden", ELEC + """V1 top gnd vsine VA=1 f=2k
-R0 top n1 resistor R=10
-L1 n1 n2 inductor L=1m
-L2 n3 gnd inductor L=0.22m
-R2 n2 n3 resistor R=4.7
-C1 n2 n3 capacitor C=10u
-G0 gnd ground
-.output i = V1.p.i
-.output vc = C1.v
-.tran step=1u stop=2m
-""")
+    """L1 - (R || C) - L2 (tests/circuits.py): a constraint no single relation states."""
+    return compile_text(tmp_path, "hidden",
+                        ELEC + HIDDEN_CONSTRAINT.format(inductors=HIDDEN_INDUCTORS))
 
 
 def _net(name: str, tmp_path) -> Net:

@@ -20,21 +20,11 @@ import pytest
 
 from eleves_cir.analyses.sweep import journal_path, read_study
 
+from ..circuits import RC_SWEPT
+
 # long enough a run (0.1-0.3 s) that a kill finds some runs done and some not
-NET = """* an RC step of many steps
-.include "electrical.cir"
-.param V = 10 [V]
-.param tau = 1m [s]
-V1 in gnd vstep V1=V
-R1 in out resistor R=1k
-C1 out gnd capacitor C=tau/1k
-G0 gnd ground
-.output vc = out.v
-.output i = R1.p.i
-.metric v_end = final(vc)
-.metric q = integral(i)
-.tran step=1u stop={stop} interval=1m
-"""
+NET = ("* an RC step of many steps\n" + RC_SWEPT +
+       ".metric q = integral(i)\n.tran step=1u stop=0.3 interval=1m\n")
 ARGS = ["--grid", "V=1:12:12", "--metric", "t50=time_to(vc, V/2)"]
 
 
@@ -63,7 +53,7 @@ def _same(a: pd.DataFrame, b: pd.DataFrame) -> None:
 def net(tmp_path_factory):
     d = tmp_path_factory.mktemp("durable")
     p = d / "rc_long.cir"
-    p.write_text(NET.format(stop="0.3"), encoding="utf-8")
+    p.write_text(NET, encoding="utf-8")
     return p
 
 

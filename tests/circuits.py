@@ -1,0 +1,33 @@
+"""Netlist texts that more than one test module uses; each module adds its own lines."""
+
+from __future__ import annotations
+
+# An RC step with two parameters to sweep (V, tau) and a metric: tests/cli/test_sweep.py and
+# tests/validation/test_sweep_durable.py add a title, their metrics and their .tran.
+RC_SWEPT = """.include "electrical.cir"
+.param V = 10 [V] "step height"
+.param tau = 1m [s] "time constant"
+V1 in gnd vstep V1=V
+R1 in out resistor R=1k
+C1 out gnd capacitor C=tau/1k
+G0 gnd ground
+.output vc = out.v
+.output i = R1.p.i
+.metric v_end = final(vc)
+"""
+
+# L1 - (R || C) - L2 driven by a 1 V, 2 kHz sine: no relation says L1.i = L2.i, the two junction
+# laws do together (the numeric part of the index reduction finds it: its weights come from
+# values).  ``{inductors}`` is where L1 (n1-n2) and L2 (n3-gnd) stand: HIDDEN_INDUCTORS, or a
+# hand-reduced twin.  Without the .include lines.
+HIDDEN_CONSTRAINT = """V1 top gnd vsine VA=1 f=2k
+R0 top n1 resistor R=10
+{inductors}
+R2 n2 n3 resistor R=4.7
+C1 n2 n3 capacitor C=10u
+G0 gnd ground
+.output i = V1.p.i
+.output vc = C1.v
+.tran step=1u stop=2m
+"""
+HIDDEN_INDUCTORS = "L1 n1 n2 inductor L=1m\nL2 n3 gnd inductor L=0.22m"
