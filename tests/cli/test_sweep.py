@@ -9,7 +9,6 @@ import json
 import math
 
 import numpy as np
-import pandas as pd
 import pytest
 from click.testing import CliRunner
 
@@ -20,6 +19,7 @@ from eleves_cir.results.formats import read_result
 
 from ..circuits import RC_SWEPT
 from ..conftest import NETLISTS
+from ..tables import assert_same_study
 
 RC = ("* an RC step, two parameters, its own metrics\n" + RC_SWEPT +
       ".metric t63 = time_to(vc, 0.632*V) [s]\n.tran step=10u stop=5m interval=20u\n")
@@ -71,17 +71,6 @@ def study(rc, tmp_path_factory):
     return df, meta, series, r
 
 
-def _same(a: pd.DataFrame, b: pd.DataFrame) -> None:
-    """Equal tables, bit for bit, but the wall times."""
-    a, b = a.drop(columns="wall_s"), b.drop(columns="wall_s")
-    assert list(a.columns) == list(b.columns)
-    for c in a.columns:
-        if not pd.api.types.is_numeric_dtype(a[c]):
-            assert list(a[c]) == list(b[c]), c
-        else:
-            assert np.array_equal(a[c].to_numpy(), b[c].to_numpy(), equal_nan=True), c
-
-
 def test_the_table_has_a_row_a_run_in_the_plan_order(study):
     df, meta, _, r = study
     assert list(df.columns) == ["run_id", "model", "V", "tau", "q", "i_mean", "vmax", "v_end",
@@ -126,7 +115,7 @@ def test_two_jobs_give_the_table_of_one(study, rc, tmp_path):
     out = tmp_path / "two.csv"
     _sweep([rc, *GRID, *sum((["--metric", m] for m in METRICS), []), "-o", out, "--jobs", "2"])
     df, meta = read_study(out)
-    _same(df, study[0])
+    assert_same_study(df, study[0])
     assert meta["units"] == study[1]["units"]
     side = json.loads((tmp_path / "two.csv.json").read_text())
     assert side["table"] == "two.csv" and side["rows"] == 9 and side["meta"]["kind"] == "study"
@@ -140,7 +129,7 @@ def test_the_same_command_again_runs_nothing(study, rc, tmp_path):
     out.unlink()  # the table lost, its journal kept
     r = _sweep(args)
     assert "(0 run now, 2 from the journal)" in r.output
-    _same(read_study(out)[0], first)
+    assert_same_study(read_study(out)[0], first)
     # one more value: only its run is made
     r = _sweep([rc, "--grid", "V=5,10,15", "-o", out, "--jobs", "1"])
     assert "(1 run now, 2 from the journal)" in r.output
@@ -250,7 +239,7 @@ def test_samples_are_repeatable_and_inside_their_box(rc, tmp_path):
         _sweep([rc, "--sample", "V=1:20", "--sample", "tau=0.5m:2m:log", "--samples", "4",
                 "--method", method, "--seed", "7", "-o", out, "--jobs", "1"])
         tables.append(read_study(out)[0])
-    _same(tables[0], tables[1])  # the same seed, the same points, the same runs
+    assert_same_study(tables[0], tables[1])  # the same seed, the same points, the same runs
     for df in tables:
         assert len(df) == 4 and df["V"].between(1, 20).all() and df["tau"].between(5e-4, 2e-3).all()
     assert not np.array_equal(tables[0]["V"], tables[2]["V"])
@@ -286,7 +275,7 @@ def test_plots_of_a_study(study, tmp_path):
 def test_the_python_api_returns_the_table(study, rc):
     df = eleves_cir.sweep(str(rc), grid={"V": [5, 10.0, 20], "tau": "0.5m:2m:3"},
                           metrics=dict(m.split("=", 1) for m in METRICS), jobs=1)
-    _same(df, study[0])
+    assert_same_study(df, study[0])
     assert df.attrs["failed"] == 0
 
 
@@ -330,7 +319,7 @@ def test_a_compiled_net_carries_its_metrics_to_the_sweep(study, rc, tmp_path):
     out = tmp_path / "n.parquet"
     _sweep([net, *GRID, *sum((["--metric", m] for m in METRICS), []), "-o", out, "--jobs", "1"])
     df = read_study(out)[0]
-    _same(df, study[0])  # the same run ids too: the .net is the model, not its file
+    assert_same_study(df, study[0])  # the same run ids too: the .net is the model, not its file
 
 
 def test_a_parameter_no_model_has(rc, tmp_path):

@@ -14,13 +14,12 @@ import sys
 import time
 from pathlib import Path
 
-import numpy as np
-import pandas as pd
 import pytest
 
 from eleves_cir.analyses.sweep import journal_path, read_study
 
 from ..circuits import RC_SWEPT
+from ..tables import assert_same_study
 
 # long enough a run (0.1-0.3 s) that a kill finds some runs done and some not
 NET = ("* an RC step of many steps\n" + RC_SWEPT +
@@ -37,16 +36,6 @@ def _env() -> dict:
     here = str(Path(__file__).resolve().parents[2])
     env["PYTHONPATH"] = os.pathsep.join([here, env.get("PYTHONPATH", "")]).rstrip(os.pathsep)
     return env
-
-
-def _same(a: pd.DataFrame, b: pd.DataFrame) -> None:
-    a, b = a.drop(columns="wall_s"), b.drop(columns="wall_s")
-    assert list(a.columns) == list(b.columns)
-    for c in a.columns:
-        if pd.api.types.is_numeric_dtype(a[c]):
-            assert np.array_equal(a[c].to_numpy(), b[c].to_numpy(), equal_nan=True), c
-        else:
-            assert list(a[c]) == list(b[c]), c
 
 
 @pytest.fixture(scope="module")
@@ -113,7 +102,7 @@ def test_a_sweep_killed_mid_way_runs_the_rest_and_keeps_each_run_once(net, refer
     assert f"({12 - done} run now, {done} from the journal)" in again.stdout
     df = read_study(out)[0]
     assert df["run_id"].is_unique and len(df) == 12
-    _same(df, reference)
+    assert_same_study(df, reference)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -171,7 +160,7 @@ def test_a_dask_cluster_gives_the_table_of_one_process(net, reference, tmp_path)
         out = tmp_path / "d.csv"
         p = _sweep(net, out, "--dask", address)
         assert f"dask: 2 worker(s) at {address}" in p.stderr
-    _same(read_study(out)[0], reference)
+    assert_same_study(read_study(out)[0], reference)
 
 
 def test_a_worker_killed_mid_sweep_loses_no_run(net, reference, tmp_path):
@@ -191,7 +180,7 @@ def test_a_worker_killed_mid_sweep_loses_no_run(net, reference, tmp_path):
         assert "Remove worker" in (tmp_path / "scheduler.log").read_text()
     df = read_study(out)[0]
     assert df["run_id"].is_unique and (df["status"] == "ok").all()
-    _same(df, reference)
+    assert_same_study(df, reference)
 
 
 def test_a_local_dask_cluster_gives_the_same_table(net, reference, tmp_path):
@@ -199,7 +188,7 @@ def test_a_local_dask_cluster_gives_the_same_table(net, reference, tmp_path):
     out = tmp_path / "l.parquet"
     p = _sweep(net, out, "--dask", "local", "--jobs", "2")
     assert "dask: 2 worker(s)" in p.stderr and "dashboard" in p.stderr
-    _same(read_study(out)[0], reference)
+    assert_same_study(read_study(out)[0], reference)
 
 
 @pytest.mark.parametrize("jobs", ["1", "2"])
@@ -218,7 +207,7 @@ def test_ctrl_c_stops_the_sweep_and_records_no_interrupted_run(net, reference, t
     text = journal_path(out).read_text()
     assert "interrupted at t" not in text  # the run cut short is not a row
     _sweep(net, out, "--jobs", jobs)
-    _same(read_study(out)[0], reference)
+    assert_same_study(read_study(out)[0], reference)
 
 
 def test_a_worker_process_killed_mid_sweep_loses_no_run(net, reference, tmp_path):
@@ -240,4 +229,4 @@ def test_a_worker_process_killed_mid_sweep_loses_no_run(net, reference, tmp_path
             os.killpg(p.pid, signal.SIGKILL)
     assert p.returncode == 0, stderr
     assert "(12 run now, 0 from the journal)" in stdout
-    _same(read_study(out)[0], reference)
+    assert_same_study(read_study(out)[0], reference)
