@@ -1308,6 +1308,17 @@ def main(argv: list[str] | None = None) -> int:
     print(f"eleves-cir benchmarks ({mode}): {environment()}\n", flush=True)
     report: list[str] = []
     raw: dict = {"mode": mode, "environment": environment()}
+
+    def section(name: str, doing: str, bench, heading: str) -> dict:
+        """Run one section if it is asked for: its figures (empty when not run), its table in
+        the report."""
+        if name not in sections:
+            return {}
+        print(doing)
+        text, raw[name] = bench(args)
+        report.append(f"## {heading}\n\n" + text)
+        return raw[name]
+
     res: list[CaseResult] = []
     if sections & {"cases", "refs"}:
         print("cases (each in a cold and a warm process):")
@@ -1315,42 +1326,23 @@ def main(argv: list[str] | None = None) -> int:
         res = bench_cases(args, [c for c in cases(args) if want is None or c.name in want])
         report.append("## Cases\n\n" + print_cases(res, args.quick))
         raw["cases"] = {r.case.name: {"cold": r.cold, "warm": r.warm, "scale": r.scale} for r in res}
-    if "refs" in sections:
-        print("references:")
-        text, raw["refs"] = bench_refs(args, res)
-        report.append("## References (same model, same horizon)\n\n" + text)
-    scaling: dict = {}
-    if "scaling" in sections:
-        print("scaling:")
-        text, scaling = bench_scaling(args)
-        raw["scaling"] = scaling
-        report.append("## Scaling\n\n" + text)
-    big: dict = {}
-    if "big" in sections:
-        print("large netlist:")
-        text, big = bench_big(args)
-        raw["big"] = big
-        report.append("## A 10,000-component netlist\n\n" + text)
-    analyses: dict = {}
-    if "analyses" in sections:
-        print("analyses (op, ac):")
-        text, analyses = bench_analyses(args)
-        raw["analyses"] = analyses
-        report.append("## Operating point and small-signal sweep of the large net\n\n" + text)
+    section("refs", "references:", lambda a: bench_refs(a, res),
+            "References (same model, same horizon)")
+    scaling = section("scaling", "scaling:", bench_scaling, "Scaling")
+    big = section("big", "large netlist:", bench_big, "A 10,000-component netlist")
+    analyses = section("analyses", "analyses (op, ac):", bench_analyses,
+                       "Operating point and small-signal sweep of the large net")
     report.append("## Targets (issue 6)\n\n" + targets(res, scaling, big, args.full))
     if analyses:
         report.append("## Targets (issue 18)\n\n" + analyses_targets(analyses))
     # the sections after the targets, in their order: (name, what is printed, bench, heading)
-    for name, doing, bench, heading in (
-            ("rebind", "run-time parameters:", bench_rebind, "Run-time parameters (issue 15)"),
-            ("startup", "start-up (whole processes):", bench_startup, "Start-up (whole processes)"),
-            ("sweep", "sweeps (the paper EV, 64 runs):", bench_sweep, "Sweeps (issue 16)"),
-            ("firstrun", "first run after an install:", bench_firstrun,
-             "First run after an install")):
-        if name in sections:
-            print(doing)
-            text, raw[name] = bench(args)
-            report.append(f"## {heading}\n\n" + text)
+    for row in (("rebind", "run-time parameters:", bench_rebind, "Run-time parameters (issue 15)"),
+                ("startup", "start-up (whole processes):", bench_startup,
+                 "Start-up (whole processes)"),
+                ("sweep", "sweeps (the paper EV, 64 runs):", bench_sweep, "Sweeps (issue 16)"),
+                ("firstrun", "first run after an install:", bench_firstrun,
+                 "First run after an install")):
+        section(*row)
     elapsed = time.perf_counter() - t_start
     if code_digest() != digest0:
         report.append(f"WARNING: the code changed during the run (now at {code_state()}): the figures "
