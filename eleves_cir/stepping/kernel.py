@@ -86,7 +86,10 @@ from ..codegen.llvm import NATIVE_FUNCTION_TYPE
 # whose estimated remaining error rho / (1 - rho) * |update| is within it, when the update is
 # already at most SIZE_CAP tolerances (the estimate is trusted only that close: from farther
 # away, a kink of clamp() or if() met on the way spoils it); RATE_FLOOR is the smallest
-# contraction rate believed at a step's first update
+# contraction rate believed at a step's first update (which it no longer ends on its own: a rate
+# believed from the factors' past let a first update of up to SIZE_CAP tolerances through, and a
+# diode bridge's far node came out 2.66 V off a full Newton's; tests/validation/
+# test_newton_tolerance.py)
 # (measured: a cap of 1000 saves 2 % of the paper's Newton iterations but lets the switched buck
 # converter, with a chord Jacobian borrowed from another marking, drift 1 % from the reference)
 RATE_FLOOR = 1e-4
@@ -1400,18 +1403,20 @@ def kernel(model, glu, pat, events, opts, span, sl, carried, records):
                 rho = max(slot_rate[slot] * max(1.0, size / slot_first[slot]), RATE_FLOOR)
             else:
                 rho = -1.0
-            if size <= 1.0:
+            # an update within the tolerance ends Newton, unless the chord iteration's rate says
+            # the error it leaves is not (rho / (1 - rho) * |update| > tol: a slow contraction)
+            if size <= 1.0 and (rho < 0.0 or (rho < 1.0 and rho / (1.0 - rho) * size <= 1.0)):
                 converged = True
                 break
             # the error left after this update, |error| <= rho / (1 - rho) * |update| (as in IDA
             # and RADAU5), within the tolerance
             if (0.0 <= rho < 0.9 and size <= SIZE_CAP and rho / (1.0 - rho) * size <= 1.0
-                    and not first_init):
+                    and not first_init and it > 1):
                 converged = True
                 break
             if it > 1:
                 ratio = size / prev
-                if 0.5 <= ratio <= 2.0 and size <= 10.0:
+                if 0.5 <= ratio <= 2.0 and size <= 10.0 and it - 1 > it_fresh and fresh:
                     converged = True  # no more contraction this close: the rounding floor
                     break
             # stale factors that will need many more updates at their rate (a kink of clamp()
