@@ -53,13 +53,14 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.sparse import csr_matrix
+from scipy.sparse.csgraph import maximum_bipartite_matching
 
 from ..errors import RunError
 from ..language import expr as E
 from . import params as P
 from .elimination import Row, coef, constant
 from .elimination import value as coef_value
-from .matching import adjacency, maximum_matching
 
 
 def der_name(place: str, order: int = 1) -> str:
@@ -130,7 +131,7 @@ def _places_of(row, places: set[str]) -> set[str]:
 
 def needs_reduction(rows: list, active: list[bool], places: list[str], states: set[str]) -> bool:
     """True when the active rows do not determine the algebraic places and the state
-    derivatives with the states held (one maximum matching, :mod:`.matching`)."""
+    derivatives with the states held (one maximum matching, ``scipy.sparse.csgraph``)."""
     pset = set(places)
     col = {p: j for j, p in enumerate(places)}  # the column of a state stands for its derivative
     r, c = [], []
@@ -149,8 +150,9 @@ def needs_reduction(rows: list, active: list[bool], places: list[str], states: s
         return True
     if not act:
         return False
-    match = maximum_matching(adjacency(len(act), zip(r, c)), len(places))
-    return min(match) < 0
+    m = csr_matrix((np.ones(len(r)), (r, c)), shape=(len(act), len(places)))
+    match = maximum_bipartite_matching(m, perm_type="column")
+    return bool(np.any(np.asarray(match) < 0))
 
 
 class _Graph:
@@ -243,15 +245,16 @@ def pantelides(rows: list, active: list[bool], places: list[str]) -> tuple[_Grap
             continue
         p0, p1 = _row_places(row, pset)
         g.equation(k, 0, [g.var(p, 0) for p in p0] + [g.var(p, 1) for p in p1])
-    # a maximum matching first (Hopcroft-Karp), so that only the equations left over run the DFS
+    # a maximum matching first (scipy), so that only the equations left over run the DFS
     n_eq, n_var = len(g.eq_key), len(g.var_key)
     r = [e for e in range(n_eq) for j in g.eq_inc[e] if g.highest(j)]
     c = [j for e in range(n_eq) for j in g.eq_inc[e] if g.highest(j)]
     if n_eq and r:
-        match = maximum_matching(adjacency(n_eq, zip(r, c)), n_var)
+        m = csr_matrix((np.ones(len(r)), (r, c)), shape=(n_eq, n_var))
+        match = np.asarray(maximum_bipartite_matching(m, perm_type="column"))
         for e, j in enumerate(match):
             if j >= 0:
-                g.assign[j] = e
+                g.assign[int(j)] = e
     matched = {g.assign[j] for j in range(n_var) if g.assign[j] >= 0}
     limit = 2 * len(places) + 8  # differentiations; a structurally singular net would loop
     for k0 in range(n_eq):
@@ -519,50 +522,19 @@ def _equilibrated(J: np.ndarray) -> np.ndarray:
     return A / np.where(c > 0, c, 1.0)[None, :]
 
 
-SMALL_LU = 200  # up to this many places the pivots come from _lu_diagonal first
-
-
-def _lu_diagonal(A: np.ndarray) -> np.ndarray:
-    """The diagonal of U of a partially pivoted LU of the square ``A`` (LAPACK's unblocked
-    dgetf2 written in numpy: the first largest entry of each column as pivot, a rank-one
-    update); 200 rows in 8 ms."""
-    U = np.array(A, dtype=float)
-    n = U.shape[0]
-    for j in range(n - 1):
-        p = j + int(np.argmax(np.abs(U[j:, j])))
-        if U[p, j] != 0.0:
-            if p != j:
-                U[[j, p]] = U[[p, j]]
-            U[j + 1:, j] /= U[j, j]
-            U[j + 1:, j + 1:] -= np.outer(U[j + 1:, j], U[j, j + 1:])
-    return np.diag(U).copy()
-
-
 def singular_matrix(J: np.ndarray | None) -> bool:
     """Whether the (equilibrated) initialisation Jacobian is singular: a zero row or column, or
-    a pivot of a partially pivoted LU (scipy.linalg.lu_factor) below 1e-13 (the kernel refuses
-    pivots below 1e-13 of their column too).
-
-    Up to SMALL_LU rows a numpy LU (:func:`_lu_diagonal`) answers when its pivots are all above
-    1e-10: importing scipy.linalg costs 0.19 s of an ``elevesc check`` that needs only this
-    factorisation (scipy 1.17's array-API layer imports numpy.f2py and numpy.testing).  Its
-    pivots differ from LAPACK's (blocked, FMA) by roundings, some 1e-16 of the entries (1 here):
-    a pivot above 1e-10 is above 1e-13 in both.  Below 1e-10, near singular, where the
-    roundings decide, LAPACK's pivots decide as before (tests/unit/test_matching.py compares
-    the two; over the 191 checks of the repository's netlists the smallest pivots agree to
-    2e-16)."""
+    a pivot of a partially pivoted LU below 1e-13 (the kernel refuses pivots below 1e-13 of
+    their column too)."""
     if J is None or J.size == 0:
         return False
     if J.shape[0] != J.shape[1]:
         return True
+    import scipy.linalg as sla
     A = _equilibrated(J)
     if np.any(np.max(np.abs(A), axis=1) == 0) or np.any(np.max(np.abs(A), axis=0) == 0):
         return True
-    if A.shape[0] <= SMALL_LU and np.min(np.abs(_lu_diagonal(A))) > 1e-10:
-        return False
     import warnings
-
-    import scipy.linalg as sla
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", sla.LinAlgWarning)  # a zero pivot is the answer here
         lu, _ = sla.lu_factor(A, check_finite=False)

@@ -1,12 +1,11 @@
 """Structural analysis of a net: is each marking's system square and structurally regular?
 
-A maximum bipartite matching between active relations and places (:mod:`.matching`: the one
-``scipy.sparse.csgraph.maximum_bipartite_matching`` finds, without importing scipy) finds the
-relations and places left over when the system is over- or under-determined.  From the unmatched
-ones, alternating paths give the whole over- (under-) determined block of the Dulmage-Mendelsohn
-decomposition: the relations that compete for too few places, or the places that share too few
-relations.  That block does not depend on which maximum matching was found, so the error can name
-it, with the source lines, stably.
+A maximum bipartite matching between active relations and places
+(``scipy.sparse.csgraph.maximum_bipartite_matching``) finds the relations and places left over
+when the system is over- or under-determined.  From the unmatched ones, alternating paths give the
+whole over- (under-) determined block of the Dulmage-Mendelsohn decomposition: the relations that
+compete for too few places, or the places that share too few relations.  That block does not depend
+on which maximum matching was found, so the error can name it, with the source lines, stably.
 """
 
 from __future__ import annotations
@@ -14,8 +13,11 @@ from __future__ import annotations
 from collections import deque
 from dataclasses import dataclass
 
+import numpy as np
+import scipy.sparse as sp
+from scipy.sparse.csgraph import maximum_bipartite_matching
+
 from ..net import Net
-from .matching import adjacency, maximum_matching
 
 
 def active_rows(net: Net, marking: dict[str, int]) -> list[int]:
@@ -28,17 +30,20 @@ def initial_marking(net: Net) -> dict[str, int]:
     return {m.name: m.tokens for m in net.modes}
 
 
-def incidence(net: Net, rows: list[int]) -> list[list[int]]:
-    """Relation x place incidence (any arc) of the given rows: per row (position in ``rows``),
-    the indices of its places, ascending and distinct."""
+def incidence(net: Net, rows: list[int]) -> sp.csr_matrix:
+    """Relation x place incidence (any arc) of the given rows."""
     pidx = {p.name: j for j, p in enumerate(net.places)}
     tpos = {net.transitions[i].name: k for k, i in enumerate(rows)}
-    edges = []
+    r, c = [], []
     for a in net.arcs:
         k = tpos.get(a.transition)
         if k is not None and a.place in pidx:
-            edges.append((k, pidx[a.place]))
-    return adjacency(len(rows), edges)
+            r.append(k)
+            c.append(pidx[a.place])
+    data = np.ones(len(r))
+    m = sp.csr_matrix((data, (r, c)), shape=(len(rows), len(net.places)))
+    m.sum_duplicates()
+    return m
 
 
 @dataclass(frozen=True)
@@ -66,11 +71,11 @@ def structural_issues(net: Net, marking: dict[str, int] | None = None) -> list[S
     if n_pl == 0:
         return [StructuralIssue("under", "the system has no variables", (), (), (), ())]
     inc = incidence(net, rows)
-    match_row = maximum_matching(inc, n_pl)  # row -> col / -1
-    match_col = [-1] * n_pl
+    match_row = np.asarray(maximum_bipartite_matching(inc, perm_type="column"))  # row -> col / -1
+    match_col = np.full(n_pl, -1, dtype=int)
     for k, c in enumerate(match_row):
         if c >= 0:
-            match_col[c] = k
+            match_col[int(c)] = k
     free_rows = [k for k, c in enumerate(match_row) if c < 0]
     free_cols = [j for j in range(n_pl) if match_col[j] < 0]
     mode_note = ""
@@ -79,19 +84,17 @@ def structural_issues(net: Net, marking: dict[str, int] | None = None) -> list[S
         mode_note = f" (marking: {', '.join(marked) or 'none'})"
     issues = []
     if free_cols:
-        by_place: list[list[int]] = [[] for _ in range(n_pl)]
-        for k, cols in enumerate(inc):
-            for j in cols:
-                by_place[j].append(k)
+        csc = inc.tocsc()
         seen_c, seen_r = set(free_cols), set()
         q = deque(free_cols)
         while q:  # place -> a relation that involves it -> the place that relation is matched to
             j = q.popleft()
-            for k in by_place[j]:
+            for k in csc.indices[csc.indptr[j]:csc.indptr[j + 1]]:
+                k = int(k)
                 if k in seen_r:
                     continue
                 seen_r.add(k)
-                jj = match_row[k]
+                jj = int(match_row[k])
                 if jj >= 0 and jj not in seen_c:
                     seen_c.add(jj)
                     q.append(jj)
@@ -102,15 +105,17 @@ def structural_issues(net: Net, marking: dict[str, int] | None = None) -> list[S
             f"no relation determines {len(free_cols)} place(s)",
             tuple(free_cols), (), tuple(sorted(seen_c)), tuple(sorted(rows[k] for k in seen_r))))
     if free_rows:
+        csr = inc
         seen_r, seen_c = set(free_rows), set()
         q = deque(free_rows)
         while q:  # relation -> a place it involves -> the relation that place is matched to
             k = q.popleft()
-            for j in inc[k]:
+            for j in csr.indices[csr.indptr[k]:csr.indptr[k + 1]]:
+                j = int(j)
                 if j in seen_c:
                     continue
                 seen_c.add(j)
-                kk = match_col[j]
+                kk = int(match_col[j])
                 if kk >= 0 and kk not in seen_r:
                     seen_r.add(kk)
                     q.append(kk)

@@ -196,9 +196,11 @@ class System:
                     for r, c in zip(lay.jac_rows, lay.jac_cols):
                         if int(r) in pos and not st[c]:
                             pat[pos[int(r)], c] = True
-                from ..reduction.matching import maximum_matching
-                match = maximum_matching([np.flatnonzero(r).tolist() for r in pat], self.n)
-                ok = min(match) >= 0
+                import scipy.sparse as sp
+                from scipy.sparse.csgraph import maximum_bipartite_matching
+                match = maximum_bipartite_matching(sp.csr_matrix(pat.astype(float)),
+                                                   perm_type="column")
+                ok = bool(np.all(np.asarray(match) >= 0))
             memo[key] = ok
         return memo[key]
 
@@ -296,8 +298,8 @@ def band_order(rows, names: list[str]) -> list[str]:
     coupled when a relation uses both), so that the Jacobian is banded: a chain of N cells
     then factorises in O(N), where the alphabetical order of the names (``C1``, ``C10``,
     ``C100``, ...) filled the factors of a 256-cell chain with 4.5 times more non-zeros."""
-    # scipy.sparse here, not at the module's top: ``elevesc check`` imports this module for
-    # index_analysis and never needs scipy (0.17 s of its import)
+    # scipy.sparse here, not at the module's top: what imports this module for its types or
+    # index_analysis (elevesc check) may not need the bandwidth order
     import scipy.sparse as sp
     from scipy.sparse.csgraph import reverse_cuthill_mckee
     if len(names) < 3:

@@ -16,10 +16,10 @@ from tests.conftest import EXAMPLES, NETLISTS, ROOT
 RC = EXAMPLES / "rc_step.cir"
 
 # what a command that does not step should not pay for (measured with python -X importtime,
-# warm: numpy 0.05 s, scipy.sparse or scipy.linalg 0.17 s, numba 0.13 s)
+# warm: numpy 0.05 s, scipy.sparse or scipy.linalg 0.17 s, numba 0.13 s); check and compile
+# need scipy (its maximum matching and LU), --help and lib need no arrays at all
 KERNEL = ("numba", "llvmlite", "eleves_cir.stepping.kernel", "eleves_cir.stepping.solver",
           "eleves_cir.codegen.llvm")
-SCIPY = ("scipy.sparse", "scipy.linalg", "scipy.sparse.csgraph")
 ARRAYS = ("numpy", "scipy")
 PLOTS = ("matplotlib", "pyarrow", "pandas")
 
@@ -51,27 +51,28 @@ def test_help_and_lib_load_no_arrays(args):
 
 
 @pytest.mark.parametrize("model", [RC, NETLISTS / "ev4wd_paper.cir"], ids=["rc_step", "ev"])
-def test_check_loads_neither_scipy_nor_the_kernel(model):
+def test_check_loads_no_stepping_code(model):
     """check: the compile, the structural analysis and the index reduction of every reachable
-    marking (matching and a small LU in numpy), with no scipy and no stepping code."""
+    marking (scipy's matching and LU), with no stepping code, numba or plotting."""
     modules, p = _loaded("check", str(model))
     assert p.returncode == 0 and ": ok (" in p.stdout, p.stderr
-    assert _imported(modules, SCIPY + KERNEL + PLOTS) == []
+    assert _imported(modules, KERNEL + PLOTS) == []
+    assert "scipy.sparse.csgraph" in modules  # the matching is scipy's
 
 
-def test_compile_loads_neither_scipy_nor_the_kernel(tmp_path):
+def test_compile_loads_no_stepping_code(tmp_path):
     modules, p = _loaded("compile", str(RC), "-o", str(tmp_path / "rc.net"))
     assert p.returncode == 0, p.stderr
     assert (tmp_path / "rc.net").is_file()
-    assert _imported(modules, SCIPY + KERNEL + PLOTS) == []
+    assert _imported(modules, KERNEL + PLOTS) == []
 
 
-def test_a_structural_error_is_reported_without_scipy():
-    """An over-determined net: the error names its relations as before, with no scipy."""
+def test_a_structural_error_is_reported_without_the_kernel():
+    """An over-determined net: the error names its relations as before, with no stepping code."""
     bad = ROOT / "tests" / "errors" / "cases" / "102_over_determined.cir"
     modules, p = _loaded("check", str(bad))
     assert p.returncode == 1 and "over-determined" in p.stderr and "X1.e2" in p.stderr, p.stderr
-    assert _imported(modules, SCIPY + KERNEL) == []
+    assert _imported(modules, KERNEL) == []
 
 
 def test_run_loads_the_kernel_but_no_plotting(tmp_path):
