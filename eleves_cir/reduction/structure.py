@@ -84,20 +84,8 @@ def structural_issues(net: Net, marking: dict[str, int] | None = None) -> list[S
         mode_note = f" (marking: {', '.join(marked) or 'none'})"
     issues = []
     if free_cols:
-        csc = inc.tocsc()
-        seen_c, seen_r = set(free_cols), set()
-        q = deque(free_cols)
-        while q:  # place -> a relation that involves it -> the place that relation is matched to
-            j = q.popleft()
-            for k in csc.indices[csc.indptr[j]:csc.indptr[j + 1]]:
-                k = int(k)
-                if k in seen_r:
-                    continue
-                seen_r.add(k)
-                jj = int(match_row[k])
-                if jj >= 0 and jj not in seen_c:
-                    seen_c.add(jj)
-                    q.append(jj)
+        # place -> a relation that involves it -> the place that relation is matched to
+        seen_c, seen_r = _alternating(inc.tocsc(), free_cols, match_row)
         kind = "under-determined" if n_rel <= n_pl else "structurally singular"
         issues.append(StructuralIssue(
             "under",
@@ -105,20 +93,8 @@ def structural_issues(net: Net, marking: dict[str, int] | None = None) -> list[S
             f"no relation determines {len(free_cols)} place(s)",
             tuple(free_cols), (), tuple(sorted(seen_c)), tuple(sorted(rows[k] for k in seen_r))))
     if free_rows:
-        csr = inc
-        seen_r, seen_c = set(free_rows), set()
-        q = deque(free_rows)
-        while q:  # relation -> a place it involves -> the relation that place is matched to
-            k = q.popleft()
-            for j in csr.indices[csr.indptr[k]:csr.indptr[k + 1]]:
-                j = int(j)
-                if j in seen_c:
-                    continue
-                seen_c.add(j)
-                kk = int(match_col[j])
-                if kk >= 0 and kk not in seen_r:
-                    seen_r.add(kk)
-                    q.append(kk)
+        # relation -> a place it involves -> the relation that place is matched to
+        seen_r, seen_c = _alternating(inc, free_rows, match_col)
         kind = "over-determined" if n_rel >= n_pl else "structurally singular"
         issues.append(StructuralIssue(
             "over",
@@ -127,6 +103,27 @@ def structural_issues(net: Net, marking: dict[str, int] | None = None) -> list[S
             (), tuple(rows[k] for k in free_rows), tuple(sorted(seen_c)),
             tuple(sorted(rows[k] for k in seen_r))))
     return issues
+
+
+def _alternating(adj, free: list[int], match) -> tuple[set[int], set[int]]:
+    """The vertices that alternating paths reach from the unmatched ``free`` ones: from a vertex
+    of one side (``adj``'s compressed rows: a CSR matrix, or the CSC of the other side) to each
+    neighbour, then along the matching (``match``: neighbour -> its mate, or -1) back to this
+    side.  (this side's reached vertices, the other side's)."""
+    seen, other = set(free), set()
+    q = deque(free)
+    while q:
+        a = q.popleft()
+        for b in adj.indices[adj.indptr[a]:adj.indptr[a + 1]]:
+            b = int(b)
+            if b in other:
+                continue
+            other.add(b)
+            aa = int(match[b])
+            if aa >= 0 and aa not in seen:
+                seen.add(aa)
+                q.append(aa)
+    return seen, other
 
 
 def _place_note(net: Net, j: int) -> str:
