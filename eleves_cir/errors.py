@@ -180,6 +180,9 @@ def did_you_mean(name: str, candidates: Iterable[str]) -> str | None:
     if len(pool) > 5000:  # difflib is quadratic-ish: keep hints cheap on huge netlists
         pool = [c for c in pool if c[:1].lower() == name[:1].lower()][:5000]
     folded = [c for c in pool if c.lower() == name.lower()]
+    # 'R' for 'R1.R': the same name inside an instance (a hierarchical name's last part)
+    folded += [c for c in pool if "." in c and "." not in name
+               and c.rpartition(".")[2].lower() == name.lower() and c not in folded]
     cutoff = 0.5 if len(name) <= 3 else 0.6  # 'Rx' is close to 'Rs'
     close = folded + [c for c in difflib.get_close_matches(name, pool, n=3, cutoff=cutoff)
                       if c not in folded]
