@@ -9,7 +9,8 @@ A ``.net`` is plain text, one fact a line, in sections::
     [modes]        NAME | TOKENS                           ; origin
     [transitions]  NAME | MODES | NONLINEAR | SOURCE       ; origin
     [arcs]         TRANSITION | PLACE | lin|der|nl | WEIGHT
-    [events]       NAME | INPUTS | OUTPUTS | GUARD         ; origin
+    [events]       NAME | INPUTS | OUTPUTS | GUARD         ; origin   (after a '*' line: how the
+                   run will place their instants)
     [outputs]      NAME | EXPR                             ; origin
     [analysis]     KIND | KEY | VALUE                       (KIND: tran, options or ac)
     [metrics]      NAME | EXPR | UNIT                      ; origin   (only when there are any)
@@ -191,6 +192,22 @@ def write_net(net: Net, origins: bool = True) -> str:
     return _write(net.canonical(), origins)
 
 
+def _event_summary(n: Net) -> list[str]:
+    """A comment line (readers skip it): how the run will place the events' instants (issue 17):
+    a guard of time and parameters alone exactly, one on places at the root of the step's
+    interpolant, or on the step grid where ``locate_events`` is 0."""
+    if not n.events:
+        return []
+    params = {p.name for p in n.params}
+    on_time = sum(1 for e in n.events if E.symbols(e.guard) <= params | {E.TIME})
+    grid = any(k == "locate_events" and not v for _, k, v in n.analysis)
+    if grid:
+        return [f"* {len(n.events)} event(s), fired on the step grid (locate_events = 0)"]
+    return [f"* {len(n.events)} event(s), each located within its step: {on_time} with a guard of "
+            f"time alone (exactly), {len(n.events) - on_time} with a guard on places (on the "
+            "step's interpolant)"]
+
+
 def _write(n: Net, origins: bool) -> str:
     out = [f"{FORMAT} {VERSION}"]
     if n.source_name:
@@ -212,8 +229,9 @@ def _write(n: Net, origins: bool) -> str:
     section("transitions", [_line([t.name, ",".join(t.modes) or "*", _fmt(t.nonlinear),
                                    _fmt(t.source)], org(t)) for t in n.transitions])
     section("arcs", [" | ".join([a.transition, a.place, a.kind, _fmt(a.weight)]) for a in n.arcs])
-    section("events", [_line([e.name, ",".join(e.inputs), ",".join(e.outputs), _fmt(e.guard)], org(e))
-                       for e in n.events])
+    section("events", _event_summary(n) + [
+        _line([e.name, ",".join(e.inputs), ",".join(e.outputs), _fmt(e.guard)], org(e))
+        for e in n.events])
     section("outputs", [_line([o.name, _fmt(o.expr)], org(o)) for o in n.outputs])
     section("analysis", [f"{kind} | {k} | {v if isinstance(v, str) else E.format_number(v)}"
                          for kind, k, v in n.analysis])
