@@ -143,6 +143,10 @@ class KernelStatus(IntEnum):
     ACCURACY_LOST = 6   # a linear solve that refinement does not settle (failure: time, row of
     #                     the largest scaled residual, size of the correction left in
     #                     tolerances, iterations = refinements, place of that correction)
+    INIT_FAILED = 7     # a consistent initialisation (at the start of a call, or after a firing)
+    #                     whose Newton did not converge: the caller solves it by the robust path
+    #                     (damped Newton, homotopies) and calls again with an initialisation
+    #                     there; x still holds the point before it (failure: as NEWTON_FAILED)
 
 
 class Model(NamedTuple):
@@ -271,10 +275,19 @@ KS_CACHE_SLOT, KS_CACHE_VER, KS_LAST_SLOT = 4, 8, 12
 KS_DAMP, KS_HAVE_PREV, KS_RECORDS = 16, 17, 18
 KS_LEN = 19
 # stats (Records): Newton iterations, factorisations, firings, Jacobian refreshes, instants
-# located within a step, steps taken as parts of a step
+# located within a step, steps taken as parts of a step (up to a located event, and its rest),
+# grid steps taken in sub-steps, and those sub-steps
 ST_NEWTON, ST_FACTORISATIONS, ST_FIRINGS, ST_REFRESHES = 0, 1, 2, 3
-ST_LOCATED, ST_PARTS = 4, 5
-ST_LEN = 6
+ST_LOCATED, ST_PARTS, ST_SUBSTEPPED, ST_SUBSTEPS = 4, 5, 6, 7
+ST_LEN = 8
+# sub-steps (issue 18): a step whose Newton fails (no convergence in max_newton iterations, a
+# non-finite iterate, a Jacobian that cannot be factorised at an iterate) is taken again from
+# its start in sub-steps of half its length, each halved again where it fails, at most
+# SUBSTEP_HALVINGS times in a grid step (the smallest sub-step h / 1024), before the failure
+# is the run's; a sub-step that would leave less than SUBSTEP_MERGE of a sub-step before the
+# grid point goes to the grid point
+SUBSTEP_HALVINGS = 10
+SUBSTEP_MERGE = 1e-3
 # event location (solver.py's _Run._to_grid is the reference, and the reasons): the snap,
 # relative to the step and in roundings of the time; the located crossings that fire nothing in
 # one step at most
@@ -282,10 +295,12 @@ EVENT_SNAP = 1e-9
 EVENT_ROUNDING = 16 * 2.220446049250313e-16
 EVENT_MISSES = 4
 # failure (Records): time [s], relation (row), size (residual norm, or correction in
-# tolerances), iterations (or refinements), place (column), and 1.0 when a derivative is not a
-# number (SINGULAR)
+# tolerances), iterations (or refinements), place (column), 1.0 when a derivative is not a
+# number (SINGULAR), the halvings of the grid step in which it failed and the length [s] of
+# the (sub-)step that failed
 F_TIME, F_ROW, F_SIZE, F_ITERATIONS, F_PLACE, F_NONFINITE = 0, 1, 2, 3, 4, 5
-F_LEN = 6
+F_HALVINGS, F_SUBSTEP = 6, 7
+F_LEN = 8
 
 
 class Failure(NamedTuple):
@@ -297,13 +312,16 @@ class Failure(NamedTuple):
     iterations: int
     place: int
     nonfinite: bool
+    halvings: int = 0     # how often the failing grid step was halved (sub-steps)
+    substep: float = 0.0  # [s] the length of the step or sub-step that failed
 
 
 def failure(records: Records) -> Failure:
     """The account of the failure the last call reported (see KernelStatus)."""
     f = records.failure
     return Failure(float(f[F_TIME]), int(f[F_ROW]), float(f[F_SIZE]), int(f[F_ITERATIONS]),
-                   int(f[F_PLACE]), bool(f[F_NONFINITE] > 0.5))
+                   int(f[F_PLACE]), bool(f[F_NONFINITE] > 0.5), int(f[F_HALVINGS]),
+                   float(f[F_SUBSTEP]))
 
 
 # first-class function arguments are what let one compiled kernel serve every net
@@ -564,6 +582,14 @@ def _symbolic(slot, perm, act, alpha, mode_init, pat, jbuf, w, sl):
         w[j] = 0.0
 
 
+@numba.njit(cache=True, error_model="numpy", inline="always")
+def _factors(sl, slot):
+    """The factors of slot, as the factorisation and the solves read them: values, columns,
+    L's and U's row pointers (row i: L at lp[i]..up[i], U at up[i]..lp[i + 1]), 1 / U's
+    diagonal, row order (views; inlined, the same loads as written out)."""
+    return sl.LUv[slot], sl.LUc[slot], sl.Lptr[slot], sl.Uptr[slot], sl.dinv[slot], sl.perm[slot]
+
+
 @numba.njit(cache=True, error_model="numpy")
 def _refactor(slot, perm, act, alpha, mode_init, pat, jbuf, w, colmax, sl, small):
     """Numeric LU of P·J into the slot's fixed pattern (row by row, no pivoting): O(flops of the
@@ -571,11 +597,7 @@ def _refactor(slot, perm, act, alpha, mode_init, pat, jbuf, w, colmax, sl, small
     below ``small`` times its column's largest entry: the row order found for an earlier
     Jacobian no longer suits this one, and the caller pivots anew."""
     n = perm.shape[0]
-    v = sl.LUv[slot]
-    c = sl.LUc[slot]
-    lp = sl.Lptr[slot]
-    up = sl.Uptr[slot]
-    di = sl.dinv[slot]
+    v, c, lp, up, di, _ = _factors(sl, slot)
     for j in range(n):
         colmax[j] = 0.0
     ok = True
@@ -634,12 +656,7 @@ def _solve_slot(slot, sl, b, tmp):
     """Solve with the factors of slot, in place on b (tmp: a work vector; d holds 1 / U's
     diagonal)."""
     n = b.shape[0]
-    v = sl.LUv[slot]
-    c = sl.LUc[slot]
-    lp = sl.Lptr[slot]
-    up = sl.Uptr[slot]
-    d = sl.dinv[slot]
-    pr = sl.perm[slot]
+    v, c, lp, up, d, pr = _factors(sl, slot)
     for i in range(n):
         tmp[i] = b[pr[i]]
     for i in range(n):
@@ -662,11 +679,7 @@ def _solve_slot_t(slot, sl, gen, b, tmp):
     y by active relation (b = e_j gives row j of J^-1). gen: the slot's factors are the generated
     code's, which keeps 1 / U's diagonal after the values."""
     n = b.shape[0]
-    v = sl.LUv[slot]
-    c = sl.LUc[slot]
-    lp = sl.Lptr[slot]
-    up = sl.Uptr[slot]
-    pr = sl.perm[slot]
+    v, c, lp, up, _, pr = _factors(sl, slot)
     dinv = sl.dinv
     nnz = lp[n]
     for i in range(n):
@@ -1017,6 +1030,16 @@ def _cache_refreshed(cache_slot, cache_ver, slot, kind, mver):
 
 
 @numba.njit(cache=True, error_model="numpy")
+def _forget(sl, slot, cache_slot, cache_ver):
+    """A slot whose refresh failed (its factors may be half overwritten): no longer used, and
+    no step kind's current slot."""
+    sl.used[slot] = False
+    for k in range(cache_slot.shape[0]):
+        if cache_slot[k] == slot:
+            cache_ver[k] = -1
+
+
+@numba.njit(cache=True, error_model="numpy")
 def _enabled_true(f_guard, x, t, marking, ev_in_ptr, ev_in_idx, gbuf, cand):
     """cand[e]: event e is enabled by the marking and its guard is true at (x, t); whether any
     is."""
@@ -1077,6 +1100,16 @@ def _snap(t, href):
     """How far after t the guards are evaluated in a firing round (their right limit), and
     within what an event's instant counts as a computed point's (solver.py's _Run._snap)."""
     return max(EVENT_SNAP * href, EVENT_ROUNDING * abs(t))
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _substep_end(t, sub_h, t_grid):
+    """The end of the sub-step of length sub_h [s] from t [s]: the grid point t_grid when less
+    than SUBSTEP_MERGE of a sub-step would be left before it."""
+    te = t + sub_h
+    if te >= t_grid - SUBSTEP_MERGE * sub_h:
+        return t_grid
+    return te
 
 
 @numba.njit(KERNEL_SIGNATURE, cache=True, error_model="numpy")
@@ -1185,6 +1218,10 @@ def kernel(model, glu, pat, events, opts, span, sl, carried, records):
     t_next = 0.0
     sub = False
     at_located = False  # x is a located event's point (xr: the interpolant a snap after it)
+    # sub-steps of a grid step whose Newton failed (SUBSTEP_HALVINGS): their length (0: none),
+    # and how often the grid step was halved
+    sub_h = 0.0
+    halvings = 0
     if not do_init and predict:
         have_prev = kstate[KS_HAVE_PREV]
         for j in range(n):
@@ -1231,7 +1268,12 @@ def kernel(model, glu, pat, events, opts, span, sl, carried, records):
         f_src(x.ctypes.data, t, sbuf.ctypes.data)
         # unknowns z: the new point (steps) or [state derivatives | algebraic places] (init)
         extrapolated = kind != 0 and kind != 3 and predict and not plain_guess
-        if kind == 3:
+        if kind == 3 and sub_h > 0.0:
+            # a sub-step after a failure: from the last point (an extrapolation is what may
+            # have led Newton astray)
+            for j in range(n):
+                z[j] = x[j]
+        elif kind == 3:
             # a part step: one Euler step of its length for the states
             for j in range(n):
                 z[j] = x[j] + (t - t_x) * xd[j] if is_state[j] else x[j]
@@ -1291,6 +1333,7 @@ def kernel(model, glu, pat, events, opts, span, sl, carried, records):
         if slot < 0 and not force_fresh and last_slot[kind] >= 0 and slot_used[last_slot[kind]]:
             slot = last_slot[kind]
         fresh = False
+        diverged = False  # a factorisation failed at this step's guess or iterate (sub-steps)
         first_init = kind == 0 and step == 0
         repivot = force_fresh  # a retry after a failed step also looks for a new row order
         # factors that contracted slowly at their last use are taken afresh at the first guess
@@ -1310,11 +1353,18 @@ def kernel(model, glu, pat, events, opts, span, sl, carried, records):
                     if phase != 0:
                         step -= 1
                     continue
-                status = KernelStatus.SINGULAR
-                break
-            fresh = True
-            exact = True
-            _cache_refreshed(cache_slot, cache_ver, slot, kind, mver)
+                if phase == 0 or halvings >= SUBSTEP_HALVINGS:
+                    status = KernelStatus.SINGULAR
+                    break
+                # a step's first guess (dense partial pivoting failed too: fresh factors would
+                # not do better): no Newton, the sub-steps below
+                diverged = True
+                fresh = True
+                _forget(sl, slot, cache_slot, cache_ver)
+            else:
+                fresh = True
+                exact = True
+                _cache_refreshed(cache_slot, cache_ver, slot, kind, mver)
         force_fresh = False
         last_slot[kind] = slot
         converged = False
@@ -1326,7 +1376,8 @@ def kernel(model, glu, pat, events, opts, span, sl, carried, records):
         retry_plain = False
         verify = False  # the point is a linear solve's, under refinement (see VERIFY_SIZE)
         refine = 0
-        while it < max_newton:
+        it_max = 0 if diverged else max_newton
+        while it < it_max:
             it += 1
             if kind == 0:
                 # (kind == 0 rather than the literal True: numba would compile a second copy of
@@ -1441,7 +1492,11 @@ def kernel(model, glu, pat, events, opts, span, sl, carried, records):
                     if extrapolated:
                         retry_plain = True
                         break
-                    status = KernelStatus.SINGULAR
+                    if phase == 0 or halvings >= SUBSTEP_HALVINGS:
+                        status = KernelStatus.SINGULAR
+                        break
+                    diverged = True  # an iterate where the Jacobian fails: the sub-steps below
+                    _forget(sl, slot, cache_slot, cache_ver)
                     break
                 last_slot[kind] = slot
                 fresh = True
@@ -1465,22 +1520,6 @@ def kernel(model, glu, pat, events, opts, span, sl, carried, records):
                 status = KernelStatus.ACCURACY_LOST
         if status != KernelStatus.DONE:
             break
-        if converged and not exact and not _residual_within(
-                z, x, t, alpha, kind == 0, pat, act, actpos, jbuf, f_nl, fbuf, sbuf, hist, F, xx, atol,
-                rtol, bound):
-            # factors borrowed from another marking judge the update by that marking's equations:
-            # an open switch's Roff·i row makes the update of a switch that just closed tiny
-            # however far the point is from this marking's solution (the samples at t = 0 and
-            # after each firing of a switched net were wrong). Their point stands only if its own
-            # residual is as small as a point within the tolerance leaves; else the step again,
-            # with fresh factors of this marking (outside Newton's loop, which stays as it was)
-            force_fresh = True
-            if phase != 0:
-                if kind == 3:
-                    sub = True
-                else:
-                    step -= 1
-            continue
         if not converged and extrapolated and (retry_plain or fresh):
             # a fresh Jacobian did not help from the extrapolated guess: from the last point
             plain_guess = True
@@ -1488,15 +1527,34 @@ def kernel(model, glu, pat, events, opts, span, sl, carried, records):
             if phase != 0:
                 step -= 1
             continue
+        if (not converged and not fresh) or (converged and not exact and not _residual_within(
+                z, x, t, alpha, kind == 0, pat, act, actpos, jbuf, f_nl, fbuf, sbuf, hist, F, xx, atol,
+                rtol, bound)):
+            # the step again from its start with fresh factors of this marking: once after a
+            # failure with stale ones; and when factors borrowed from another marking judged
+            # the update by that marking's equations (an open switch's Roff·i row makes the
+            # update of a switch that just closed tiny however far the point is from this
+            # marking's solution: the samples at t = 0 and after each firing of a switched net
+            # were wrong): their point stands only if its own residual is as small as a point
+            # within the tolerance leaves (checked outside Newton's loop, which stays as it was)
+            force_fresh = True
+            if phase != 0:
+                if kind == 3:
+                    sub = True
+                else:
+                    step -= 1
+            continue
         if not converged:
-            if not fresh:
-                # one retry from the start of the step with a fresh Jacobian
-                force_fresh = True
-                if phase != 0:
-                    if kind == 3:
-                        sub = True
-                    else:
-                        step -= 1
+            if phase != 0 and halvings < SUBSTEP_HALVINGS:
+                # sub-steps: the step again from its start (x at t_x), in halves of it; they go
+                # on to the grid point at that length (halved again where one fails), then the
+                # grid steps go on at their own length
+                if sub_h == 0.0:
+                    stats[ST_SUBSTEPPED] += 1
+                halvings += 1
+                sub_h = 0.5 * (t - t_x)
+                t_next = t_x + sub_h
+                sub = True
                 continue
             _point(z, x, kind == 0, is_state, xx)
             _residual(f_nl, z, xx, t, alpha, kind == 0, pat, act, fbuf, sbuf, hist, F)
@@ -1510,7 +1568,10 @@ def kernel(model, glu, pat, events, opts, span, sl, carried, records):
             failure[F_ROW] = act[worst]
             failure[F_SIZE] = np.sqrt(norm)
             failure[F_ITERATIONS] = it
-            status = KernelStatus.NEWTON_FAILED
+            if kind == 0:
+                status = KernelStatus.INIT_FAILED  # the caller's robust path (numerics)
+            else:
+                status = KernelStatus.NEWTON_FAILED
             break
         # accept
         if kind == 0:
@@ -1544,7 +1605,10 @@ def kernel(model, glu, pat, events, opts, span, sl, carried, records):
                 xprev[j] = x[j]
                 x[j] = xnew[j]
             if kind == 3:
-                stats[ST_PARTS] += 1
+                if sub_h > 0.0:
+                    stats[ST_SUBSTEPS] += 1
+                else:
+                    stats[ST_PARTS] += 1
                 have_prev = 0  # (the extrapolation assumes equal steps)
             elif predict:
                 have_prev = min(have_prev + 1, 2)
@@ -1616,7 +1680,8 @@ def kernel(model, glu, pat, events, opts, span, sl, carried, records):
                 phase = 0  # re-solve at the same t with the states held, then go on
                 continue
         fired_step = 0
-        if locate and t != tstart + step * h:
+        t_grid = tstart + step * h
+        if locate and at_located and t != t_grid:
             if phase == 1:
                 # a located crossing narrower than a snap fired nothing: the point solved as it
                 # is, in its marking (then the rest of the step)
@@ -1625,11 +1690,21 @@ def kernel(model, glu, pat, events, opts, span, sl, carried, records):
                 phase = 0
                 continue
             # after a firing within the step (and its re-solve): the rest of the step follows
+            # (in sub-steps when the step is sub-stepped)
             phase = 1
             at_located = False
-            t_next = tstart + step * h
+            t_next = t_grid if sub_h == 0.0 else _substep_end(t, sub_h, t_grid)
             sub = True
             continue
+        if sub_h > 0.0:
+            if t != t_grid:
+                # a sub-step done (and its firings, at its end): the next one
+                phase = 1
+                t_next = _substep_end(t, sub_h, t_grid)
+                sub = True
+                continue
+            sub_h = 0.0  # the grid point: full steps again
+            halvings = 0
         if phase == 0:
             phase = 1
             if step == 0:
@@ -1649,6 +1724,9 @@ def kernel(model, glu, pat, events, opts, span, sl, carried, records):
             for j in range(n):
                 rec_x[krec, j] = x[j]
             krec += 1
+    if status != KernelStatus.DONE:
+        failure[F_HALVINGS] = halvings
+        failure[F_SUBSTEP] = t - t_x if halvings > 0 else 0.0
     kstate[KS_DAMP] = damp
     kstate[KS_HAVE_PREV] = have_prev
     kstate[KS_RECORDS] = krec

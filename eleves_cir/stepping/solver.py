@@ -134,6 +134,28 @@ def _nan_error(name: str, origin: str | None, t: float, step: int) -> RunError:
                     hint="guard the expression with if() or max()")
 
 
+def _substep_end(t: float, sub_h: float, t_grid: float) -> float:
+    """The end of the sub-step of length sub_h [s] from t [s] (kernel._substep_end): the grid
+    point t_grid when less than kernel.SUBSTEP_MERGE of a sub-step would be left before it."""
+    from .kernel import SUBSTEP_MERGE
+    te = t + sub_h
+    return t_grid if te >= t_grid - SUBSTEP_MERGE * sub_h else te
+
+
+def _halved(err: RunError, halvings: int, substep: float) -> RunError:
+    """A step's error after its sub-steps failed too: the message says how far it halved."""
+    d = err.diagnostics[0]
+    note = (f"the step was halved {halvings} time{'s' if halvings != 1 else ''}, to a sub-step "
+            f"of {substep:.3g} s, and that failed too")
+    msg = str(d.message) + (f"\n  ({note})" if "\n" in str(d.message) else f"; {note}")
+    return (_Singular if isinstance(err, _Singular) else RunError)(msg, hint=d.hint)
+
+
+class _Singular(RunError):
+    """A singular or non-finite matrix (:meth:`_Run._singular`): in a step, a failure that
+    sub-steps may answer (:meth:`_Run._to_grid`)."""
+
+
 def _accuracy_error(name: str, origin: str | None, place: str, t: float, step: int, size: float,
                     refinements: int) -> RunError:
     """The error for a linear solve that iterative refinement does not settle: the place whose
@@ -290,6 +312,8 @@ class _Run:
         self.nfactor = 0
         self.located = 0  # firing instants located within a step
         self.parts = 0    # steps taken as parts of a grid step (up to an event, and its rest)
+        self.substepped = 0  # grid steps taken in sub-steps after a failed Newton (_to_grid)
+        self.substeps = 0    # and those sub-steps
         self.generated_lu_from: int | None = None  # compiled run: the step the generated LU began
         self.G_sparse = self.D_sparse = None  # above DENSE_LIMIT: G and D as CSR, made once
 
@@ -340,7 +364,7 @@ class _Run:
                     np.asarray(s.layout.names)[s.layout.is_state]))
             else:
                 notes = [SINGULAR_WHY]
-        err = RunError(msg + ":\n  " + "\n  ".join(notes))
+        err = _Singular(msg + ":\n  " + "\n  ".join(notes))
         return err
 
     # Newton ---------------------------------------------------------------------------------
@@ -482,10 +506,11 @@ class _Run:
             self.init_stages.append(f"t = {t:.9g} s: {stage.describe()}")
         return unpack(z)
 
-    def step(self, x, xd, t1, h, damped, part=False):
+    def step(self, x, xd, t1, h, damped, part=False, sub=False):
         """The step of length h [s] from (x, xd) to t1; ``part``: a part of a grid step (up to
         a located event, or the rest after it), whose matrix and factors are not kept (each has
-        its own length)."""
+        its own length); ``sub``: a part that is a sub-step after a failed Newton (counted as
+        such)."""
         alpha, beta = (1.0 / h, 0.0) if damped else (2.0 / h, 1.0)
         act = self.act
         Ga, Da = self.Ga, self.Da
@@ -518,7 +543,10 @@ class _Run:
         x1 = self.newton(residual, jacobian, x.copy(), t1, self.marking, key)
         if part:
             self.factors.pop(key, None)
-            self.parts += 1
+            if sub:
+                self.substeps += 1
+            else:
+                self.parts += 1
         xd1 = alpha * (x1 - x) - beta * xd
         return x1, xd1
 
@@ -579,9 +607,9 @@ class _Run:
 
     def _to_grid(self, x, xd, t0, t1, h1, damp, n):
         """The step from (x, xd) at t0 to the grid point t1 (length h1), with the events that
-        become enabled within it located and fired at their instants (option locate_events).
-        Returns (x1, xd1, damp) at t1, damp the damped steps still due before t1's step is
-        counted; the guards at t1 are the caller's.
+        become enabled within it located and fired at their instants (option locate_events),
+        and in sub-steps where its Newton fails. Returns (x1, xd1, damp) at t1, damp the damped
+        steps still due before t1's step is counted; the guards at t1 are the caller's.
 
         Where an enabled guard is true at the end of a step, its instant ts is the first at
         which it is true on the step's interpolant (:meth:`_locate`); unless ts is within a snap
@@ -592,37 +620,73 @@ class _Run:
         other fire together: the rounding of mathematically simultaneous crossings, four
         symmetric inverters, must not split them), and the rest of the grid step follows,
         damped if damp_steps asks (it counts as a step), located in its turn (it may be a few
-        roundings of t long: :meth:`step` takes a part in increments)."""
+        roundings of t long: :meth:`step` takes a part in increments).
+
+        Sub-steps (the kernel's twin, kernel.SUBSTEP_HALVINGS): a step or part whose Newton
+        does not converge (or meets a Jacobian that cannot be factorised) is taken again from
+        its start in sub-steps of half its length, trapezoidal (damped while damp_steps asks,
+        each counting as a step), to the grid point; one that fails is halved again, at most
+        SUBSTEP_HALVINGS times in the grid step, after which its error is the run's, saying so.
+        A sub-step's end is a step's end: its events are located within it and fire there."""
+        from .kernel import SUBSTEP_HALVINGS
         o = self.o
-        x1, xd1 = self.step(x, xd, t1, h1, damp > 0)
-        if not o.locate_events or not self.s.layout.event_names:
-            return x1, xd1, damp
-        self._finite(x1, t1, n)
+        locate = bool(o.locate_events and self.s.layout.event_names)
+        sub_h = 0.0   # the sub-steps' length [s] (0: none)
+        halvings = 0
+        te, he, part = t1, h1, False  # the next piece: to te [s], of length he [s]
         misses = 0
         while True:
-            snap = self._snap(t1)
-            cand = self._crossing(x1, t1 + snap)
-            if cand is None or misses >= EVENT_MISSES:
+            try:
+                x1, xd1 = self.step(x, xd, te, he, damp > 0, part=part, sub=sub_h > 0)
+                if locate or sub_h > 0:
+                    self._finite(x1, te, n)
+            except (numerics.NotConverged, _Singular) as err:
+                if halvings >= SUBSTEP_HALVINGS:
+                    raise _halved(err, halvings, he) from None
+                if sub_h == 0.0:
+                    self.substepped += 1
+                halvings += 1
+                sub_h = 0.5 * (te - t0)
+                te, he, part = t0 + sub_h, sub_h, True
+                continue
+            if locate and misses < EVENT_MISSES:
+                snap = self._snap(te)
+                cand = self._crossing(x1, te + snap)
+                if cand is not None:
+                    ts, xs = self._locate(x, xd, x1, xd1, t0, te, cand)
+                    if te - ts > snap:
+                        self.t = ts
+                        self.located += 1
+                        tr = ts + self._snap(ts)
+                        fired = self.fire(xs, ts, first=self._interpolant(x, xd, x1, xd1, t0, te, tr))
+                        self.firings += fired
+                        if fired:
+                            damp = int(o.damp_steps)
+                        else:
+                            # a crossing narrower than a snap: the point solved as it is, in its
+                            # marking
+                            misses += 1
+                            self.located -= 1
+                            xs[:], self.xd = self.consistent(xs, ts)
+                            damp = max(damp - 1, 0)
+                        x, xd, t0 = xs, self.xd, ts
+                        te = t1 if sub_h == 0.0 else _substep_end(t0, sub_h, t1)
+                        he, part = te - t0, True
+                        continue
+            if te == t1:
                 return x1, xd1, damp
-            ts, xs = self._locate(x, xd, x1, xd1, t0, t1, cand)
-            if t1 - ts <= snap:
-                return x1, xd1, damp  # at the end of the step: the caller fires them
-            self.t = ts
-            self.located += 1
-            tr = ts + self._snap(ts)
-            fired = self.fire(xs, ts, first=self._interpolant(x, xd, x1, xd1, t0, t1, tr))
-            self.firings += fired
+            # a sub-step's end within the grid step: a step's end, with its firings (the grid
+            # point's are the caller's)
+            damp = max(damp - 1, 0)
+            self.t = te
+            fired = self.fire(x1, te)
             if fired:
+                self.firings += fired
                 damp = int(o.damp_steps)
-            else:
-                # a crossing narrower than a snap: the point solved as it is, in its marking
-                misses += 1
-                self.located -= 1
-                xs[:], self.xd = self.consistent(xs, ts)
-                damp = max(damp - 1, 0)
-            x, xd, t0 = xs, self.xd, ts
-            x1, xd1 = self.step(x, xd, t1, t1 - t0, damp > 0, part=True)
-            self._finite(x1, t1, n)
+                xd1 = self.xd
+            x, xd, t0 = x1, xd1, te
+            te = _substep_end(t0, sub_h, t1)
+            he, part = te - t0, True
 
     def _snap(self, t: float) -> float:
         """How far after t [s] the guards are evaluated in a firing round: their right limit at
@@ -903,6 +967,8 @@ class _Run:
                 "newton_iterations": int(self.newton_iters), "firings": int(self.firings),
                 # firing instants located within a step, and the steps taken as parts of one
                 "events_located": int(self.located), "part_steps": int(self.parts),
+                # grid steps taken in sub-steps after a failed Newton, and those sub-steps
+                "substepped_steps": int(self.substepped), "substeps": int(self.substeps),
                 "factorisations": int(self.nfactor),
                 "markings": len(self.markings) if self.STEPPING.startswith("python") else None,
                 "wall_time_s": wall, "source": s.layout.net.source_name, "backend": s.functions.backend,
@@ -1086,7 +1152,7 @@ class _Restructure(Exception):
 
 
 _SUMMED = ("newton_iterations", "firings", "factorisations", "jacobian_refreshes", "wall_time_s",
-           "events_located", "part_steps")
+           "events_located", "part_steps", "substepped_steps", "substeps")
 
 
 def _joined(parts: list[Result], times: list[float]) -> Result:
@@ -1272,9 +1338,11 @@ class _CompiledRun(_Run):
             status, last, krec = fn.kernel(model, gen, pat, events, opts, span, sl, carried, rec)
             return K.KernelStatus(status), last, krec
 
-        # a restart within a step (a located firing changed the structure): initialised at its
-        # instant (not a sample), then the rest of that step as a call of its own
+        # a restart within a step (a located firing changed the structure, or an initialisation
+        # there was handed to the robust path): initialised at its instant (not a sample), then
+        # the rest of that step as a call of its own
         mid = None
+        handed = None  # (time, marking) of the last initialisation handed to the robust path
         if segment is not None and segment.time is not None and segment.time != self._t(done):
             mid = segment.time
             self.t = mid
@@ -1298,23 +1366,7 @@ class _CompiledRun(_Run):
                         mid = None
                 elif done < nfull or (first and (done < nsteps or nfull == nsteps)):
                     todo = 0 if first else min(chunk, nfull - done)
-                    x_start, mk_start = x.copy(), marking.copy()
                     status, last, krec = call(h, o.start, done, todo, nsteps, first, bool(o.predictor))
-                    if first and status == K.KernelStatus.NEWTON_FAILED:
-                        # the initialisation's Newton did not converge: damped Newton and the
-                        # homotopies in Python (numerics), then the kernel from that point
-                        err = self._kernel_error(status, K.failure(rec), rec.fired, stats, marking,
-                                                 last)
-                        try:
-                            x[:], extra = self._fallback_start(x_start, self._t(done), mk_start, err)
-                            stats[K.ST_NEWTON] += extra
-                        except RunError as exc:
-                            reason = exc
-                            self.step_no, self.t = last, self._t(last)
-                            break
-                        marking[:] = mk_start
-                        status, last, krec = call(h, o.start, done, todo, nsteps, first,
-                                                  bool(o.predictor))
                 elif first:
                     # a restart at the end of the shorter last step: its initialisation at the stop
                     # time (the kernel's times are tstart + step·h)
@@ -1332,6 +1384,32 @@ class _CompiledRun(_Run):
                     last = nsteps if last >= 1 else done
                 self.step_no = last
                 self.t = self._t(last)
+                if status == K.KernelStatus.INIT_FAILED:
+                    # a consistent initialisation (at the start, or after a firing) that the
+                    # kernel's Newton did not solve: damped Newton and the homotopies in Python
+                    # (numerics) from the point before it, the states held; then the kernel
+                    # initialises there again from that point and goes on
+                    fail = K.failure(rec)
+                    err = self._kernel_error(status, fail, rec.fired, stats, marking, last)
+                    here = (fail.time, marking.tobytes())
+                    if here == handed:
+                        reason = err  # the kernel's Newton fails from the robust path's point too
+                        break
+                    handed = here
+                    try:
+                        x[:], extra = self._fallback_start(x.copy(), fail.time, marking, err)
+                        stats[K.ST_NEWTON] += extra
+                    except RunError as exc:
+                        reason = exc
+                        break
+                    if mid is None:  # (a failed initialisation at a restart's instant keeps it)
+                        t_last = self._t(last)
+                        if abs(fail.time - t_last) > self._snap(t_last):
+                            done, mid = last - 1, fail.time  # after a firing within step `last`
+                        else:
+                            done = last
+                    first = True
+                    continue
                 if status != K.KernelStatus.DONE:
                     if (status in (K.KernelStatus.SINGULAR, K.KernelStatus.ACTIVE_ROWS)
                             and not s.index1(marking)):
@@ -1348,8 +1426,8 @@ class _CompiledRun(_Run):
                             r.step, r.time = last - 1, t_fire
                         r.values = self._values(x, r.time)
                         raise r
-                    reason = self._kernel_error(status, K.failure(rec), rec.fired, stats, marking,
-                                                last)
+                    reason = self._failure_error(status, K.failure(rec), rec.fired, stats, marking,
+                                                 last)
                     break
                 if not first:
                     done += todo
@@ -1388,13 +1466,21 @@ class _CompiledRun(_Run):
         return unpack(z)[0], stage.iterations
 
     def _counts(self, stats: np.ndarray) -> None:
-        from .kernel import ST_FACTORISATIONS, ST_FIRINGS, ST_LOCATED, ST_NEWTON, ST_PARTS, ST_REFRESHES
+        from .kernel import (ST_FACTORISATIONS, ST_FIRINGS, ST_LOCATED, ST_NEWTON, ST_PARTS,
+                             ST_REFRESHES, ST_SUBSTEPPED, ST_SUBSTEPS)
         self.newton_iters = int(stats[ST_NEWTON])
         self.nfactor = int(stats[ST_FACTORISATIONS])
         self.firings = int(stats[ST_FIRINGS])
         self.refreshes = int(stats[ST_REFRESHES])
         self.located = int(stats[ST_LOCATED])
         self.parts = int(stats[ST_PARTS])
+        self.substepped = int(stats[ST_SUBSTEPPED])
+        self.substeps = int(stats[ST_SUBSTEPS])
+
+    def _failure_error(self, status, fail, fired_log, stats, marking, step) -> RunError:
+        """:meth:`_kernel_error`, and for a step that failed in sub-steps, how far it halved."""
+        err = self._kernel_error(status, fail, fired_log, stats, marking, step)
+        return _halved(err, fail.halvings, fail.substep) if fail.halvings else err
 
     def _kernel_error(self, status, fail, fired_log, stats, marking, step) -> RunError:
         """The error a failed call of the kernel stands for: status a KernelStatus, fail its
@@ -1403,7 +1489,7 @@ class _CompiledRun(_Run):
         s = self.s
         lay = s.layout
         t = fail.time
-        if status == KernelStatus.NEWTON_FAILED:
+        if status in (KernelStatus.NEWTON_FAILED, KernelStatus.INIT_FAILED):
             row = fail.row
             origin = lay.transition_origins[row]
             if not np.isfinite(fail.size):
