@@ -514,9 +514,13 @@ def run_cmd(model, output, sets, stop, step, interval, backend, progress, plot_d
     located = result.meta.get("events_located") or 0
     events = (f" ({result.meta['firings']} firings, {located} of their instants located within "
               f"a step)" if result.meta.get("firings") else "")
+    # grid steps whose Newton failed, taken in sub-steps (said only when there were some)
+    subs = result.meta.get("substepped_steps") or 0
+    substeps = (f" ({subs} of them in {result.meta['substeps']} sub-steps, where Newton failed "
+                f"at the full step)" if subs else "")
     click.echo(f"wrote {kept}{side}: {n} samples of {len(result.names) - 1} columns, t = "
                f"{opts.start:g} to {result.meta['t_end']:g} s, {result.meta['steps']} steps"
-               f"{events} in {result.meta['wall_time_s']:.3g} s", err=to_stdout)
+               f"{substeps}{events} in {result.meta['wall_time_s']:.3g} s", err=to_stdout)
     if summary:
         click.echo(format_summary(result.meta["summary"], f"summary of {model}"), err=to_stdout)
     if plot_dir:

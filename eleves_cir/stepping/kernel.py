@@ -1219,9 +1219,10 @@ def kernel(model, glu, pat, events, opts, span, sl, carried, records):
     sub = False
     at_located = False  # x is a located event's point (xr: the interpolant a snap after it)
     # sub-steps of a grid step whose Newton failed (SUBSTEP_HALVINGS): their length (0: none),
-    # and how often the grid step was halved
+    # how often the grid step was halved
     sub_h = 0.0
     halvings = 0
+    sub_end = 0.0  # the end of a sub-step cut by a located event
     if not do_init and predict:
         have_prev = kstate[KS_HAVE_PREV]
         for j in range(n):
@@ -1630,6 +1631,7 @@ def kernel(model, glu, pat, events, opts, span, sl, carried, records):
                         _interpolant(xa, xda, x, xd, t_a, t, ts, is_state, xm)
                         for j in range(n):
                             x[j] = xm[j]
+                        sub_end = t  # (a sub-step's rest goes to its end, on its grid)
                         t = ts
                         t_x = ts
                         at_located = True
@@ -1690,10 +1692,10 @@ def kernel(model, glu, pat, events, opts, span, sl, carried, records):
                 phase = 0
                 continue
             # after a firing within the step (and its re-solve): the rest of the step follows
-            # (in sub-steps when the step is sub-stepped)
+            # (of the sub-step, when the step is sub-stepped)
             phase = 1
             at_located = False
-            t_next = t_grid if sub_h == 0.0 else _substep_end(t, sub_h, t_grid)
+            t_next = t_grid if sub_h == 0.0 else sub_end
             sub = True
             continue
         if sub_h > 0.0:

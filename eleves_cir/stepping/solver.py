@@ -627,7 +627,8 @@ class _Run:
         its start in sub-steps of half its length, trapezoidal (damped while damp_steps asks,
         each counting as a step), to the grid point; one that fails is halved again, at most
         SUBSTEP_HALVINGS times in the grid step, after which its error is the run's, saying so.
-        A sub-step's end is a step's end: its events are located within it and fire there."""
+        A sub-step's end is a step's end: its events are located within it and fire there (then
+        the rest of that sub-step, as of a grid step)."""
         from .kernel import SUBSTEP_HALVINGS
         o = self.o
         locate = bool(o.locate_events and self.s.layout.event_names)
@@ -669,8 +670,8 @@ class _Run:
                             self.located -= 1
                             xs[:], self.xd = self.consistent(xs, ts)
                             damp = max(damp - 1, 0)
+                        # the rest of the step (of the sub-step, on the sub-steps' grid)
                         x, xd, t0 = xs, self.xd, ts
-                        te = t1 if sub_h == 0.0 else _substep_end(t0, sub_h, t1)
                         he, part = te - t0, True
                         continue
             if te == t1:
@@ -1466,16 +1467,15 @@ class _CompiledRun(_Run):
         return unpack(z)[0], stage.iterations
 
     def _counts(self, stats: np.ndarray) -> None:
-        from .kernel import (ST_FACTORISATIONS, ST_FIRINGS, ST_LOCATED, ST_NEWTON, ST_PARTS,
-                             ST_REFRESHES, ST_SUBSTEPPED, ST_SUBSTEPS)
-        self.newton_iters = int(stats[ST_NEWTON])
-        self.nfactor = int(stats[ST_FACTORISATIONS])
-        self.firings = int(stats[ST_FIRINGS])
-        self.refreshes = int(stats[ST_REFRESHES])
-        self.located = int(stats[ST_LOCATED])
-        self.parts = int(stats[ST_PARTS])
-        self.substepped = int(stats[ST_SUBSTEPPED])
-        self.substeps = int(stats[ST_SUBSTEPS])
+        from . import kernel as K
+        self.newton_iters = int(stats[K.ST_NEWTON])
+        self.nfactor = int(stats[K.ST_FACTORISATIONS])
+        self.firings = int(stats[K.ST_FIRINGS])
+        self.refreshes = int(stats[K.ST_REFRESHES])
+        self.located = int(stats[K.ST_LOCATED])
+        self.parts = int(stats[K.ST_PARTS])
+        self.substepped = int(stats[K.ST_SUBSTEPPED])
+        self.substeps = int(stats[K.ST_SUBSTEPS])
 
     def _failure_error(self, status, fail, fired_log, stats, marking, step) -> RunError:
         """:meth:`_kernel_error`, and for a step that failed in sub-steps, how far it halved."""
