@@ -15,7 +15,15 @@ same discrete solution and a cheaper way to reach it:
 - the discrete part: guards after each step, a guard turned true within the step located on
   the step's interpolant and fired there (then the rest of the step, a fourth step kind),
   firings in name order, and a consistent re-solve of the algebraic places with the states
-  held (solver.py's _Run._to_grid is the reference).
+  held (solver.py's _Run._to_grid is the reference);
+- sub-steps (issue 18): a step whose Newton fails after its retries (a plain first guess, fresh
+  factors) is taken again from its start in sub-steps of half its length (the part-step kind,
+  trapezoidal or damped as the step), halved again where one fails, at most SUBSTEP_HALVINGS
+  times in a grid step; then the grid steps go on. Only failures take that path: a net whose
+  steps converge steps as before, to the bit (the paper EV's invariant);
+- a consistent initialisation that Newton does not solve (at t = 0, after a firing) is handed
+  to the caller (KernelStatus.INIT_FAILED), whose damped Newton and homotopies solve it; the
+  kernel then initialises there again from that point.
 
 Linear algebra: a new slot (or a row order that no longer gives good pivots) takes a dense LU
 with partial pivoting, for its row order only; the pattern of the factors in that order is then
@@ -1128,7 +1136,8 @@ def kernel(model, glu, pat, events, opts, span, sl, carried, records):
     glu is the generated sparse LU and solve for one row order of the active rows, in a
     trapezoidal or Euler step; a slot whose row order is that one uses them.
     records.stats counts (indices ST_*) Newton iterations, factorisations, firings, Jacobian
-    refreshes, instants located within a step, part steps. With opts.locate, a guard that turns
+    refreshes, instants located within a step, part steps, sub-stepped grid steps and their
+    sub-steps (a step whose Newton fails: SUBSTEP_HALVINGS). With opts.locate, a guard that turns
     true within a step fires at its instant (:meth:`eleves_cir.stepping.solver._Run._to_grid`
     is the reference): located on the step's interpolant, fired at the interpolant's point
     there, then the rest of the step (step kind 3, solved in increments from its start).

@@ -23,7 +23,12 @@ factorised once per marking, like the trapezoidal one.  What is left of the devi
 damped steps, a fraction (1 + h/τ)^-damp_steps, then decays under the trapezoidal rule.
 
 Initialisation at t = 0 (and after each firing) is consistent: the states keep their values and
-the algebraic places and the state derivatives are solved from all active relations at once.
+the algebraic places and the state derivatives are solved from all active relations at once
+(damped Newton and the homotopies where Newton does not converge: numerics.consistent_fallback).
+
+Sub-steps: a step whose Newton fails is taken again from its start in sub-steps of half its
+length, halved again where one fails, at most kernel.SUBSTEP_HALVINGS times in a grid step
+(:meth:`_Run._to_grid`); ``meta['substepped_steps']`` and ``meta['substeps']`` count them.
 
 Discrete part: after each step the guards are evaluated on the new point (at their right limit,
 a snap after it); a guard that turned true within the step is located there and fires at its

@@ -92,6 +92,10 @@ def test_the_failure_account_is_read_by_name():
         0.25, 4, 1e3, 7, 2, 1.0)
     assert K.failure(rec) == K.Failure(time=0.25, row=4, size=1e3, iterations=7, place=2,
                                        nonfinite=True)
+    # a step that failed in sub-steps: how often it was halved, the sub-step's length
+    rec.failure[[K.F_HALVINGS, K.F_SUBSTEP]] = (10, 1e-8)
+    f = K.failure(rec)
+    assert (f.halvings, f.substep) == (10, 1e-8)
     assert len(K.Failure._fields) == K.F_LEN and len(rec.stats) == K.ST_LEN
 
 
