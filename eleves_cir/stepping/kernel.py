@@ -20,7 +20,9 @@ same discrete solution and a cheaper way to reach it:
   factors) is taken again from its start in sub-steps of half its length (the part-step kind,
   trapezoidal or damped as the step), halved again where one fails, at most SUBSTEP_HALVINGS
   times in a grid step; then the grid steps go on. Only failures take that path: a net whose
-  steps converge steps as before, to the bit (the paper EV's invariant);
+  steps converge steps as before, to the bit (the paper EV's invariant), and no slower
+  (cachegrind, 10 s of the paper EV: its native code executes 3.414e9 instructions against
+  3.427e9 before; the least stepping time of 4 interleaved processes, 0.650 s against 0.669 s);
 - a consistent initialisation that Newton does not solve (at t = 0, after a firing) is handed
   to the caller (KernelStatus.INIT_FAILED), whose damped Newton and homotopies solve it; the
   kernel then initialises there again from that point.
