@@ -363,10 +363,16 @@ def dc_pattern(ws: Workspace, rows: np.ndarray, cols: np.ndarray) -> sp.csr_matr
 # damped Newton
 
 def _norm(F: np.ndarray, w: np.ndarray) -> float:
+    """The weighted 2-norm of the residual, scaled by its largest entry so that a residual of
+    1e200 (a diverging iterate) gives its norm, not an overflow; inf where it is not finite."""
     v = F * w
     if not np.all(np.isfinite(v)):
         return math.inf
-    return float(np.sqrt(v @ v))
+    big = float(np.max(np.abs(v))) if v.size else 0.0
+    if big == 0.0:
+        return 0.0
+    u = v / big
+    return big * float(np.sqrt(u @ u))
 
 
 def _row_weights(J) -> np.ndarray:
