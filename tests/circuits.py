@@ -31,3 +31,16 @@ G0 gnd ground
 .tran step=1u stop=2m
 """
 HIDDEN_INDUCTORS = "L1 n1 n2 inductor L=1m\nL2 n3 gnd inductor L=0.22m"
+
+# An RC step whose outputs are declared out of alphabetical order (a result keeps that order):
+# tests/cli/test_plot.py and tests/unit/test_results_formats.py add their own outputs and .tran.
+RC_ORDERED = """* rc with outputs in a chosen order
+.include "electrical.cir"
+V1 in gnd vstep V1=10
+R1 in out resistor R=1k
+C1 out gnd capacitor C=1u
+G0 gnd ground
+.output vc = out.v
+.output i = R1.p.i
+.output a_sum = out.v + 1000*R1.p.i
+"""

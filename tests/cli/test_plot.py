@@ -8,19 +8,10 @@ from click.testing import CliRunner
 from eleves_cir.cli.main import main
 from eleves_cir.results.formats import write_result
 from eleves_cir.stepping.solver import Result
+from tests.circuits import RC_ORDERED
 
 FORMATS = (".csv", ".npz", ".mat", ".parquet")
-NETLIST = """* outputs in a chosen order
-.include "electrical.cir"
-V1 in gnd vstep V1=10
-R1 in out resistor R=1k
-C1 out gnd capacitor C=1u
-G0 gnd ground
-.output vc = out.v
-.output i = R1.p.i
-.output a_sum = out.v + 1000*R1.p.i
-.tran step=10u stop=1m interval=50u
-"""
+NETLIST = RC_ORDERED + ".tran step=10u stop=1m interval=50u\n"
 ORDER = ["vc", "i", "a_sum"]
 MAGIC = {".png": b"\x89PNG", ".pdf": b"%PDF", ".svg": b"<?xml"}
 

@@ -18,23 +18,13 @@ from eleves_cir.net import read_net, write_net
 from eleves_cir.results import formats as R
 from eleves_cir.results.formats import read_result, sidecar, write_result
 from eleves_cir.stepping.solver import Result, run_options, simulate
+from tests.circuits import RC_ORDERED
 
 FORMATS = (".csv", ".npz", ".mat", ".parquet")
 
 # outputs declared out of alphabetical order: the result must keep this order
 DECLARED = ["vc", "i", "a_sum", "M.x"]
-NETLIST = """* rc with outputs in a chosen order
-.include "electrical.cir"
-V1 in gnd vstep V1=10
-R1 in out resistor R=1k
-C1 out gnd capacitor C=1u
-G0 gnd ground
-.output vc = out.v
-.output i = R1.p.i
-.output a_sum = out.v + 1000*R1.p.i
-.output M.x = 2
-.tran step=10u stop=1m interval=50u
-"""
+NETLIST = RC_ORDERED + ".output M.x = 2\n.tran step=10u stop=1m interval=50u\n"
 
 
 @pytest.fixture(scope="module")
