@@ -90,6 +90,16 @@ EVENT_MISSES = 4
 # what a result's metadata says of the build it ran (Diagnostics.build; no wall times: the
 # metadata of two identical runs stays the same)
 BUILD_META = ("reused", "structural", "conditional", "runtime_numbers", "rebuilt_because")
+# a singular matrix in a step of a nonlinear net whose initialisation's matrix is regular
+NEWTON_SINGULAR_WHY = (
+    "the matrix of a Newton iteration of this step is singular to double precision, at a point "
+    "Newton reached; the relations themselves determine every place (the initialisation's matrix "
+    "is regular), but there a nonlinear part's derivative is out of scale with the others or "
+    "zero (an exponential of a large argument at an iterate far from the solution, a saturated "
+    "function)")
+NEWTON_SINGULAR_HINT = ("a smaller step starts Newton nearer the solution; an exponential "
+                        "continued linearly beyond some argument (with if()) keeps its "
+                        "derivative in scale")
 
 
 @dataclass(frozen=True)
@@ -328,19 +338,31 @@ class _Run:
         if self.s.layout.mode_names:
             marked = [nm for k, nm in enumerate(self.s.layout.mode_names) if marking[k] > 0]
             msg += " in the marking " + ", ".join(marked)
+        hint = None
         if not notes:
             # regular structure: name the dependent relations and the places they leave free,
             # from the initialisation's matrix at the start of this marking
-            from ..reduction.index import SINGULAR_WHY, singular_notes
+            from ..reduction.index import SINGULAR_WHY, singular_matrix, singular_notes
             s = self.s
+            lay = s.layout
             if s.n <= 1000:
                 J, act = s.init_matrix(marking, s.matrices.init, t)
-                rel = [(s.layout.transition_names[r], s.layout.transition_origins[r]) for r in act]
-                notes = [SINGULAR_WHY + ":"] + singular_notes(J, rel, s.layout.names, set(
-                    np.asarray(s.layout.names)[s.layout.is_state]))
+                nl = bool(len(lay.nl_rows)) and bool(np.any(s.active(marking)[lay.nl_rows]))
+                if nl and not singular_matrix(J):
+                    # that matrix is regular: the relations determine every place, and what
+                    # failed is the matrix of a Newton iterate of this step (an exponential
+                    # diode's conductance of 1.9e41 S beside 1 S at an iterate 2.4 V forward,
+                    # a half-wave rectifier at 1 ms steps); naming the smallest singular
+                    # vector of a regular matrix named relations that had nothing to do with it
+                    notes = [NEWTON_SINGULAR_WHY]
+                    hint = NEWTON_SINGULAR_HINT
+                else:
+                    rel = [(lay.transition_names[r], lay.transition_origins[r]) for r in act]
+                    notes = [SINGULAR_WHY + ":"] + singular_notes(J, rel, lay.names, set(
+                        np.asarray(lay.names)[lay.is_state]))
             else:
                 notes = [SINGULAR_WHY]
-        err = RunError(msg + ":\n  " + "\n  ".join(notes))
+        err = RunError(msg + ":\n  " + "\n  ".join(notes), hint=hint)
         return err
 
     # Newton ---------------------------------------------------------------------------------
@@ -1420,7 +1442,9 @@ class _CompiledRun(_Run):
                             + (f" ({origin})" if origin else "")
                             + f" with respect to '{lay.names[col]}' is not a number at t = {t:.9g} s "
                             f"(step {step})", hint="a function used at a point where it has no "
-                            "derivative (sqrt at 0, a division by zero): guard it with if()")
+                            "derivative (sqrt at 0, a division by zero): guard it with if(); or "
+                            "an exponential that overflowed at a Newton iterate far from the "
+                            "solution: a smaller step")
         if status in (KernelStatus.SINGULAR, KernelStatus.ACTIVE_ROWS):
             return self._singular(marking, t)
         if status == KernelStatus.NOT_FINITE:
