@@ -190,7 +190,8 @@ def check(expr: E.Expr, columns: Collection[str], params: Collection[str],
             if n.fn == "der":
                 out.append(Diagnostic(f"{what}: der() has no meaning in a metric", n.span,
                                       "a metric reads the result's columns: output the "
-                                      "derivative with '.output', or write its integral"))
+                                      "derivative (a '.var' equal to der(...) in an equation, "
+                                      "and its '.output'), or write its integral"))
                 continue
             if n.fn not in E.FUNCTIONS or n.fn == "lookup_slope":
                 out.append(Diagnostic(f"{what}: unknown function '{n.fn}'", n.span,

@@ -193,6 +193,15 @@ def _no_unit_words(ir: IR, value: E.Expr, what: str) -> None:
                            "declared unit), or give the whole value as one literal such as 10mH")
 
 
+def _no_der(ir: IR, value: E.Expr, what: str, hint: str) -> None:
+    """der() only in relations: an output or a guard is computed from the places at a point,
+    where the derivatives are not at hand (the generated code had none and the run stopped on a
+    traceback, "no code for der()")."""
+    for n in E.walk(value):
+        if isinstance(n, E.Call) and n.fn == "der":
+            ir.diags.error(f"{what}: der() is not available here", n.span, hint)
+
+
 def _resolver(ir: IR, scope: _Scope, what: str):
     """Resolve names of ``scope``; unknown dotted names are kept as places to check later."""
 
@@ -320,6 +329,10 @@ def instantiate(ir: IR) -> None:
                     continue
                 out_names[stmt.name] = stmt.span
                 _no_unit_words(ir, stmt.expr, f"output '{stmt.name}'")
+                _no_der(ir, stmt.expr, f"output '{stmt.name}'",
+                        "an output is computed from the places at each sample: declare "
+                        f"'.var d_{stmt.name}', relate it by an equation (d_{stmt.name} = "
+                        f"der(...)), and output d_{stmt.name}")
                 ir.outputs.append(NetOutput(stmt.name, _resolve(ir, scope, stmt.expr,
                                                                 f"output '{stmt.name}'"),
                                             ir.origin(stmt.span)))
@@ -495,6 +508,8 @@ def _declare_event(ir: IR, scope: _Scope, stmt: S.Fire) -> None:
         return
     what = f"guard of '.fire' in {_describe(path, comp)}"
     _no_unit_words(ir, stmt.guard, what)  # 'when time > 1ms' would silently drop its unit
+    _no_der(ir, stmt.guard, what, "a guard is evaluated on the places at a point: declare "
+            "'.var dx', relate it by an equation (dx = der(...)), and compare dx")
     guard = _resolve(ir, scope, stmt.guard, what)
     ir.events.append(NetEvent(name, tuple(scope.places[m] for m in stmt.inputs),
                               tuple(scope.places[m] for m in stmt.outputs), guard,
