@@ -395,9 +395,16 @@ def _elaborate_params(ir: IR, scope: _Scope, overrides: dict[str, tuple[E.Expr, 
     for name, (_, ov) in overrides.items():
         if name not in declared:
             listed = ", ".join(d.name for d in decls)
-            hint = did_you_mean(name, declared) or (f"the parameters of '{comp.name}' are "
-                                                    f"{listed}" if listed else
-                                                    f"'{comp.name}' has no parameters")
+            # SPICE's IC=: the parameters that give a state its initial value (capacitor v0);
+            # a "did you mean" offered the capacitance 'C' for it
+            initials = sorted({st.init.name for st in comp.of_type(S.StateDecl)
+                               if isinstance(st.init, E.Sym) and st.init.name in declared})
+            spice_ic = ("SPICE's IC= is the initial value here: "
+                        + " or ".join(f"'{p}'" for p in initials)) if (
+                name.lower() == "ic" and initials) else None
+            hint = spice_ic or did_you_mean(name, declared) or (
+                f"the parameters of '{comp.name}' are {listed}" if listed else
+                f"'{comp.name}' has no parameters")
             ir.diags.error(f"component '{comp.name}' has no parameter '{name}' (instance "
                            f"'{path}')", ov.span, hint)
     seen: set[str] = set()

@@ -30,17 +30,49 @@ _SPICE_TYPES = {"r": ("resistor", "R"), "c": ("capacitor", "C"), "l": ("inductor
                 "v": ("vsource", "V"), "i": ("isource", "I")}
 
 
-def _spice_value_error(name: str, words: list[str], span: Span) -> tuple[str, Span, str]:
-    """SPICE's ``R1 a b 1k``: the value where this language puts the component's type."""
+# SPICE's source keywords, written before a value (V1 a 0 DC 5): no node, and no word here
+_SPICE_KEYWORDS = {"dc", "ac"}
+
+
+def _spice_value_error(name: str, words: list[str], numbers: list[bool],
+                       span: Span) -> tuple[str, Span, str]:
+    """SPICE's ``R1 a b 1k``: the value where this language puts the component's type.
+
+    ``numbers`` says which of ``words`` (the tokens after the name) are numbers. The values are
+    the trailing numbers; a name before several of them is a type given positional values
+    (``V1 a 0 vsine 0 1 50``), and SPICE's ``DC``/``AC`` keyword is no node (``V1 a 0 DC 5``):
+    the hints wrote both as nodes (``write V1 a 0 DC vsource V=5``, ``... vsine 0 1 vsource V=50``).
+    """
+    k = len(words)
+    while k > 0 and numbers[k - 1]:
+        k -= 1
+    values = words[k:]
+    head = [w for w in words[:k] if w.lower() not in _SPICE_KEYWORDS]
+    keyword = len(head) < k
     value = words[-1]
+    # a type needs a node before it: in 'R1 a 0 1k' the 0 is the ground, and 'a' a node
+    typed = len(head) > 1 and k > 0 and not numbers[k - 1] and words[k - 1] == head[-1]
+    if len(values) > 1 and typed:
+        typ, nodes = head[-1], " ".join(head[:-1])
+        named = " ".join(f"NAME={v}" for v in values)
+        hint = (f"write {name} {nodes} {typ} {named}: values are named, in any order "
+                f"(elevesc lib {typ} lists them)")
+        return (f"instance '{name}': '{value}' stands where the component's type goes "
+                f"({typ} is given values by position)", span, hint)
+    nodes = " ".join(head + values[:-1])
     kind = _SPICE_TYPES.get(name[:1].lower())
-    nodes = " ".join(words[:-1])
     if kind is not None:
         hint = (f"write {name} {nodes} {kind[0]} {kind[1]}={value}: the type comes after the "
                 "nodes, and values are named (elevesc lib " + kind[0] + " lists them)")
     else:
         hint = (f"write {name} {nodes} TYPE NAME={value}: the type comes after the nodes, and "
                 "values are named (elevesc lib lists the types)")
+    if keyword:
+        hint += "; SPICE's DC or AC keyword is not written"
+    elif typed and len(head) > 2:
+        # 'V2 b 0 vsine 5': vsine may be the type, given its one value by position
+        hint += (f"; or, if '{head[-1]}' is the type, name its value: {name} "
+                 f"{' '.join(head)} NAME={value} (elevesc lib {head[-1]})")
     return (f"instance '{name}': '{value}' stands where the component's type goes", span, hint)
 
 class _ToAst(Transformer_NonRecursive):
@@ -267,7 +299,8 @@ class _ToAst(Transformer_NonRecursive):
         overrides = tuple(c for c in rest if isinstance(c, S.Override))
         type_tok = toks[-1]
         if type_tok.type == "NUMBER":  # SPICE's 'R1 a b 1k': a value where the type goes
-            self._error(*_spice_value_error(str(name), [str(t) for t in toks], self._tok(type_tok)))
+            self._error(*_spice_value_error(str(name), [str(t) for t in toks],
+                                            [t.type == "NUMBER" for t in toks], self._tok(type_tok)))
         for t in toks[:-1]:
             if t.type == "NUMBER" and str(t) != GROUND_NODE:
                 self._error(f"node '{t}': a node's name starts with a letter or '_'; the only "

@@ -145,6 +145,29 @@ def _statement_word(lines: list[str], line: int) -> str | None:
     return m.group(1).lower() if m and m.group(1).lower() in DIRECTIVES else None
 
 
+
+# SPICE's directives that this language writes otherwise: the hint says how (a "did you mean"
+# offered '.mode' for '.model' and '.in' for '.ic' and '.print')
+_OUTPUT_HINT = ("write '.output NAME = expression' for each column (a node's voltage a.v, a "
+                "port's current R1.p.i); elevesc run -o FILE writes them, --plot DIR draws them")
+SPICE_DIRECTIVES = {
+    ".subckt": "SPICE's .subckt is '.component NAME (p n : electrical)' here, closed by '.ends'",
+    ".model": "SPICE's .model: a component takes its parameters on the instance line (elevesc "
+              "lib NAME lists them); a model of your own is a '.component'",
+    ".ic": "SPICE's .ic: a state's initial value is a parameter of its instance (capacitor v0=, "
+           "inductor i0=, inertia w0=); '.tran ... start=op' starts from the operating point",
+    ".nodeset": "Newton's first guess of a '.var' is its '= guess'; every run starts from the "
+                "declared initial values",
+    ".print": _OUTPUT_HINT, ".plot": _OUTPUT_HINT, ".probe": _OUTPUT_HINT, ".save": _OUTPUT_HINT,
+    ".op": "the operating point is a command: elevesc op FILE",
+    ".dc": "a DC sweep is elevesc sweep FILE --grid NAME=LO:HI:N with a '.metric', or elevesc op "
+           "--set NAME=VALUE for one point",
+    ".meas": "SPICE's .meas is '.metric NAME = expression' here (final, max, mean, time_to, ...)",
+    ".measure": "SPICE's .measure is '.metric NAME = expression' here (final, max, mean, "
+                "time_to, ...)",
+    ".lib": "write '.include \"file.cir\"'",
+}
+
 def syntax_error(exc: lark.exceptions.UnexpectedInput, file: str, lines: list[str],
                  grammar: lark.Lark, shift: int = 1) -> tuple[Diagnostic, bool]:
     """lark's error ``exc`` as a diagnostic in words; the flag says whether recovery should stop.
@@ -184,7 +207,8 @@ def syntax_error(exc: lark.exceptions.UnexpectedInput, file: str, lines: list[st
             word = m.group(0)
             span = Span(file, line, col, line, col + len(word))
             return Diagnostic(f"unknown directive '{word}'", span,
-                              did_you_mean(word.lower(), DIRECTIVES)
+                              SPICE_DIRECTIVES.get(word.lower())
+                              or did_you_mean(word.lower(), DIRECTIVES)
                               or "directives: " + " ".join(DIRECTIVES)), False
         shown = _printable(ch) if ch not in ("\n", "") else "end of line"
         allowed = set(getattr(exc, "allowed", None) or ())
