@@ -317,6 +317,12 @@ def _file_digest(path: Path) -> str:
 def _sidecar_meta(side: Path, path: Path, names: list[str], rows: int) -> dict:
     try:
         info = json.loads(side.read_text(encoding="utf-8"))
+        if isinstance(info, dict) and info.get("analysis") == "ac" and "meta" not in info:
+            # elevesc ac's own table and sidecar: "delete it" was the hint for that too
+            raise _bad(path, "it is the frequency response that 'elevesc ac' wrote (its "
+                       f"metadata in '{side.name}'), not a transient result",
+                       "draw its Bode plots with 'elevesc ac MODEL ... --plot DIR'; pandas reads "
+                       f"the table as it is: pandas.read_csv('{path.name}')")
         meta, columns, digest = info["meta"], info["columns"], info["sha256"]
     except (OSError, ValueError, KeyError, TypeError) as exc:
         raise _bad(side, f"not the metadata of an eleves-cir CSV result ({exc})",
