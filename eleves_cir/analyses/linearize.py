@@ -294,7 +294,11 @@ def _point(net, s, at, overrides, time: float):
     if r.meta.get("restructures"):
         raise RunError(f"the structure of the net changed before t = {T:g} s (a firing tied other "
                        "states): linearize before it")
-    x = np.array([r[nm][-1] for nm in s.layout.names])
+    # a result records the net's places; the dummy derivatives of an index reduction (the
+    # algebraic 'der(M1.wr)' of a rotor tied to an inertia) are not among them: their start
+    # value is a guess, which the consistent solve below replaces (a KeyError before)
+    x = np.array([r[nm][-1] if nm in r.columns else s.matrices.init[j]
+                  for j, nm in enumerate(s.layout.names)])
     if np.any(marking[0] != s.layout.marking0):
         raise RunError(f"at t = {T:g} s the net is in another marking than its initial one: "
                        "linearize before the firing", hint="an event fired during the transient")

@@ -18,6 +18,7 @@ backend); the strict xfails are problems found and not fixed here (see their rea
 | lossy gear and flywheel, both directions | analytic | 1.7e-9, 4.6e-10 (1e-6) |
 | DC motor, inertia split Jm + element | matrix exponential | ia 3.9e-7, w 2.2e-8 (1e-5) |
 | series RLC, linearize | roots of L·C·s² + R·C·s + 1 | 2e-16 relative (1e-12) |
+| the DC motor, linearize and ac --at 0.05 s | its poles, w/V | 0, 5.6e-16 (1e-9) |
 | ideal switch closing between capacitors | charge sharing | 1.5e-12 V (1e-9) |
 """
 
@@ -559,3 +560,25 @@ def test_late_voltage_step_is_second_order(tmp_path):
     t = np.asarray(r["time"])
     ref = np.where(t >= 1e-3, 0.5 * (1 - np.exp(-(t - 1e-3) * 1000)), 0.0)
     assert ngspice.peak_error(r["i2"], ref) < 1e-4
+
+
+def test_dc_motor_with_split_inertia_linearized_during_its_transient(tmp_path):
+    """``linearize --at`` and ``ac --at`` on the net whose rotor speed the index reduction made a
+    dummy derivative (der(M1.wr) algebraic): both stopped on KeyError 'der(M1.wr)', the
+    transient's result holding no column of it. At 0.05 s, the poles of the two-state model
+    within 1e-9 relative (measured 0: the same numbers) and w/V = K/((L·s + R)(J·s + B) + K²)
+    within 1e-9 (measured 5.6e-16) at 1-1000 Hz."""
+    from eleves_cir.analyses.ac import ac
+    from eleves_cir.analyses.linearize import linearize
+    path = tmp_path / "motor.cir"
+    path.write_text(MOTOR, encoding="utf-8")
+    net = compile_file(path).net
+    lin = linearize(net, ["Vs"], ["w"], at=0.05)
+    R, L, K, J, B = 0.5, 1.5e-3, 0.05, 2.5e-4, 1e-4
+    poles = np.sort_complex(np.linalg.eigvals(np.array([[-R / L, -K / L], [K / J, -B / J]])))
+    got = np.sort_complex(np.asarray(lin.eigenvalues))
+    assert np.max(np.abs(got - poles) / np.abs(poles)) < 1e-9
+    res = ac(net, "Vs", ["w"], 1.0, 1000.0, points_per_decade=5, at=0.05)
+    s = 2j * np.pi * res.freq_hz
+    ref = K / ((L * s + R) * (J * s + B) + K**2)
+    assert np.max(np.abs(res.response[:, 0] / ref - 1)) < 1e-9
