@@ -139,9 +139,11 @@ class Result:
 def _nan_error(name: str, origin: str | None, t: float, step: int) -> RunError:
     """The error for a relation whose residual is not a number."""
     return RunError(f"the residual of relation '{name}'" + (f" ({origin})" if origin else "")
-                    + f" is not a number at t = {t:.9g} s (step {step}): a division by zero, or a "
-                    "function outside its domain (sqrt or log of a negative value)",
-                    hint="guard the expression with if() or max()")
+                    + f" is not a number at t = {t:.9g} s (step {step}): a division by zero, a "
+                    "function outside its domain (sqrt or log of a negative value), or an "
+                    "exponential that overflowed at a Newton iterate far from the solution",
+                    hint="guard the expression with if() or max(); for an exponential, a smaller "
+                    "step, or the exponential continued linearly beyond some argument")
 
 
 def _accuracy_error(name: str, origin: str | None, place: str, t: float, step: int, size: float,
