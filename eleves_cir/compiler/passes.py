@@ -193,6 +193,15 @@ def _no_unit_words(ir: IR, value: E.Expr, what: str) -> None:
                            "declared unit), or give the whole value as one literal such as 10mH")
 
 
+def _no_der(ir: IR, value: E.Expr, what: str, hint: str) -> None:
+    """der() only in relations: an output or a guard is computed from the places at a point,
+    where the derivatives are not at hand (the generated code had none and the run stopped on a
+    traceback, "no code for der()")."""
+    for n in E.walk(value):
+        if isinstance(n, E.Call) and n.fn == "der":
+            ir.diags.error(f"{what}: der() is not available here", n.span, hint)
+
+
 def _resolver(ir: IR, scope: _Scope, what: str):
     """Resolve names of ``scope``; unknown dotted names are kept as places to check later."""
 
@@ -320,6 +329,10 @@ def instantiate(ir: IR) -> None:
                     continue
                 out_names[stmt.name] = stmt.span
                 _no_unit_words(ir, stmt.expr, f"output '{stmt.name}'")
+                _no_der(ir, stmt.expr, f"output '{stmt.name}'",
+                        "an output is computed from the places at each sample: declare "
+                        f"'.var d_{stmt.name}', relate it by an equation (d_{stmt.name} = "
+                        f"der(...)), and output d_{stmt.name}")
                 ir.outputs.append(NetOutput(stmt.name, _resolve(ir, scope, stmt.expr,
                                                                 f"output '{stmt.name}'"),
                                             ir.origin(stmt.span)))
@@ -382,9 +395,16 @@ def _elaborate_params(ir: IR, scope: _Scope, overrides: dict[str, tuple[E.Expr, 
     for name, (_, ov) in overrides.items():
         if name not in declared:
             listed = ", ".join(d.name for d in decls)
-            hint = did_you_mean(name, declared) or (f"the parameters of '{comp.name}' are "
-                                                    f"{listed}" if listed else
-                                                    f"'{comp.name}' has no parameters")
+            # SPICE's IC=: the parameters that give a state its initial value (capacitor v0);
+            # a "did you mean" offered the capacitance 'C' for it
+            initials = sorted({st.init.name for st in comp.of_type(S.StateDecl)
+                               if isinstance(st.init, E.Sym) and st.init.name in declared})
+            spice_ic = ("SPICE's IC= is the initial value here: "
+                        + " or ".join(f"'{p}'" for p in initials)) if (
+                name.lower() == "ic" and initials) else None
+            hint = spice_ic or did_you_mean(name, declared) or (
+                f"the parameters of '{comp.name}' are {listed}" if listed else
+                f"'{comp.name}' has no parameters")
             ir.diags.error(f"component '{comp.name}' has no parameter '{name}' (instance "
                            f"'{path}')", ov.span, hint)
     seen: set[str] = set()
@@ -495,6 +515,8 @@ def _declare_event(ir: IR, scope: _Scope, stmt: S.Fire) -> None:
         return
     what = f"guard of '.fire' in {_describe(path, comp)}"
     _no_unit_words(ir, stmt.guard, what)  # 'when time > 1ms' would silently drop its unit
+    _no_der(ir, stmt.guard, what, "a guard is evaluated on the places at a point: declare "
+            "'.var dx', relate it by an equation (dx = der(...)), and compare dx")
     guard = _resolve(ir, scope, stmt.guard, what)
     ir.events.append(NetEvent(name, tuple(scope.places[m] for m in stmt.inputs),
                               tuple(scope.places[m] for m in stmt.outputs), guard,
