@@ -177,13 +177,16 @@ def test_voltage_doubler_against_ngspice(tmp_path):
     assert 17.0 < float(r["vo"][-1]) < 19.0
 
 
-@pytest.mark.xfail(strict=True, reason="the compiled kernel's Newton fails the plain exponential "
-                   "doubler at 20, 10 and 5 us (a NaN derivative at step 1, divergence to a "
-                   "residual of 1.6e83 at 7.18 ms, a singular iterate at 1.54 ms) where the numpy "
-                   "reference runs at every step; 2 and 1 us run: reported, kernel.py not edited")
 def test_plain_exponential_doubler_runs_in_the_kernel(tmp_path):
-    r = _run(tmp_path, DEXP + DOUBLER.replace("DIODE", "dexp"), backend="numba")
+    """The plain exponential law in the compiled kernel at 10 us: its Newton failed (a NaN
+    derivative at step 1, divergence, a singular iterate) before this session's kernel changes
+    (sub-steps where a step's Newton fails, Newton's stopping rule); now it runs, to the numpy
+    reference's output within 1e-6 V (measured 4.4e-7)."""
+    text = DEXP + DOUBLER.replace("DIODE", "dexp")
+    r = _run(tmp_path, text, "k", backend="numba")
     assert r.meta["complete"] is True
+    ref = _run(tmp_path, text, "r", backend="numpy")
+    assert np.max(np.abs(np.asarray(r["vo"]) - np.asarray(ref["vo"]))) < 1e-6
 
 
 def test_plain_exponential_doubler_runs_in_the_reference(tmp_path):
