@@ -1363,8 +1363,9 @@ def main(argv: list[str] | None = None) -> int:
         spec = json.loads(args.worker)
         fn = (scaling_worker if spec.get("scaling") else big_worker if spec.get("big")
               else analyses_worker if spec.get("analyses")
-              else sweep_worker if spec.get("sweep")
-              else rebind_worker if spec.get("rebind") else worker)
+              # before "sweep": the rebind spec carries a "sweep" count too
+              else rebind_worker if spec.get("rebind")
+              else sweep_worker if spec.get("sweep") else worker)
         try:
             out = fn(spec)
         except Exception as exc:  # reported in the table, the other cases go on
