@@ -93,3 +93,13 @@ def test_readme_tran_refusal_numbers(tmp_path):
     for part in ("1e+18 steps", "100,000,000,001 samples of 16 values", "1.28e+13 bytes",
                  "--interval", "--step"):
         assert part in r.output, r.output
+
+
+def test_readme_paper_ev_solved_places():
+    # *Before stepping*: "these passes cut the solved system from N places to M"
+    from eleves_cir.compiler import compile_file
+    from eleves_cir.stepping.solver import build_system
+    text = (ROOT / "README.md").read_text(encoding="utf-8")
+    n, m = map(int, re.search(r"cut the solved system from (\d+) places to (\d+)", text).groups())
+    net = compile_file(ROOT / "netlists" / "ev4wd_paper.cir").net
+    assert (len(net.places), build_system(net, backend="numpy").n) == (n, m)
