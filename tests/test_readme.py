@@ -103,3 +103,16 @@ def test_readme_paper_ev_solved_places():
     n, m = map(int, re.search(r"cut the solved system from (\d+) places to (\d+)", text).groups())
     net = compile_file(ROOT / "netlists" / "ev4wd_paper.cir").net
     assert (len(net.places), build_system(net, backend="numpy").n) == (n, m)
+
+
+def test_readme_paper_ev_linearized_at_20_s():
+    # "The paper's EV at 20 s, from the steering to the yaw rate (22 states, ...)": the command
+    # as the README writes it
+    text = " ".join((ROOT / "README.md").read_text(encoding="utf-8").split())
+    cmd = re.search(r"`elevesc (linearize netlists/ev4wd_paper\.cir [^`]*--at 20)`", text).group(1)
+    n = int(re.search(r"steering to the yaw rate \((\d+) states", text).group(1))
+    args = cmd.split()
+    args[1] = str(ROOT / args[1])
+    r = _cli(*args)
+    assert r.exit_code == 0, r.output
+    assert f"at t = 20 s of the transient: {n} states, 1 input, 2 outputs" in r.output
