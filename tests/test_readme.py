@@ -116,3 +116,21 @@ def test_readme_paper_ev_linearized_at_20_s():
     r = _cli(*args)
     assert r.exit_code == 0, r.output
     assert f"at t = 20 s of the transient: {n} states, 1 input, 2 outputs" in r.output
+
+
+def test_readme_study_row_is_the_sweep_of_its_values():
+    # *Studies*: the row of the paper's Iref and the nearest mass, from the README's own command
+    # (its metrics and --interval), to the printed digits
+    import eleves_cir
+    text = (ROOT / "README.md").read_text(encoding="utf-8")
+    block = re.search(r"```bash\n(elevesc sweep netlists/ev4wd_paper\.cir .*?)\n```", text,
+                      flags=re.S).group(1)
+    metrics = dict(m.split("=", 1) for m in re.findall(r"--metric '([^']*)'", block))
+    assert "--interval 1m" in block and list(metrics) == ["t5", "v35", "r_turn", "E_bus"]
+    df = eleves_cir.sweep(str(ROOT / "netlists" / "ev4wd_paper.cir"),
+                          grid={"Iref": [100], "Mv": [1600]}, metrics=metrics, interval=1e-3,
+                          jobs=1)
+    r = df.iloc[0]
+    row = (f"| integral traction | 100 A | 1600 kg | {r.t5:.3f} s | {r.v35:.3f} m/s | "
+           f"{r.r_turn:.4f} rad/s | {r.E_bus:.1f} Wh |")
+    assert row in text, row
