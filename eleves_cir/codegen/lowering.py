@@ -35,7 +35,7 @@ encloses it.  A sub-expression first met inside a branch and again after the ``i
 twice (once in the branch, once after): never where the reference would not compute it.  The
 Python backend prints the regions as ``if`` blocks.  A backend whose arithmetic cannot trap
 asks for ``lower(..., lazy=False)``: no regions, both branches computed and one selected (IEEE
-arithmetic drops an unused branch's Inf or NaN), every sub-expression once; llvmgen does, and
+arithmetic drops an unused branch's Inf or NaN), every sub-expression once; codegen.llvm does, and
 its IR is the one it wrote from the trees before this module existed, byte for byte.  (It could
 also flatten a lazy list, merging the operations of equal ``vn``; the eager list avoids the
 lazy one's limit, see :func:`lower`.)

@@ -306,7 +306,7 @@ TABLE: dict[str, Function] = {f.name: f for f in (
     # der(): the solver substitutes it before any value or derivative is asked of it
     Function("der", 1),
     # tables: lookup is numpy.interp, lookup_slope the slope of the interpolant (0 outside the
-    # table, where it is held); the LLVM helpers interp<k>, slope<k> are llvmgen's
+    # table, where it is held); the LLVM helpers interp<k>, slope<k> are codegen.llvm's
     Function("lookup", 2, dargs=(1,),
              rule=lambda e, a, d: binop("*", call("lookup_slope", a), d[0]),
              python="_interp({0}, TX{k}, TY{k})", llvm=("call double @interp{k}(double {0})",),
@@ -935,7 +935,7 @@ def evaluate(e: Expr, env: Mapping[str, float], tables: Mapping[str, tuple] | No
 def table_slope(xs, ys, x: float) -> float:
     """Slope of the piecewise-linear interpolant at x (0 outside the table, where it is held).
 
-    The bisection of the generated code's ``_slope`` (codegen.HELPERS, llvmgen's slope<k>):
+    The bisection of the generated code's ``_slope`` (codegen.pysource.HELPERS, codegen.llvm's slope<k>):
     the segment [xs[lo], xs[lo + 1]] with lo the last index where xs[lo] <= x (a NaN x takes
     the first segment)."""
     n = len(xs)
