@@ -44,3 +44,22 @@ G0 gnd ground
 .output i = R1.p.i
 .output a_sum = out.v + 1000*R1.p.i
 """
+
+# An exponential-law diode written as a component, and a half-wave rectifier of it into an RC
+# load (without its .include lines, outputs beyond vk and .tran): tests/cli/test_newton_singular.py
+# and tests/validation/test_outside_circuits.py.
+DEXP = """.component dexp (p n : electrical)
+* exponential-law diode, i = Is*(exp(v/Vt) - 1)
+  .param Is = 1e-14 [A]
+  .param Vt = 25m [V]
+  p.i = Is*(exp((p.v - n.v)/Vt) - 1)
+  n.i = -p.i
+.ends
+"""
+HALFWAVE_DEXP = """V1 s 0 vsine VA=10 f=50
+Rs s a resistor R=1
+D1 a k dexp
+RL k 0 resistor R=1k
+CL k 0 capacitor C=100u
+.output vk = k.v
+"""

@@ -21,23 +21,10 @@ from eleves_cir.cli import main as cli
 from eleves_cir.compiler.passes import compile_file
 from eleves_cir.errors import RunError
 from eleves_cir.stepping.solver import run_options, simulate
+from tests.circuits import DEXP, HALFWAVE_DEXP
 
-HALFWAVE = """* half-wave rectifier, exponential-law diode, RC load
-.include "electrical.cir"
-.component dexp (p n : electrical)
-  .param Is = 1e-14 [A]
-  .param Vt = 25m [V]
-  p.i = Is*(exp((p.v - n.v)/Vt) - 1)
-  n.i = -p.i
-.ends
-V1 s 0 vsine VA=10 f=50
-Rs s a resistor R=1
-D1 a k dexp
-RL k 0 resistor R=1k
-CL k 0 capacitor C=100u
-.output vk = k.v
-.tran step=1m stop=20m
-"""
+HALFWAVE = ("* half-wave rectifier, exponential-law diode, RC load\n"
+            '.include "electrical.cir"\n' + DEXP + HALFWAVE_DEXP + ".tran step=1m stop=20m\n")
 
 
 @pytest.fixture(scope="module")

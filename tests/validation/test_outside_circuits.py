@@ -29,20 +29,12 @@ import pytest
 
 from eleves_cir.compiler.passes import compile_file
 from eleves_cir.stepping.solver import run_options, simulate
+from tests.circuits import DEXP, HALFWAVE_DEXP
 
 from . import ngspice
 
-DEXP = """.component dexp (p n : electrical)
-* exponential-law diode, i = Is*(exp(v/Vt) - 1)
-  .param Is = 1e-14 [A]
-  .param Vt = 25m [V]
-  p.i = Is*(exp((p.v - n.v)/Vt) - 1)
-  n.i = -p.i
-.ends
-"""
-
 # the same law below vmax, continued along its tangent above: Newton's iterates far forward
-# keep a derivative in scale (the plain law fails the doubler in the kernel: see the xfail)
+# keep a derivative in scale (the plain law failed the doubler in the kernel before the sub-steps)
 DLIN = """.component dlin (p n : electrical)
 * exponential-law diode continued linearly beyond vmax
   .param Is = 1e-14 [A]
@@ -80,14 +72,7 @@ def _err(r, col: str, w: ngspice.Waves, vec: str | None = None) -> float:
 # ---------------------------------------------------------------------------------------------
 # rectifiers of exponential-law diodes
 
-HALFWAVE = DEXP + """.include "electrical.cir"
-V1 s 0 vsine VA=10 f=50
-Rs s a resistor R=1
-D1 a k dexp
-RL k 0 resistor R=1k
-CL k 0 capacitor C=100u
-.output vk = k.v
-.output id = D1.p.i
+HALFWAVE = DEXP + '.include "electrical.cir"\n' + HALFWAVE_DEXP + """.output id = D1.p.i
 .tran step=10u stop=100m
 """
 HALFWAVE_SP = ("V1 s 0 SIN(0 10 50)\nRs s a 1\n" + _bdiode("BD1", "a", "k")
