@@ -90,13 +90,13 @@ class OperatingPoint:
         """The report ``elevesc op`` prints: each place with its unit, grouped by instance."""
         lines = [f"operating point at t = {self.time:g} s: {self.stage}, {self.iterations} Newton "
                  f"iteration{'s' if self.iterations != 1 else ''}"]
-        width = max((len(n) for n in self.names), default=10)
+        width = max((len(_shown(n)) for n in self.names), default=10)
         for g, idx in self.groups_of:
             lines.append(f"  {g}")
             for i in idx:
                 u = self.units[i]
                 held = "  (held: not determined at equilibrium)" if self.names[i] in self.held else ""
-                lines.append(f"    {self.names[i]:<{width}}  {_fmt(self.values[i])}"
+                lines.append(f"    {_shown(self.names[i]):<{width}}  {_fmt(self.values[i])}"
                              + (f" {u}" if u else "") + held)
         if self.outputs:
             lines.append("  outputs")
@@ -104,6 +104,12 @@ class OperatingPoint:
             lines += [f"    {k:<{w}}  {_fmt(v)}" for k, v in self.outputs.items()]
         lines += [f"  note: {n}" for n in self.notes]
         return "\n".join(lines)
+
+
+def _shown(name: str) -> str:
+    """A place as the report shows it: SPICE's node 0 (the net's ``_0``) as ``0``."""
+    from ..compiler.passes import GROUND_ID
+    return "0" + name[len(GROUND_ID):] if name.startswith(GROUND_ID + ".") else name
 
 
 def _fmt(v: float) -> str:

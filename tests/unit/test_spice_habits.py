@@ -184,3 +184,13 @@ L1 out 0 inductor L=10m
     got = _run(_compile(tmp_path, cell).net)
     ref = _run(_compile(tmp_path, WITH_GROUND, "a.cir").net)
     np.testing.assert_allclose(got["vc"], ref["vc"], rtol=1e-10, atol=1e-12)
+
+
+def test_the_operating_point_report_shows_node_0_as_0(tmp_path):
+    """elevesc op's report names SPICE's node 0 as '0.v' (0 V), not the net's internal '_0.v'."""
+    from eleves_cir.analyses.op import operating_point
+    net = _compile(tmp_path, SPICE_GROUND, "b.cir").net
+    text = operating_point(net).text()
+    lines = [ln.split() for ln in text.splitlines()]
+    assert ["0.v", "0", "V"] in lines, text
+    assert "_0" not in text
