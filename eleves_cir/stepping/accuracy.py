@@ -59,22 +59,18 @@ class InexactPlace:
                 f"{self.bound:.3g}, the tolerance {self.tolerance:.3g}")
 
 
-# numpy's versions of the common functions (a NaN where the scalar one raises: the same
-# answer as _elementwise, 50 times faster on the paper EV's formulas)
-_VECTOR = {"sin": np.sin, "cos": np.cos, "tan": np.tan, "atan": np.arctan, "atan2": np.arctan2,
-           "sinh": np.sinh, "cosh": np.cosh, "tanh": np.tanh, "exp": np.exp, "sqrt": np.sqrt,
-           "abs": np.abs, "min": np.minimum, "max": np.maximum, "floor": np.floor}
-
-
 def _compare(f):
     return lambda a, b: f(a, b).astype(float)
 
 
-# every function of the language over arrays, each the scalar one's value: the tape's
-# (_run_tape).  Python's min(a, b) is b only if b < a, where numpy's minimum propagates a NaN
-# either side; comparisons give 1.0/0.0, a NaN comparing false but for !=
-_ARRAY = {**_VECTOR, "^": np.power, "asin": np.arcsin, "acos": np.arccos, "log": np.log,
-          "log10": np.log10, "mod": np.fmod,
+# every function of the language over arrays, each the scalar one's value (a NaN where the
+# scalar one raises; 50 times faster than calling it per sample on the paper EV's formulas).
+# Python's min(a, b) is b only if b < a, where numpy's minimum propagates a NaN either side;
+# comparisons give 1.0/0.0, a NaN comparing false but for !=
+_ARRAY = {"sin": np.sin, "cos": np.cos, "tan": np.tan, "atan": np.arctan, "atan2": np.arctan2,
+          "sinh": np.sinh, "cosh": np.cosh, "tanh": np.tanh, "exp": np.exp, "sqrt": np.sqrt,
+          "abs": np.abs, "floor": np.floor, "^": np.power, "asin": np.arcsin,
+          "acos": np.arccos, "log": np.log, "log10": np.log10, "mod": np.fmod,
           "min": lambda a, b: np.where(b < a, b, a), "max": lambda a, b: np.where(b > a, b, a),
           "clamp": lambda x, lo, hi: _clamp(x, lo, hi), "limit": lambda x, lo, hi: _clamp(x, lo, hi),
           "step": lambda x: np.where(x >= 0, 1.0, 0.0),
@@ -120,74 +116,23 @@ def _elementwise(fn, args: list[np.ndarray]) -> np.ndarray:
 
 
 def magnitude(e: E.Expr, env: Mapping[str, np.ndarray], tables: Mapping[str, tuple],
-              memo: dict | None = None, nums: Callable[[E.Num], float] | None = None) -> tuple:
-    """(value, magnitude) of a tree over arrays of samples (iterative: deep trees are fine).
-    ``memo`` (id of a node -> its pair) shares the sub-trees that several formulas hold: the
-    explicit elimination substitutes one definition into many (3,826 nodes, 1,964 distinct,
-    in the paper EV's formulas).  ``nums``: the values of the numbers that depend on
-    parameters, for other values than the build's (:func:`eleves_cir.language.expr.evaluate`)."""
-    vals: list[tuple[np.ndarray, np.ndarray]] = []
-    stack: list[tuple[E.Expr, int]] = [(e, 0)]
-    n_samples = len(next(iter(env.values())))
-    memo = {} if memo is None else memo
-    with np.errstate(all="ignore"):
-        while stack:
-            n, phase = stack.pop()
-            if phase == 0 and id(n) in memo:
-                vals.append(memo[id(n)][1])
-                continue
-            if isinstance(n, E.Num):
-                v = np.full(n_samples, n.value if nums is None or n.tree is None else nums(n))
-                vals.append((v, np.abs(v)))
-            elif isinstance(n, E.Sym):
-                v = np.asarray(env[n.name], float)
-                vals.append((v, np.abs(v)))
-            elif isinstance(n, (E.Neg, E.Bin, E.Call)):
-                args = (n.a,) if isinstance(n, E.Neg) else (n.a, n.b) if isinstance(n, E.Bin) else n.args
-                fn = (E.TABLE["neg"] if isinstance(n, E.Neg) else
-                      E.TABLE[n.op] if isinstance(n, E.Bin) else E.TABLE.get(n.fn))
-                if fn is not None and fn.table:  # lookup(table, x): the table is a name
-                    args = args[1:]
-                if phase == 0:
-                    stack.append((n, 1))
-                    for a in reversed(args):
-                        stack.append((a, 0))
-                    continue
-                got = vals[len(vals) - len(args):]
-                del vals[len(vals) - len(args):]
-                xs = [g[0] for g in got]
-                ms = [g[1] for g in got]
-                op = fn.name if fn is not None else None
-                if op in ("+", "-"):
-                    v = xs[0] + xs[1] if op == "+" else xs[0] - xs[1]
-                    m = ms[0] + ms[1]
-                elif op == "*":
-                    v, m = xs[0] * xs[1], ms[0] * ms[1]
-                elif op == "/":
-                    v, m = xs[0] / xs[1], ms[0] / np.abs(xs[1])
-                elif op == "neg":
-                    v, m = -xs[0], ms[0]
-                elif op == "if":
-                    take = (xs[0] != 0) | np.isnan(xs[0])
-                    v, m = np.where(take, xs[1], xs[2]), np.where(take, ms[1], ms[2])
-                elif fn is not None and fn.table:
-                    xt, yt = tables[n.args[0].name]  # type: ignore[union-attr]
-                    v = (np.interp(xs[0], xt, yt) if op == "lookup" else
-                         _elementwise(lambda x, a=xt, b=yt: E.table_slope(a, b, x), xs))
-                    m = np.abs(v)
-                elif op in _VECTOR:
-                    v = _VECTOR[op](*xs)
-                    m = np.abs(v)
-                elif fn is not None and fn.value is not None:
-                    v = _elementwise(fn.value, xs)
-                    m = np.abs(v)
-                else:  # no value by itself (der): not in a computed place's formula
-                    v = m = np.full(n_samples, np.nan)
-                vals.append((v, m))
-                memo[id(n)] = (n, (v, m))  # the node is kept alive with its id
-            else:
-                raise TypeError(n)
-    return vals[0]
+              nums: Callable[[E.Num], float] | None = None) -> tuple:
+    """(value, magnitude) of one tree over arrays of samples (``env``: name -> samples, time
+    included): the tape of that tree alone (:func:`_run_tape`); NaN where the tree has no code
+    (``der()``).  ``nums``: the values of the numbers that depend on parameters, for other
+    values than the build's (:func:`eleves_cir.language.expr.evaluate`)."""
+    names = [nm for nm in env if nm != E.TIME]
+    ts = np.asarray(env.get(E.TIME, np.zeros(len(next(iter(env.values()))))), float)
+    tape = _lower_tape([(0, e)], names, tables)
+    got = {} if tape is None else _run_tape(
+        tape, np.array([np.asarray(env[nm], float) for nm in names]).reshape(len(names), len(ts)),
+        ts, tables, nums)
+    return got.get(0, _no_value(len(ts)))
+
+
+def _no_value(n: int) -> tuple[np.ndarray, np.ndarray]:
+    """The pair of an expression the tape could not take: NaN, which no check flags."""
+    return np.full(n, np.nan), np.full(n, np.nan)
 
 
 def _keep(key: tuple, owner: object, value: object) -> None:
@@ -200,8 +145,9 @@ def _keep(key: tuple, owner: object, value: object) -> None:
 
 def _lower_tape(items: list[tuple[int, E.Expr]], names: list[str],
                 tables: Mapping[str, tuple]) -> _Tape | None:
-    """The :class:`_Tape` of ``out[k] = e`` for (k, e) in items over the places ``names``; None
-    where the lowering cannot write one (then the trees are walked, :func:`magnitude`)."""
+    """The :class:`_Tape` of ``out[k] = e`` for (k, e) in items over the places ``names``.  An
+    item the lowering cannot write is left out (its ``out[k]`` is missing: no value, NaN); None
+    when none is left."""
     params: list[E.Num] = []
     slots: dict[int, int] = {}
 
@@ -212,11 +158,24 @@ def _lower_tape(items: list[tuple[int, E.Expr]], names: list[str],
             params.append(n)
         return k
 
+    places = {nm: j for j, nm in enumerate(names)}
+    tindex = {nm: k for k, nm in enumerate(tables)}
     try:
-        program = lower(items, {nm: j for j, nm in enumerate(names)},
-                        {nm: k for k, nm in enumerate(tables)}, lazy=False, params=slot)
+        program = lower(items, places, tindex, lazy=False, params=slot)
     except CodegenError:
-        return None
+        # one of them has no code (der() in a relation's nonlinear part): the others without it
+        kept = []
+        for item in items:
+            try:
+                lower([item], places, tindex, lazy=False)
+                kept.append(item)
+            except CodegenError:
+                pass
+        if not kept:
+            return None
+        params.clear()
+        slots.clear()
+        program = lower(kept, places, tindex, lazy=False, params=slot)
     return _Tape(program, tuple(params), tuple(tables))
 
 
@@ -304,22 +263,17 @@ def inexact_place(formulas: Mapping[str, E.Expr], names: list[str], ts: np.ndarr
     ``formulas``: computed place -> its formula in the solved places ``names`` (the columns of
     ``xs``, samples × solved places) and time.  The formulas are lowered once per build into
     one list of operations with their shared sub-expressions (:mod:`eleves_cir.codegen.lowering`),
-    then evaluated over the samples: 1.2 ms per run of the paper EV, where walking the trees
-    took 19 ms (a quarter of a 2 s run's stepping)."""
+    then evaluated over the samples: 1.8 ms per run of the paper EV, where walking the trees
+    took 19 ms."""
     if not formulas or not len(ts):
         return None
     tables = tables or {}
     pick = np.unique(np.linspace(0, len(ts) - 1, min(SAMPLES, len(ts))).round().astype(int))
     tp = ts[pick]
     tape = _tape(formulas, names, tables)
-    if tape is not None:
-        got = _run_tape(tape, np.ascontiguousarray(xs[pick].T), tp, tables, nums)
-        pairs = [got[k] for k in range(len(formulas))]
-    else:
-        env = {nm: xs[pick, j] for j, nm in enumerate(names)}
-        env[E.TIME] = tp
-        memo: dict = {}
-        pairs = [magnitude(f, env, tables, memo, nums) for f in formulas.values()]
+    got = {} if tape is None else _run_tape(tape, np.ascontiguousarray(xs[pick].T), tp, tables,
+                                            nums)
+    pairs = [got[k] if k in got else _no_value(len(tp)) for k in range(len(formulas))]
     v = np.array([p[0] for p in pairs])
     m = np.array([p[1] for p in pairs])
     with np.errstate(invalid="ignore", divide="ignore"):
@@ -387,12 +341,7 @@ def unmet_relation(rows, names_all: list[str], ts: np.ndarray, full: np.ndarray,
     np.add.at(res, rel.lin_rows, prod)
     np.add.at(terms, rel.lin_rows, np.abs(prod))
     coef = np.bincount(rel.lin_rows, np.abs(w), minlength=len(rel.rows))
-    if rel.tape is not None:
-        parts = _run_tape(rel.tape, values, tp, tables, nums)
-    else:
-        env = {nm: values[j] for j, nm in enumerate(names_all)}
-        env[E.TIME] = tp
-        parts = {k: magnitude(e, env, tables, None, nums) for k, e in rel.parts.items()}
+    parts = {} if rel.tape is None else _run_tape(rel.tape, values, tp, tables, nums)
     with np.errstate(invalid="ignore"):
         for k, (v, m) in parts.items():
             res[k // 2] += v if k % 2 == 0 else -v
@@ -412,14 +361,13 @@ def unmet_relation(rows, names_all: list[str], ts: np.ndarray, full: np.ndarray,
 @dataclass(frozen=True)
 class _Checked:
     """The relations :func:`unmet_relation` checks, prepared once per build: their linear
-    parts as (row, place, weight) entries, their nonlinear parts and sources (``parts``: 2·row
-    the nonlinear part, 2·row + 1 the source) lowered into one tape."""
+    parts as (row, place, weight) entries, their nonlinear parts and sources lowered into one
+    tape (out 2·row: the nonlinear part, 2·row + 1: the source)."""
 
     rows: tuple
     lin_rows: np.ndarray
     cols: np.ndarray
     weights: tuple
-    parts: dict
     tape: _Tape | None
 
 
@@ -439,7 +387,7 @@ def _relations(rows, names_all: list[str], tables: Mapping[str, tuple]) -> _Chec
         for k, e in ((2 * r, row.nonlinear), (2 * r + 1, row.source)):
             if e != E.ZERO:
                 parts[k] = e
-    checked = _Checked(kept, np.array(lin_rows, int), np.array(cols, int), tuple(weights), parts,
+    checked = _Checked(kept, np.array(lin_rows, int), np.array(cols, int), tuple(weights),
                        _lower_tape(list(parts.items()), names_all, tables) if parts else None)
     _keep(key, rows, checked)
     return checked

@@ -66,12 +66,25 @@ def _tape_pairs(texts, env, tables=None):
     return [got[k] for k in range(len(texts))]
 
 
-def test_the_tape_gives_the_tree_walks_values_and_magnitudes_for_every_function():
+def _reference(text, env, tables):
+    """The language's reference evaluator (expr.evaluate) at each sample; NaN where it fails."""
+    e = parse_expr(text)
+    out = []
+    for k in range(len(env["time"])):
+        try:
+            out.append(float(E.evaluate(e, {n: float(v[k]) for n, v in env.items()}, tables)))
+        except (E.ExprError, ArithmeticError, ValueError, TypeError):
+            out.append(np.nan)
+    return np.array(out)
+
+
+def test_the_tape_gives_the_reference_values_and_magnitudes_for_every_function():
     """Each function and operator of the language, lowered once into the tape the check runs
-    per build, gives over the samples the value and the magnitude that walking the tree gives
-    (to 1e-14 relative: numpy's sin may differ from math's in the last bit; NaN where the
-    tree walk's scalar function fails, e.g. sqrt of a negative number); a ^ 2,
-    which the lowering writes as a square, carries the product's magnitude, |a|·|a|."""
+    per build, gives over the samples the value of the language's reference evaluator (to
+    1e-14 relative: numpy's sin may differ from math's in the last bit; no finite value where
+    the scalar function fails, e.g. sqrt of a negative number or an overflow), and a
+    function's magnitude is that of its value (the operators' own rules: the test above);
+    a ^ 2, which the lowering writes as a square, carries the product's magnitude, |a|·|a|."""
     env = {"a": np.array([1e14, 3.0, -2.0, 0.0, 0.5]), "b": np.array([1e14 - 2.0, 1.0, 4.0, -1.5, 0.5]),
            "time": np.linspace(0.0, 1.0, 5)}
     tables = {"tb": (np.array([0.0, 1.0, 2.0]), np.array([0.0, 10.0, 5.0]))}
@@ -85,11 +98,14 @@ def test_the_tape_gives_the_tree_walks_values_and_magnitudes_for_every_function(
     functions = {f.name for f in E.TABLE.values() if f.kind != "lowered" and f.name != "der"}
     used = {n for t in texts for n in functions if n in t.replace(" ", "")}
     assert functions - used - {"neg"} == set()  # every function has its case
+    operators = {"a + b", "a - b", "a * b", "a / b", "-a", "if(a > b, a - b, b * 2)", "time * a"}
     for text, (v, m) in zip(texts, _tape_pairs(texts, env, tables)):
-        wv, wm = A.magnitude(parse_expr(text), env, tables)
-        # numpy's transcendental functions may differ from math's in the last bit
-        np.testing.assert_allclose(v, wv, rtol=1e-14, atol=0, err_msg=text)
-        np.testing.assert_allclose(m, wm, rtol=1e-14, atol=0, err_msg=text)
+        # no finite value either way (math.sinh raises on overflow where numpy gives inf)
+        finite = np.where(np.isfinite(v), v, np.nan)
+        np.testing.assert_allclose(finite, _reference(text, env, tables), rtol=1e-14, atol=0,
+                                   err_msg=text)
+        if text not in operators:
+            np.testing.assert_allclose(m, np.abs(v), rtol=0, atol=0, err_msg=text)
     (v, m), = _tape_pairs(["(a - b) ^ 2"], env)
     np.testing.assert_array_equal(v, (env["a"] - env["b"]) ** 2)
     np.testing.assert_array_equal(m, (np.abs(env["a"]) + np.abs(env["b"])) ** 2)
@@ -108,3 +124,14 @@ def test_the_tape_is_lowered_once_per_build_and_reads_the_runs_parameter_values(
     found = A.inexact_place(formulas, names, ts, xs, rtol=1e-8, atol=1e-8,
                             nums=lambda n: 1e-12 if n is r else n.value)
     assert found is not None and found.place == "i"
+
+
+def test_an_expression_without_code_is_left_out_and_the_others_kept():
+    """der() has no code: its entry of the tape is missing (no value, NaN, which no check
+    flags) and the other entries are computed."""
+    tape = A._lower_tape([(0, parse_expr("der(a) + 1")), (1, parse_expr("a * 2"))], ["a"], {})
+    got = A._run_tape(tape, np.array([[1.0, 2.0]]), np.zeros(2), {}, None)
+    assert 0 not in got
+    np.testing.assert_array_equal(got[1][0], [2.0, 4.0])
+    v, m = A.magnitude(parse_expr("der(a)"), {"a": np.ones(3), "time": np.zeros(3)}, {})
+    assert np.isnan(v).all() and np.isnan(m).all()
