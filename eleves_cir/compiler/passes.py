@@ -1141,17 +1141,16 @@ def _check_names(ir: IR) -> None:
     """Names that resolved to no parameter, table or place: one error per written name."""
     known = set(ir.places) | set(ir.params) | set(ir.tables) | set(ir.modes) | {E.TIME}
     reported: set[tuple[str, Span | None]] = set()
-    ports: set[str] | None = None
+    hints: set[str] | None = None  # the names to suggest, with the ports' across names
     for sym, what, written, scope in ir.deferred:
         if sym.name in known or (written, sym.span) in reported:
             continue
         reported.add((written, sym.span))
-        if ports is None:  # the ports' across names are good hints too (R1.p.v for R1.q.v)
-            ports = {name for name, _, _, _ in _port_across(ir)}
-            known_hints = known | ports
+        if hints is None:  # R1.p.v for R1.q.v: only where a name is unknown
+            hints = known | {name for name, _, _, _ in _port_across(ir)}
         where = what if what.startswith("in ") else f"in {what}"
         ir.diags.error(f"unknown name '{written}' {where}", sym.span,
-                       did_you_mean(written, _scope_names(ir, scope, known_hints))
+                       did_you_mean(written, _scope_names(ir, scope, hints))
                        or (f"in a component, names are its parameters, states, variables, modes "
                            f"and port variables ({_port_vars_text(scope.comp)})"
                            if scope.path else None))
