@@ -287,7 +287,7 @@ def _as_items(spec, option: str) -> list[tuple[str, Any]]:
 def plan(models: Sequence[str], grid=None, sample=None, samples: int | None = None,
          method: str = "sobol", seed: int = 0, metrics=None, sets=None,
          stop: float | None = None, step: float | None = None, interval: float | None = None,
-         backend: str = "numba", include_dirs: Sequence[str] = (),
+         backend: str = "auto", include_dirs: Sequence[str] = (),
          notice: Callable[[str], None] | None = None) -> Plan:
     """Check everything and list the runs (see the module's docstring); UsageError or
     ModelError, with their positions, on bad input, before any run."""
@@ -870,10 +870,14 @@ def execute(p: Plan, output: str | Path | None = None, series: str | Path | None
 
         tasks = _tasks(p, todo, series_dir is not None)
         texts = {m.digest: m.text for m in p.models}
-        if tasks and p.design.get("backend", "numba") == "numba":
+        backend = p.design.get("backend", "numba")
+        if tasks and backend in ("numba", "auto"):
             from ..stepping.jitcache import kernel_cached, load_kernel
             if not kernel_cached():  # once here, not in every worker at the same time
                 load_kernel(notice or (lambda s: None))
+        if tasks and backend in ("native", "auto"):
+            from ..stepping.native import loop_ir
+            loop_ir(notice)  # (the same: made once, when no cache holds it)
         bar.update(state["done"], state["failed"])
         try:
             if not tasks:
@@ -1046,7 +1050,7 @@ def study_file_meta(path: str | Path) -> dict | None:
 def sweep(models: str | Sequence[str], *, grid=None, sample=None, samples: int | None = None,
           method: str = "sobol", seed: int = 0, metrics=None, sets=None,
           stop: float | None = None, step: float | None = None, interval: float | None = None,
-          backend: str = "numba", output: str | Path | None = None,
+          backend: str = "auto", output: str | Path | None = None,
           series: str | Path | None = None, jobs: int | None = None, dask: str | None = None,
           progress: bool = False, include_dirs: Sequence[str] = ()):
     """Run a sweep and return its table (a pandas DataFrame), as ``elevesc sweep`` does.

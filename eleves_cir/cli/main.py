@@ -426,8 +426,11 @@ def _read_result(read_result, path: str):
               "is not a whole number of steps ends on a shorter last step (a warning says so)")
 @click.option("--interval", type=_Seconds(), help="output interval [s] (overrides .tran); rounded "
               "to a whole number of steps (a warning says so)")
-@click.option("--backend", type=click.Choice(["numpy", "numba"]), default="numba",
-              show_default=True, help="numba: compiled kernels (cached); numpy: the reference")
+@click.option("--backend", type=click.Choice(["auto", "native", "numba", "numpy"]),
+              default="auto", show_default=True,
+              help="auto: the native loop for a net without events of at most 64 solved places, "
+              "else the compiled kernel; native: that loop only; numba: the compiled kernel "
+              "(cached); numpy: the Python reference")
 @click.option("--progress/--no-progress", default=None,
               help="progress bar (default: on a terminal, after one second)")
 @click.option("--plot", "plot_dir", type=click.Path(file_okay=False),
@@ -469,9 +472,8 @@ def run_cmd(model, output, sets, stop, step, interval, backend, progress, plot_d
                        **({"from_op": 1} if from_op else {}))
     _check_size(net, opts)
     provenance = _provenance(model, sets, overrides, net)
-    if backend == "numba":
-        from ..stepping.jitcache import load_kernel
-        load_kernel(functools.partial(click.echo, err=True))  # a word if it compiles first
+    from ..stepping.jitcache import set_notice
+    set_notice(functools.partial(click.echo, err=True))  # a word if code is compiled first
     bar = _Progress(sys.stderr.isatty() if progress is None else progress)
     try:
         result = simulate(net, overrides, opts, progress=bar)
@@ -574,8 +576,11 @@ def _metric_summary(net, overrides: dict[str, float], result) -> dict:
 @click.option("--stop", type=_Seconds(), help="stop time [s] of every run (overrides .tran)")
 @click.option("--step", type=_Seconds(), help="time step [s] of every run (overrides .tran)")
 @click.option("--interval", type=_Seconds(), help="output interval [s] (overrides .tran)")
-@click.option("--backend", type=click.Choice(["numpy", "numba"]), default="numba",
-              show_default=True, help="numba: compiled kernels (cached); numpy: the reference")
+@click.option("--backend", type=click.Choice(["auto", "native", "numba", "numpy"]),
+              default="auto", show_default=True,
+              help="auto: the native loop for a net without events of at most 64 solved places, "
+              "else the compiled kernel; native: that loop only; numba: the compiled kernel "
+              "(cached); numpy: the Python reference")
 @click.option("--progress/--no-progress", default=None,
               help="progress bar (default: on a terminal)")
 @click.option("-I", "--include-dir", multiple=True, help="extra folder searched by .include")

@@ -44,15 +44,18 @@ from pathlib import Path
 import llvmlite
 import llvmlite.binding as llvm
 import numpy as np
-from numba.core import types
 
 from ..language import expr as E
 from . import lowering as L
 from .lowering import CodegenError
 
-# void f(uint64 x_addr, double t, uint64 out_addr): numba's ``arr.ctypes.data`` is a uintp
-NATIVE_SIGNATURE = types.void(types.uintp, types.float64, types.uintp)
-NATIVE_FUNCTION_TYPE = types.FunctionType(NATIVE_SIGNATURE)
+
+def native_signature():
+    """numba's signature of the generated functions, void f(uint64 x_addr, double t, uint64
+    out_addr) (numba's ``arr.ctypes.data`` is a uintp). numba is imported here, not at the top:
+    a run stepped by the native loop (stepping/native.py) never loads it (0.3 s, issue 13)."""
+    from numba.core import types
+    return types.void(types.uintp, types.float64, types.uintp)
 
 _CFUNC = ctypes.CFUNCTYPE(None, ctypes.c_uint64, ctypes.c_double, ctypes.c_uint64)
 
@@ -258,9 +261,11 @@ class _Module:
 # the public object
 
 
-class NativeFunction(types.WrapperAddressProtocol):
-    """A compiled ``out[k] = expr(x, t)`` function: a first-class function for numba, and a
-    Python callable ``f(x, t, out) -> out`` on float64 arrays.
+class NativeFunction:
+    """A compiled ``out[k] = expr(x, t)`` function: a first-class function for numba (the
+    stepping kernel registers this class as a virtual subclass of numba's
+    ``WrapperAddressProtocol``, so that numba is imported only by what uses it), and a Python
+    callable ``f(x, t, out) -> out`` on float64 arrays.
 
     It holds the execution engine that owns its machine code, so the address stays valid as long
     as this object lives.
@@ -278,9 +283,9 @@ class NativeFunction(types.WrapperAddressProtocol):
         """Address of the native function (numba's Wrapper Address Protocol)."""
         return self.address
 
-    def signature(self) -> types.Signature:
-        """The numba signature of the native function: :data:`NATIVE_SIGNATURE`."""
-        return NATIVE_SIGNATURE
+    def signature(self):
+        """The numba signature of the native function: :func:`native_signature`."""
+        return native_signature()
 
     @property
     def ir(self) -> str:

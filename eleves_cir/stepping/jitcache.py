@@ -31,6 +31,20 @@ KERNEL_MODULE = "eleves_cir.stepping.kernel"
 KERNEL_FILE = Path(__file__).with_name("kernel.py")
 KERNEL_FUNCTION = "kernel"
 
+# where the word goes (the command line sets it: standard error); None: nothing is said
+_NOTICE: list[Callable[[str], None]] = []
+
+
+def set_notice(channel: Callable[[str], None] | None) -> None:
+    """Say the words of a first compile (the kernel's, the native loop's) on ``channel``."""
+    _NOTICE[:] = [channel] if channel is not None else []
+
+
+def notice() -> Callable[[str], None] | None:
+    """The channel set by :func:`set_notice`, if any."""
+    return _NOTICE[0] if _NOTICE else None
+
+
 BEFORE = ("compiling the stepping kernel (numba does it once after an install, 15-35 s; later runs "
           "load it from its cache) ...")
 

@@ -90,7 +90,31 @@ import numpy as np
 from numba import types
 from numba.core.errors import NumbaExperimentalFeatureWarning
 
-from ..codegen.llvm import NATIVE_FUNCTION_TYPE
+from ..codegen.llvm import NativeFunction, native_signature
+from . import tolerances
+from .tolerances import (
+    GROWTH_MAX,
+    GROWTH_VERIFY,
+    MAX_REFINE,
+    NOISE,
+    SUBSTEP_HALVINGS,
+    SUBSTEP_MERGE,
+    VERIFY_SIZE,
+)
+
+# numba compiles the numbers of tolerances.py into the kernel as constants and keys its cache on
+# this file alone: the digest of those numbers is written here, so that a change there is a
+# change of this file (a recompiled kernel), never a cached kernel with the old numbers
+TOLERANCES_DIGEST = "10000000000000.0 1000000.0 10000.0 8 1e-14 10 0.001"
+if tolerances.digest() != TOLERANCES_DIGEST:
+    raise RuntimeError(f"stepping/tolerances.py changed: set TOLERANCES_DIGEST in "
+                       f"stepping/kernel.py to {tolerances.digest()!r} (the kernel is then "
+                       f"compiled again)")
+
+# the native functions of codegen.llvm come in as first-class functions of this type
+NATIVE_SIGNATURE = native_signature()
+NATIVE_FUNCTION_TYPE = types.FunctionType(NATIVE_SIGNATURE)
+types.WrapperAddressProtocol.register(NativeFunction)
 
 # Newton's stopping rule (see the kernel): besides an update within the tolerance, an update
 # whose estimated remaining error rho / (1 - rho) * |update| is within it, when the update is
@@ -129,13 +153,7 @@ SLOW_UPDATES = 4
 #   checked again, at most MAX_REFINE times, after which the run stops with the relation and
 #   the place that do not settle. A correction below the rounding of the relations its place
 #   takes part in (NOISE) leaves the point as it is too: double precision gives no better one.
-GROWTH_MAX = 1e13
-GROWTH_VERIFY = 1e6
-VERIFY_SIZE = 1e4
-MAX_REFINE = 8
-# the rounding of a relation's terms, relative to their size (about 90 roundings of 1.1e-16):
-# a correction within what that much of each relation (_terms) leaves in its place is rounding
-NOISE = 1e-14
+# (the numbers: tolerances.py, which the Python reference and the native loop read too)
 
 # ---------------------------------------------------------------------------------------------
 # what the kernel is given and gives back, by name
@@ -299,8 +317,7 @@ ST_LEN = 8
 # SUBSTEP_HALVINGS times in a grid step (the smallest sub-step h / 1024), before the failure
 # is the run's; a sub-step that would leave less than SUBSTEP_MERGE of a sub-step before the
 # grid point goes to the grid point
-SUBSTEP_HALVINGS = 10
-SUBSTEP_MERGE = 1e-3
+# (the numbers: tolerances.py)
 # event location (solver.py's _Run._to_grid is the reference, and the reasons): the snap,
 # relative to the step and in roundings of the time; the located crossings that fire nothing in
 # one step at most

@@ -154,7 +154,7 @@ def _nan_error(name: str, origin: str | None, t: float, step: int) -> RunError:
 def _substep_end(t: float, sub_h: float, t_grid: float) -> float:
     """The end of the sub-step of length sub_h [s] from t [s] (kernel._substep_end): the grid
     point t_grid when less than kernel.SUBSTEP_MERGE of a sub-step would be left before it."""
-    from .kernel import SUBSTEP_MERGE
+    from .tolerances import SUBSTEP_MERGE
     te = t + sub_h
     return t_grid if te >= t_grid - SUBSTEP_MERGE * sub_h else te
 
@@ -215,7 +215,7 @@ class _Factor:
     40 µs factorisation); a failed order still tries the equilibrated one."""
 
     def __init__(self, A: np.ndarray, growth: bool = True):
-        from .kernel import GROWTH_MAX, GROWTH_VERIFY
+        from .tolerances import GROWTH_MAX, GROWTH_VERIFY
         self.dense = A.shape[0] <= DENSE_LIMIT
         self.rs = None   # the row scales of a row-equilibrated factorisation
         self.verify = False
@@ -415,7 +415,7 @@ class _Run:
                 # one solve is exact, up to the rounding of the residual at the first guess:
                 # checked by refinement when that may matter (kernel.VERIFY_SIZE), or always
                 # with grown or re-ordered factors
-                from .kernel import VERIFY_SIZE
+                from .tolerances import VERIFY_SIZE
                 if len(z) and (fac.verify or float(np.max(
                         np.abs(dz) / (o.atol + o.rtol * np.abs(z)))) > VERIFY_SIZE):
                     z = self._refine(residual, jacobian, fac, z, t)
@@ -445,7 +445,7 @@ class _Run:
         is, to the bit; a larger one is applied and checked again, at most kernel.MAX_REFINE
         times, after which the run stops (accuracy lost), naming the place that does not settle
         and the relation of the largest residual for the size of its terms."""
-        from .kernel import MAX_REFINE, NOISE
+        from .tolerances import MAX_REFINE, NOISE
         o = self.o
         A = jacobian(z)
         absA = abs(A) if sp.issparse(A) else np.abs(A)
@@ -658,7 +658,7 @@ class _Run:
         SUBSTEP_HALVINGS times in the grid step, after which its error is the run's, saying so.
         A sub-step's end is a step's end: its events are located within it and fire there (then
         the rest of that sub-step, as of a grid step)."""
-        from .kernel import SUBSTEP_HALVINGS
+        from .tolerances import SUBSTEP_HALVINGS
         o = self.o
         locate = bool(o.locate_events and self.s.layout.event_names)
         sub_h = 0.0   # the sub-steps' length [s] (0: none)
@@ -909,6 +909,10 @@ class _Run:
             reason = RunError(f"interrupted at t = {self.t:.9g} s")
         return self._finish(rec_t[:k_rec], rec_x[:k_rec], reason, _time.perf_counter() - t0_wall)
 
+    def _rows(self, f, ts, xs, out: np.ndarray) -> np.ndarray:
+        """out[k] = f(xs[k], ts[k]) for every sample (a native f), in one compiled loop."""
+        return _native_rows(f, ts, xs, out)
+
     def _values(self, x: np.ndarray, t: float) -> dict[str, float]:
         """Every place of the net by name at the point x (for a restart)."""
         full = self._all_places(np.array([t]), x[None, :].copy())[0]
@@ -920,7 +924,7 @@ class _Run:
         full = np.empty((len(ts), len(s.layout.all_names)))
         if s.functions.backend == "numba":
             # native functions: a NaN where Python raises, found by the caller's check
-            return _native_rows(s.functions.f_all, ts, xs, full)
+            return self._rows(s.functions.f_all, ts, xs, full)
         buf = np.zeros(len(s.layout.all_names))
         for k in range(len(ts)):
             try:
@@ -980,7 +984,7 @@ class _Run:
         if s.layout.output_names:
             outs = np.empty((len(ts), len(s.layout.output_names)))
             if s.functions.backend == "numba":
-                _native_rows(s.functions.f_out, ts, xs, outs)
+                self._rows(s.functions.f_out, ts, xs, outs)
             else:
                 for k in range(len(ts)):
                     try:
@@ -1082,7 +1086,8 @@ def simulate(net: Net, overrides: Mapping[str, float] | None = None,
     # pivoted, equilibrated LU instead (the aliases, exact, stay eliminated)
     try:
         result = _simulate(net, overrides, opts, progress,
-                           build_system(net, overrides, opts.backend, explicit=False, reuse=True),
+                           build_system(net, overrides, _built_for(opts.backend), explicit=False,
+                                        reuse=True),
                            on_fire)
     except _Inexact as exc:
         raise RunError(exc.place.message(), partial=exc.partial) from None
@@ -1100,7 +1105,7 @@ def simulate(net: Net, overrides: Mapping[str, float] | None = None,
 def _simulate(net: Net, overrides: Mapping[str, float] | None, opts: RunOptions,
               progress: Callable[[float], None] | None, system: System | None,
               on_fire: Callable | None) -> Result:
-    sysm = system or build_system(net, overrides, opts.backend, reuse=True)
+    sysm = system or build_system(net, overrides, _built_for(opts.backend), reuse=True)
     o = opts
     start_note = None
     if o.from_op:
@@ -1119,20 +1124,39 @@ def _simulate(net: Net, overrides: Mapping[str, float] | None, opts: RunOptions,
     times: list[float] = []
     segment = None
     while True:
-        if sysm.functions.kernel is not None and 0 < sysm.n <= KERNEL_LIMIT and on_fire is None:
-            run: _Run = _CompiledRun(sysm, opts, progress)
+        native_why = None
+        if opts.backend in ("auto", "native") and on_fire is None and segment is None:
+            # auto weighs the run's length; native steps any net it can
+            native_why = _native_why(sysm, opts if opts.backend == "auto" else None)
+            if native_why is not None and opts.backend == "native":
+                raise UsageError(f"--backend native cannot step this net: {native_why}",
+                                 hint="use --backend numba (or auto, which chooses)")
+        if opts.backend in ("auto", "native") and native_why is None and on_fire is None \
+                and segment is None:
+            run: _Run = _NativeRun(sysm, opts, progress)
+        elif sysm.functions.kernel is not None and 0 < sysm.n <= KERNEL_LIMIT and on_fire is None:
+            run = _CompiledRun(sysm, opts, progress)
         else:
             run = _Run(sysm, opts, progress, on_fire)
         run.overrides = overrides
         try:
-            result = run.run(segment)
+            try:
+                result = run.run(segment)
+            except _NativeGaveUp as gave_up:
+                # what the native loop leaves to the kernel (see native_loop.py): the run again
+                # from the start, with sub-steps, scaled pivoting and the errors that name things
+                run = _CompiledRun(sysm, opts, progress)
+                run.overrides = overrides
+                result = run.run(segment)
+                result.meta["native_loop"] = str(gave_up)
         except _Restructure as r:
             parts.append(r.partial)
             times.append(r.time)
             key = tuple(int(v) for v in r.marking)
             if key not in systems:
                 mk = {md.name: int(v) for md, v in zip(net.modes, key)}
-                systems[key] = build_system(net, overrides, opts.backend, marking=mk, reuse=True)
+                systems[key] = build_system(net, overrides, _built_for(opts.backend), marking=mk,
+                                            reuse=True)
             sysm = systems[key]
             segment = _Segment(r.step, sysm.functions.start_from(r.values), np.array(key, np.int64),
                                r.time)
@@ -1312,6 +1336,9 @@ class _CompiledRun(_Run):
     STEPPING = "compiled kernel"
 
     def run(self, segment: _Segment | None = None) -> Result:
+        from .jitcache import load_kernel, notice
+        channel = notice()
+        load_kernel(channel if channel is not None else (lambda _msg: None))  # a word if it compiles
         from . import kernel as K
         o, s = self.o, self.s
         lay, fn = s.layout, s.functions
@@ -1557,3 +1584,133 @@ class _CompiledRun(_Run):
                         f"{self.o.max_firings} firings in one step, among: {desc}",
                         hint="the guards of these transitions re-enable each other; add hysteresis "
                         "or make them exclusive")
+
+
+# ---------------------------------------------------------------------------------------------
+# the native loop (stepping/native.py): nets without events, loaded without numba
+
+BACKENDS = ("auto", "native", "numba", "numpy")
+
+
+def _built_for(backend: str) -> str:
+    """The build a backend steps: native generated functions for all but numpy."""
+    if backend not in BACKENDS:
+        raise UsageError(f"unknown backend '{backend}'", hint="use " + ", ".join(BACKENDS))
+    return "numpy" if backend == "numpy" else "numba"
+
+
+def _native_why(system: System, opts: RunOptions | None = None) -> str | None:
+    """Why the native loop cannot step ``system`` (None: it can); with ``opts``, also when its
+    cost model finds the run too long for it (the kernel's chord Newton is faster then)."""
+    from .native import eligible
+    act = system.active(system.layout.marking0)
+    nsteps = None
+    if opts is not None and opts.step > 0:
+        nsteps = int(math.ceil((opts.stop - opts.start) / opts.step))
+    return eligible(system, int(act.sum()) if bool(act.all()) else -1, nsteps)
+
+
+class _NativeGaveUp(Exception):
+    """The native loop met what it leaves to the kernel (stepping/native_loop.py)."""
+
+
+class _NativeRun(_Run):
+    """The run of :class:`_Run` for a net without events in one marking, its time loop in the
+    native loop (stepping/native.py, native_loop.py): the consistent start here, in Python, as
+    the reference makes it; then the steps in chunks (a progress bar and Ctrl-C get a word in
+    between; the steps do not depend on where the chunks end). What the loop leaves to the
+    kernel (a lost pivot, grown factors, a refinement or Newton that does not settle, a value
+    not finite) raises :class:`_NativeGaveUp`, and the kernel runs the net from the start."""
+
+    STEPPING = "native loop"
+    FIRST_CHUNK = 2000    # steps of the first chunk
+    CHUNK_SECONDS = 0.2   # later chunks grow towards this much work each
+
+    def _rows(self, f, ts, xs, out: np.ndarray) -> np.ndarray:
+        return self.loop.rows(f, xs, ts, out)
+
+    def _result(self, ts, xs, complete, wall, reason, full) -> Result:
+        result = super()._result(ts, xs, complete, wall, reason, full)
+        result.meta["backend"] = "native"
+        return result
+
+    def run(self, segment: _Segment | None = None) -> Result:
+        from . import native as N
+        from .jitcache import notice
+        o, s = self.o, self.s
+        self.loop = N.loop(notice())
+        nsteps, every, nrec = self._grid()
+        n = s.n
+        lay = s.layout
+        rec_t = np.empty(nrec)
+        rec_x = np.empty((nrec, n))
+        self.t = o.start
+        self.step_no = 0
+        t0_wall = _time.perf_counter()
+        reason = None
+        self.set_marking(lay.marking0.astype(int))
+        x = s.matrices.init.astype(float).copy()
+        iv = np.zeros(N.I_LEN, np.int64)
+        fv = np.zeros(N.F_LEN)
+        try:
+            x, xd = self.consistent(x, o.start)
+            rec_t[0], rec_x[0] = o.start, x
+            x = np.ascontiguousarray(x, float).copy()
+            xd = np.ascontiguousarray(xd, float).copy()
+            G = np.ascontiguousarray(s.matrices.G, float)
+            D = np.ascontiguousarray(s.matrices.D, float)
+            jr = np.ascontiguousarray(lay.jac_rows, np.int64)
+            jc = np.ascontiguousarray(lay.jac_cols, np.int64)
+            work = np.zeros(N.work_size(n, len(jr)))
+            piv = np.zeros(n, np.int64)
+            fn = s.functions
+            pv = np.zeros(N.P_LEN, np.uint64)
+            for slot, arr in ((N.P_G, G), (N.P_D, D), (N.P_X, x), (N.P_XD, xd), (N.P_JROWS, jr),
+                              (N.P_JCOLS, jc), (N.P_RECT, rec_t), (N.P_RECX, rec_x),
+                              (N.P_WORK, work), (N.P_PIV, piv)):
+                pv[slot] = arr.ctypes.data
+            pv[N.P_FSRC], pv[N.P_FNL], pv[N.P_FJAC] = (fn.f_src.address, fn.f_nl.address,
+                                                       fn.f_jac.address)
+            iv[N.I_N] = n
+            iv[N.I_EVERY] = every
+            iv[N.I_LAST] = nsteps
+            iv[N.I_MAXNEWTON] = int(o.max_newton)
+            iv[N.I_NL] = 1 if self.has_nl_active else 0
+            iv[N.I_NJAC] = len(jr)
+            iv[N.I_KREC] = 1
+            fv[N.F_START], fv[N.F_GRID] = o.start, o.step
+            fv[N.F_ATOL], fv[N.F_RTOL] = o.atol, o.rtol
+            # the steps of the full length; a shorter last step (see _grid) is a call of its own
+            nfull = nsteps if self.h_last == o.step else nsteps - 1
+            done = 0
+            chunk = max(1, min(nfull, self.FIRST_CHUNK))
+            try:
+                while done < nsteps:
+                    last = done >= nfull
+                    iv[N.I_STEP0] = done
+                    iv[N.I_NSTEPS] = 1 if last else min(chunk, nfull - done)
+                    fv[N.F_H] = self.h_last if last else o.step
+                    fv[N.F_T1] = o.stop if last else math.nan
+                    status = self.loop.step(iv, fv, pv)
+                    done += int(iv[N.I_DONE])
+                    self.step_no = done
+                    self.t = self._t(done)
+                    if status != N.OK:
+                        raise _NativeGaveUp(
+                            f"the native loop left the net to the kernel at t = "
+                            f"{fv[N.F_FAILT]:.9g} s (step {int(iv[N.I_FAILSTEP])}): "
+                            f"{N.STATUS_WHY.get(status, status)}")
+                    if self.progress is not None:
+                        self.progress(done / nsteps)
+                    el = _time.perf_counter() - t0_wall
+                    if el > 0:
+                        chunk = int(min(max(chunk, done / el * self.CHUNK_SECONDS), 4 * chunk,
+                                        10 ** 7))
+            except KeyboardInterrupt:
+                reason = RunError(f"interrupted at t = {self.t:.9g} s")
+        except RunError as exc:
+            reason = exc
+        self.newton_iters += int(iv[N.I_NEWTON])
+        self.nfactor += int(iv[N.I_FACTORS])
+        k_rec = int(iv[N.I_KREC])
+        return self._finish(rec_t[:k_rec], rec_x[:k_rec], reason, _time.perf_counter() - t0_wall)

@@ -324,9 +324,27 @@ def codegen_eval(e: E.Expr, x: np.ndarray, t: float, system: System) -> float:
     return E.evaluate(e, env, tables, system.functions.nums)
 
 
+class _Kernel:
+    """The compiled stepping kernel, imported at its first call (compiled once per machine, then
+    loaded from numba's cache; a run of the kernel says so first: solver._CompiledRun): a build
+    made for native code is also what the native loop steps (stepping/native.py), which never
+    loads numba."""
+
+    def __init__(self) -> None:
+        self._kernel: Callable | None = None
+
+    def __call__(self, *args):
+        if self._kernel is None:
+            from .kernel import kernel
+            self._kernel = kernel
+        return self._kernel(*args)
+
+
+_KERNEL = _Kernel()
+
+
 def _kernel():
-    """The compiled stepping kernel (compiled once per machine, then loaded from numba's cache)."""
-    from .kernel import kernel
-    return kernel
+    """The stepping kernel of native builds (see :class:`_Kernel`)."""
+    return _KERNEL
 
 

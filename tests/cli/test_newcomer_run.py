@@ -31,7 +31,7 @@ from click.testing import CliRunner
 from eleves_cir.cli.main import main, parse_seconds
 from eleves_cir.errors import UsageError
 from eleves_cir.results.formats import read_result
-from eleves_cir.stepping import jitcache
+from eleves_cir.stepping import jitcache, native
 
 from ..conftest import EXAMPLES, ROOT
 
@@ -367,7 +367,7 @@ def test_first_run_says_it_compiles_the_kernel(runner, tmp_path, monkeypatch):
     monkeypatch.setattr(jitcache, "_loaded", lambda: False)
     monkeypatch.setattr(jitcache, "kernel_cached", lambda *a: next(answers))
     monkeypatch.setattr(jitcache, "_import_kernel", lambda: _fake_kernel(1))
-    r = _run(runner, "-o", str(tmp_path / "r.csv"), "--stop", "1m")
+    r = _run(runner, "-o", str(tmp_path / "r.csv"), "--stop", "1m", "--backend", "numba")
     assert r.exit_code == 0, r.output
     err = r.stderr.splitlines()
     assert err[0] == jitcache.BEFORE
@@ -380,12 +380,25 @@ def test_a_kernel_numba_cannot_keep_is_said(runner, tmp_path, monkeypatch):
     monkeypatch.setattr(jitcache, "_loaded", lambda: False)
     monkeypatch.setattr(jitcache, "kernel_cached", lambda *a: False)
     monkeypatch.setattr(jitcache, "_import_kernel", lambda: _fake_kernel(1))
-    r = _run(runner, "-o", str(tmp_path / "r.csv"), "--stop", "1m")
+    r = _run(runner, "-o", str(tmp_path / "r.csv"), "--stop", "1m", "--backend", "numba")
     assert r.exit_code == 0, r.output
     assert "numba could not keep it in its cache" in r.stderr and "every run compiles it" in r.stderr
 
 
-@pytest.mark.parametrize("args", [[], ["--backend", "numpy"]])
+def test_the_first_native_loop_is_said(runner, tmp_path, monkeypatch):
+    """The native loop's machine code is made once per machine (numba, a few seconds): said
+    before it is made, and not again."""
+    monkeypatch.setenv("ELEVES_CACHE", str(tmp_path / "cache"))
+    monkeypatch.setattr(native, "_LOADED", [])
+    r = _run(runner, "-o", str(tmp_path / "r.csv"), "--stop", "1m")
+    assert r.exit_code == 0, r.output
+    assert r.stderr.splitlines()[0] == native.BEFORE
+    monkeypatch.setattr(native, "_LOADED", [])
+    r = _run(runner, "-o", str(tmp_path / "r.csv"), "--stop", "1m")
+    assert r.exit_code == 0 and native.BEFORE not in r.stderr, r.output
+
+
+@pytest.mark.parametrize("args", [["--backend", "numba"], ["--backend", "numpy"], []])
 def test_a_cached_kernel_says_nothing(runner, tmp_path, monkeypatch, args):
     monkeypatch.setattr(jitcache, "_loaded", lambda: False)
     monkeypatch.setattr(jitcache, "kernel_cached", lambda *a: True)

@@ -75,9 +75,24 @@ def test_a_structural_error_is_reported_without_the_kernel():
     assert _imported(modules, KERNEL) == []
 
 
-def test_run_loads_the_kernel_but_no_plotting(tmp_path):
-    """The contrast: run does load the kernel (numba), and still none of the plotting."""
+def test_a_short_run_loads_no_numba(tmp_path):
+    """run of a net without events (rc_step): the native loop, loaded by llvmlite from the cache,
+    steps it; neither numba nor the kernel nor the plotting is loaded (numba and the kernel's
+    load were 0.3 s of a 0.6 s process). The first run of a machine makes the loop's code with
+    numba (once): the second is the one a user meets every day."""
+    first, p = _loaded("run", str(RC), "-o", str(tmp_path / "r.csv"), "--stop", "1m")
+    assert p.returncode == 0, p.stderr
     modules, p = _loaded("run", str(RC), "-o", str(tmp_path / "r.csv"), "--stop", "1m")
+    assert p.returncode == 0, p.stderr
+    assert "eleves_cir.stepping.native" in modules and "llvmlite" in modules
+    assert _imported(modules, ("numba", "eleves_cir.stepping.kernel",
+                               "eleves_cir.stepping.native_loop") + PLOTS) == []
+
+
+def test_run_of_a_net_with_events_loads_the_kernel_but_no_plotting(tmp_path):
+    """The contrast: a net with events is the kernel's (numba), and still none of the plotting."""
+    hyst = EXAMPLES / "hysteresis_rl.cir"
+    modules, p = _loaded("run", str(hyst), "-o", str(tmp_path / "r.csv"), "--stop", "1m")
     assert p.returncode == 0, p.stderr
     assert "eleves_cir.stepping.kernel" in modules and "numba" in modules
     assert _imported(modules, PLOTS) == []

@@ -24,6 +24,7 @@ from eleves_cir.codegen import llvm as llvmgen
 from eleves_cir.codegen import pysource as codegen
 from eleves_cir.language import expr as E
 from eleves_cir.net import load_net
+from eleves_cir.stepping.kernel import NATIVE_FUNCTION_TYPE, NATIVE_SIGNATURE
 from eleves_cir.stepping.solver import build_system
 
 from ..conftest import NETLISTS
@@ -278,7 +279,7 @@ def test_same_ir_is_compiled_once_and_python_calls_are_checked():
     f1 = native(fns)["g"]
     f2 = native(fns)["g"]
     assert f1.address == f2.address and f1._module is f2._module
-    assert f1.signature() == llvmgen.NATIVE_SIGNATURE
+    assert f1.signature() == NATIVE_SIGNATURE
     assert f1.__wrapper_address__() == f1.address
     with pytest.raises(ValueError):
         f1(np.zeros(1, np.float32), 0.0, np.zeros(1))
@@ -401,7 +402,7 @@ def test_random_trees_match_the_python_reference(exprs, pts):
 # ---------------------------------------------------------------------------------------------
 # numba: the kernel calls a NativeFunction as a first-class function
 
-@numba.njit(types.float64(llvmgen.NATIVE_FUNCTION_TYPE, types.float64[::1], types.float64,
+@numba.njit(types.float64(NATIVE_FUNCTION_TYPE, types.float64[::1], types.float64,
                           types.float64[::1], types.int64), cache=False)
 def _numba_caller(f, x, t, out, reps):
     acc = 0.0
@@ -423,7 +424,7 @@ def test_numba_calls_native_functions():
     assert acc == 3 * want[0]
     assert_same(run_ref(reference([("f", assign)]), "f", x, 2.0, 3), out)
     # the untyped entry point takes it too: numba types it from its signature()
-    assert numba.typeof(f) == llvmgen.NATIVE_FUNCTION_TYPE
+    assert numba.typeof(f) == NATIVE_FUNCTION_TYPE
 
 
 # ---------------------------------------------------------------------------------------------
