@@ -431,7 +431,7 @@ def _net_text(net) -> str:
 
 def _load(path: str, include_dirs: Sequence[str], notice):
     """A model's net: a .net read, a .cir compiled (its warnings said through ``notice``)."""
-    from ..compiler.passes import compile_file
+    from ..compiler.cache import compile_cached
     from ..net import load_net
     p = Path(path)
     if not p.exists():
@@ -440,7 +440,7 @@ def _load(path: str, include_dirs: Sequence[str], notice):
         return load_net(p)
     if p.suffix != ".cir":
         raise UsageError(f"'{path}': give a .cir netlist or a compiled .net")
-    compiled = compile_file(p, [Path(d) for d in include_dirs])
+    compiled = compile_cached(p, [Path(d) for d in include_dirs])
     if notice is not None:
         for w in compiled.warnings:
             notice(w.render())

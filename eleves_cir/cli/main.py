@@ -100,20 +100,26 @@ def _search(include_dirs: tuple[str, ...]) -> list[Path]:
 
 
 def _load_net(model: str, include_dirs: tuple[str, ...], analysis_warnings: bool = False):
-    from ..compiler.passes import compile_file
+    return _load_entry(model, include_dirs, analysis_warnings)[0]
+
+
+def _load_entry(model: str, include_dirs: tuple[str, ...], analysis_warnings: bool = False):
+    """``(net, the compile cache's entry)`` of MODEL: a .net read (no entry), a .cir compiled
+    or loaded from the compile cache (its warnings printed)."""
     from ..net import load_net
     p = Path(model)
     if not p.exists():
         raise UsageError(f"no such file: '{model}'")
     if p.suffix == ".net":
-        return load_net(p)
+        return load_net(p), None
     if p.suffix == ".cir":
         if _compiled_already(p):
             raise UsageError(f"'{model}' holds a compiled .net, not a netlist",
                              hint="give it the suffix .net (a .net's first line is 'eleves-net')")
-        compiled = compile_file(p, _search(include_dirs))
-        _print_warnings(compiled, analysis_warnings)
-        return compiled.net
+        from ..compiler.cache import lookup
+        entry = lookup(p, _search(include_dirs))
+        _print_warnings(entry.compiled, analysis_warnings)
+        return entry.compiled.net, entry
     raise UsageError(f"'{model}': give a .cir netlist or a compiled .net")
 
 
@@ -149,7 +155,7 @@ def _compiled_already(src: Path) -> bool:
 def compile_cmd(source: str, output: str | None, check: bool, stats: bool, no_origins: bool,
                 include_dir: tuple[str, ...], explain: bool = False) -> None:
     """Compile SOURCE (.cir) to its flattened, canonical .net."""
-    from ..compiler.passes import compile_file
+    from ..compiler.cache import compile_cached
     from ..net import atomic_write, write_net
     src = Path(source)
     if not src.exists():
@@ -160,7 +166,7 @@ def compile_cmd(source: str, output: str | None, check: bool, stats: bool, no_or
     if not check and output != "-":
         from .destination import check_file
         check_file(Path(output) if output else src.with_suffix(".net"), "the .net")
-    compiled = compile_file(src, _search(include_dir))
+    compiled = compile_cached(src, _search(include_dir))
     _print_warnings(compiled)
     text = write_net(compiled.net, origins=not no_origins)
     target = Path(output) if output and output != "-" else src.with_suffix(".net")
@@ -658,24 +664,38 @@ def new_cmd(target: str, config: str, motor: str, supply: str, body: str, force:
 @click.option("-I", "--include-dir", multiple=True, help="extra folder searched by .include")
 def check_cmd(source: str, include_dir: tuple[str, ...]) -> None:
     """Report every problem of SOURCE (.cir or .net) without running it."""
-    net = _load_net(source, include_dir, analysis_warnings=True)
+    net, entry = _load_entry(source, include_dir, analysis_warnings=True)
+    # what the structural analysis and the index reduction found is kept with a .cir's compile
+    # (the compile cache): a second check of it imports neither numpy nor scipy
+    summary = entry.check if entry is not None else None
+    if summary is None:
+        summary = _check_structure(net)
+        if entry is not None:
+            entry.remember_check(summary)
+    for w in summary.warnings:
+        click.echo(f"warning: {w}", err=True)
+    note = ""
+    if summary.changed:
+        note = (f"; index reduced: {summary.differentiated} relation(s) differentiated, "
+                f"{summary.demoted} state(s) made algebraic (elevesc compile --explain)")
+    click.echo(f"{source}: ok ({len(net.places)} places, {len(net.transitions)} transitions, "
+               f"{len(net.modes)} modes{note})")
+
+
+def _check_structure(net):
+    """The structural analysis of ``net`` and the index reduction of every reachable marking (at
+    most 16): what is singular however the relations are differentiated is an error here, not
+    at t = 0 of a run.  ModelError, or what check prints of them."""
+    from ..compiler.result import CheckSummary
     from ..reduction.structure import structural_problems
     problems = structural_problems(net)
     if problems:
         from ..errors import Diagnostic
         raise ModelError([Diagnostic(m, None, notes=n) for m, n in problems])
-    # the index reduction of every reachable marking (at most 16): what is singular however
-    # the relations are differentiated is an error here, not at t = 0 of a run
     from ..stepping.system import index_analysis, reachable_markings
     (reduced, warnings), *_ = index_analysis(net, markings=reachable_markings(net, 16)[0])
-    for w in warnings:
-        click.echo(f"warning: {w}", err=True)
-    note = ""
-    if reduced.changed:
-        note = (f"; index reduced: {len(reduced.differentiated)} relation(s) differentiated, "
-                f"{len(reduced.demoted)} state(s) made algebraic (elevesc compile --explain)")
-    click.echo(f"{source}: ok ({len(net.places)} places, {len(net.transitions)} transitions, "
-               f"{len(net.modes)} modes{note})")
+    return CheckSummary(tuple(str(w) for w in warnings), bool(reduced.changed),
+                        len(reduced.differentiated), len(reduced.demoted))
 
 
 # ---------------------------------------------------------------------------------------------

@@ -29,7 +29,7 @@ from ..errors import Diagnostic, DiagnosticBag, ModelError, SourceRegistry, Span
 from ..language import expr as E
 from ..language import syntax as S
 from ..language.parser import GROUND_NODE, Program, load_program
-from ..language.sources import read_source
+from ..language.sources import note_absent, read_source
 from ..language.units import TABLE_UNIT, UnitError, convert, parse_unit
 from ..net import (
     Net,
@@ -43,6 +43,7 @@ from ..net import (
     NetTable,
     NetTransition,
 )
+from .result import Compiled, InstanceInfo
 
 # domain -> (across name, through name, across unit, through unit); power = across x through
 DOMAINS: dict[str, tuple[str, str | None, str, str | None]] = {
@@ -88,14 +89,6 @@ class Relation:
     lhs: E.Expr
     rhs: E.Expr
     modes: tuple[str, ...]
-    span: Span | None
-
-
-@dataclass
-class InstanceInfo:
-    path: str
-    type_name: str
-    flow_lines: int
     span: Span | None
 
 
@@ -753,6 +746,7 @@ def _read_csv_table(ir: IR, stmt: S.TableDecl, base: Path):
     full = path if path.is_absolute() else src_dir / path
     try:
         if not full.is_file() and (base / path).is_file():
+            note_absent(full)  # for the compile cache: a file appearing there would be read
             full = base / path
         raw = read_source(full)
     except (OSError, ValueError):  # ValueError: not UTF-8, or a NUL in the name
@@ -1425,18 +1419,6 @@ def square_check(ir: IR, net: Net) -> None:
 PASSES = (("instantiate", instantiate), ("connect", connect), ("check", check))
 
 
-@dataclass(frozen=True)
-class Compiled:
-    """The compiler's result: the net, and the per-instance statistics for ``--stats``."""
-
-    net: Net
-    instances: tuple[InstanceInfo, ...]
-    # what compiles but is likely wrong (a node with one connection): printed, never fatal
-    warnings: tuple[Diagnostic, ...] = ()
-    # a '.tran' missing or incomplete: for check and compile (run says it when it matters)
-    analysis_warnings: tuple[Diagnostic, ...] = ()
-
-
 @contextlib.contextmanager
 def _gc_paused():
     """The parser and the passes build millions of small objects and free few of them before the
@@ -1469,9 +1451,13 @@ def compile_program(prog: Program) -> Compiled:
 
 
 def compile_file(path: str | Path, search_path: list[Path] | None = None) -> Compiled:
-    """Parse and compile a ``.cir`` file (and its includes) to a net."""
+    """Parse and compile a ``.cir`` file (and its includes) to a net.
+
+    Always compiles: this Python API uses no cache, so a library user or a test sees every
+    pass run.  The command line goes through :func:`eleves_cir.compiler.cache.compile_cached`,
+    which loads the result of an earlier compile of the same files instead."""
     with _gc_paused():
         return compile_program(load_program(path, search_path))
 
 
-__all__ = ["compile_file", "compile_program", "Compiled", "ModelError", "DOMAINS"]
+__all__ = ["compile_file", "compile_program", "Compiled", "InstanceInfo", "ModelError", "DOMAINS"]

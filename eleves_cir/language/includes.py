@@ -16,7 +16,7 @@ from pathlib import Path
 from ..errors import Diagnostic, ModelError, Span
 from ..paths import library_dir
 from . import syntax as S  # noqa: N812
-from .sources import NotUTF8, normalize_source, read_source
+from .sources import NotUTF8, normalize_source, note_absent, note_found, read_source
 
 
 @dataclass(frozen=True)
@@ -131,7 +131,9 @@ def _resolve_include(inc: S.Include, including: Path, search: list[Path]) -> Pat
         try:
             cand = base / inc.path
             if cand.is_file():
+                note_found(cand)
                 return cand
+            note_absent(cand)  # a file appearing here later would be the one included
         except (OSError, ValueError):  # a NUL in the name, a name too long
             return None
     return None
