@@ -27,7 +27,8 @@ class Span:
 
 
 class SourceRegistry:
-    """Texts of the files read in this process, so a diagnostic can quote its line."""
+    """Texts of the files read in this process, so a diagnostic can quote its line; a file not
+    read in this process (a compile loaded from the compile cache) is read when quoted."""
 
     _texts: dict[str, str] = {}
     _lines: dict[str, list[str]] = {}
@@ -35,6 +36,14 @@ class SourceRegistry:
     @classmethod
     def add(cls, name: str, text: str) -> None:
         cls._texts[name] = text
+        cls._lines.pop(name, None)
+
+    @classmethod
+    def forget(cls, name: str) -> None:
+        """Drop the text kept for ``name``: its lines are read from the file when next quoted
+        (a compile loaded from the cache, whose files may have been other texts earlier in this
+        process)."""
+        cls._texts.pop(name, None)
         cls._lines.pop(name, None)
 
     @classmethod

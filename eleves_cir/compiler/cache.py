@@ -229,6 +229,7 @@ def lookup(path: str | Path, search_path: list[Path] | None = None) -> Entry:
     hit = _read_entry(file, key)
     if hit is not None:
         manifest, compiled, check = hit
+        _quote_from_disk(compiled)
         with contextlib.suppress(OSError):
             os.utime(file)  # recently used: evicted last
         return Entry(compiled, check, file, key, manifest)
@@ -238,6 +239,15 @@ def lookup(path: str | Path, search_path: list[Path] | None = None) -> Entry:
     entry = Entry(compiled, None, file, key, (dict(log.read), tuple(log.absent), dict(log.found)))
     entry.store()
     return entry
+
+
+def _quote_from_disk(compiled: Compiled) -> None:
+    """The warnings of a hit quote their lines from the files, which the manifest has just
+    checked: not from a text this process may have kept of another version of a file."""
+    from ..errors import SourceRegistry
+    for d in compiled.warnings + compiled.analysis_warnings:
+        if d.span is not None:
+            SourceRegistry.forget(d.span.file)
 
 
 def _compile(path: str | Path, search: list[Path]) -> Compiled:
