@@ -1,6 +1,7 @@
 """Stage 2, the compiler: syntax -> the flattened, canonical :class:`eleves_cir.net.Net`.
 
 :mod:`.passes` (the named passes: flatten, bind ports, check units, number places),
+:mod:`.result` (what a compile returns), :mod:`.cache` (the command line's compile cache),
 :mod:`.settings` (the one table of analysis settings), :mod:`.library` (what ``elevesc lib``
 shows), :mod:`.builder` (``elevesc new``).  ``compile_file`` is imported on first use, so that
 importing a sibling (the settings table) does not load the passes.
