@@ -14,8 +14,9 @@ The key of an entry is the SHA-256 of:
 - the compiler's fingerprint (:func:`compiler_fingerprint`): the contents of every ``.py`` file
   of the package, the grammar's ``.lark`` files, the package's version, Python's version, and
   the ``version.py`` of numpy and scipy (the structural analysis that ``check`` keeps is
-  theirs).  Reading and hashing the 55 files (0.9 MB) costs 1.2 ms (``os.walk``, warm), so the
-  fingerprint is the files' contents, not their modification times;
+  theirs).  It costs 2-3 ms a process (measured warm: the 55 files, 0.9 MB, walked, read and
+  hashed in 1.2 ms; ``pathlib``'s ``rglob`` took 7 ms), so it is the files' contents, not
+  their modification times;
 - the current folder and the top-level file as given (the diagnostics name files by their path
   relative to the current folder), its resolved path and its bytes;
 - the include search path (the ``-I`` folders, ``$ELEVES_PATH``, the library), each as given and
@@ -35,7 +36,10 @@ reduction found (:class:`~eleves_cir.compiler.result.CheckSummary`), pickled.
 Only successful compiles are stored: a failing one raises as without the cache and stores
 nothing.  A damaged, unreadable or other-version entry is a quiet miss.  At most
 :data:`MAX_ENTRIES` entries are kept, the least recently used removed first.  The module is
-light: a hit imports no parser (lark), no compiler pass and no numpy or scipy.
+light: a hit imports no parser (lark), no compiler pass and no numpy or scipy (the paper EV's
+hit: 15 ms, its entry 136 kB; a warm ``elevesc check`` 0.08 s against 0.34 s cold on rc_step).
+The entries are pickles, trusted as the user's own files (as the library's stored statements
+and the stored parser are): the folder is the user's cache, written with the user's permissions.
 """
 
 from __future__ import annotations
