@@ -173,6 +173,8 @@ def run_worker(spec: dict, cache: str, numba_cache: str | None = None, timeout: 
     """Run a worker in a fresh process with the given code cache (ELEVES_CACHE) and numba cache
     (NUMBA_CACHE_DIR: where numba keeps the machine code of the package's own kernel)."""
     env = dict(os.environ, ELEVES_CACHE=cache, NUMBA_CACHE_DIR=numba_cache or os.path.join(cache, "numba"))
+    if numba_cache == "":  # numba's own choice: the kernel's cache beside kernel.py, as a user has it
+        env.pop("NUMBA_CACHE_DIR")
     cmd = [sys.executable, str(Path(__file__).resolve()), "--worker", json.dumps(spec)]
     p = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=timeout, cwd=ROOT)
     if p.returncode != 0:
@@ -937,6 +939,71 @@ def _wall(cmd: list[str], env: dict, cwd: str) -> tuple[float, subprocess.Comple
     return wall, p
 
 
+NATIVE_CASES = (("rc_step", "netlists/examples/rc_step.cir", None, None),
+                ("rlc_series, 1 M steps", "netlists/examples/rlc_series.cir", 1e-8, 1e-2),
+                ("dc_motor", "netlists/examples/dc_motor.cir", None, None),
+                ("vehicle_coast_wheels", "netlists/examples/validation/vehicle_coast_wheels.cir",
+                 None, None),
+                ("pmsm_sine", "netlists/examples/validation/pmsm_sine.cir", None, None),
+                ("paper EV, first 1 s", "netlists/ev4wd_paper.cir", None, 1.0))
+
+
+def native_worker(spec: dict) -> dict:
+    """Stepping of one net in the native loop and in the kernel (the least of 5 runs each, in
+    this process, both loaded first), and the native loop's cost model."""
+    from eleves_cir.compiler.passes import compile_file
+    from eleves_cir.stepping import native as N
+    from eleves_cir.stepping.solver import build_system, run_options, simulate
+    net = compile_file(ROOT / spec["path"]).net
+    system = build_system(net, backend="numba")
+    out = {"n": system.n, "nonlinear": bool(len(system.layout.nl_rows))}
+    for backend in ("native", "numba"):
+        opts = run_options(net, step=spec["step"], stop=spec["stop"], backend=backend)
+        simulate(net, options=opts, system=system)  # loaded, warm
+        best = min(simulate(net, options=opts, system=system).meta["wall_time_s"]
+                   for _ in range(5))
+        res = simulate(net, options=opts, system=system)
+        out[backend] = {"stepping_s": best, "newton": res.meta["newton_iterations"],
+                        "stepping": res.meta["stepping"]}
+        out["steps"] = res.meta["steps"]
+    out["predicted_s"] = N.predicted_seconds(system.n, len(system.layout.jac_rows),
+                                             out["nonlinear"], out["steps"])
+    return out
+
+
+def bench_native(args) -> tuple[str, dict]:
+    """The native loop (stepping/native.py) against the kernel, stepping only, and its cost
+    model's prediction (what backend auto weighs against NATIVE_BUDGET_S)."""
+    from eleves_cir.stepping import native as N
+    data, rows = {}, []
+    tmp = tempfile.mkdtemp(prefix="eleves-bench-")  # one code cache for the section
+    for name, path, step, stop in NATIVE_CASES:
+        try:
+            r = run_worker({"native": True, "path": path, "step": step, "stop": stop},
+                           os.path.join(tmp, "a"), numba_cache="")
+        except (RuntimeError, subprocess.TimeoutExpired) as exc:
+            rows.append([name, "failed: " + str(exc)[:100]] + ["-"] * 6)
+            continue
+        data[name] = r
+        if "error" in r:
+            rows.append([name, r["error"][:100]] + ["-"] * 6)
+            continue
+        nat, ker = r["native"], r["numba"]
+        auto = "native" if r["predicted_s"] <= N.NATIVE_BUDGET_S else "kernel"
+        rows.append([name, str(r["n"]), f"{r['steps']:,}", f"{nat['stepping_s']:.4f}",
+                     f"{ker['stepping_s']:.4f}", f"{r['predicted_s']:.3g}", auto,
+                     f"{nat['newton']:,} / {ker['newton']:,}"])
+    shutil.rmtree(tmp, ignore_errors=True)
+    head = ["net", "places", "steps", "native loop s", "kernel s", "predicted s", "auto steps in",
+            "Newton solves native / kernel"]
+    text = table(head, rows) + (
+        f"\n\n- stepping only, the least of 5 runs each in one process (both loaded first); "
+        f"'predicted': the native loop's cost model (stepping/native.py), against its budget of "
+        f"{N.NATIVE_BUDGET_S} s; a warm process pays about 0.3 s more to load the kernel than the "
+        f"native loop (numba, the kernel's cache and the scipy.linalg it imports)")
+    return text, data
+
+
 def bench_startup(args) -> tuple[str, dict]:
     """Whole-process wall time of each command: the fastest of STARTUP_REPEATS processes after one
     warm-up process that fills this run's caches (the stepping kernel, the net's code, the stored
@@ -1353,7 +1420,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--quick", action="store_true", help="shorter horizons, N <= 64 (about 3 min)")
     ap.add_argument("--full", action="store_true", help="hysteresis paper run over 35 s (7 M steps)")
     ap.add_argument("--only", help="comma-separated sections: cases,refs,scaling,big,analyses,"
-                    "rebind,startup,sweep (default: all of these), firstrun (a fresh install's first "
+                    "rebind,native,startup,sweep (default: all of these), firstrun (a fresh install's first "
                     "run; builds wheels)")
     ap.add_argument("--json", help="also write the raw measurements to this JSON file")
     ap.add_argument("--cases", help="comma-separated case names (default: all)")
@@ -1365,6 +1432,7 @@ def main(argv: list[str] | None = None) -> int:
               else analyses_worker if spec.get("analyses")
               # before "sweep": the rebind spec carries a "sweep" count too
               else rebind_worker if spec.get("rebind")
+              else native_worker if spec.get("native")
               else sweep_worker if spec.get("sweep") else worker)
         try:
             out = fn(spec)
@@ -1374,7 +1442,8 @@ def main(argv: list[str] | None = None) -> int:
             out = {"error": f"{type(exc).__name__}: {msg}"}
         print(json.dumps(out))
         return 0
-    sections = set((args.only or "cases,refs,scaling,big,analyses,rebind,startup,sweep").split(","))
+    sections = set((args.only or "cases,refs,scaling,big,analyses,rebind,native,startup,sweep")
+                   .split(","))
     t_start = time.perf_counter()
     digest0 = code_digest()
     mode = "--full" if args.full else "--quick" if args.quick else "default"
@@ -1410,6 +1479,8 @@ def main(argv: list[str] | None = None) -> int:
         report.append("## Targets (issue 18)\n\n" + analyses_targets(analyses))
     # the sections after the targets, in their order: (name, what is printed, bench, heading)
     for row in (("rebind", "run-time parameters:", bench_rebind, "Run-time parameters (issue 15)"),
+                ("native", "the native loop against the kernel:", bench_native,
+                 "The native loop (issue 13)"),
                 ("startup", "start-up (whole processes):", bench_startup,
                  "Start-up (whole processes)"),
                 ("sweep", "sweeps (the paper EV, 64 runs):", bench_sweep, "Sweeps (issue 16)"),
