@@ -257,22 +257,28 @@ def loop(notice: Callable[[str], None] | None = None) -> NativeLoop:
 # the faster way: the paper EV, 350,000 steps of 33 places, would take the native loop's full
 # Newton 12 s, the kernel 0.7 s
 NATIVE_BUDGET_S = 0.2
-# the cost model [s]: a step's fixed cost (the generated functions' calls, the loop), a
-# multiply-add of the dense loops, and the Newton iterations of a nonlinear step (measured
-# below, benchmarks/run.py --only native)
+# the cost model [s]: a step's fixed cost (the sources' call, the history, the loop), a Newton
+# iteration's (the nonlinear parts' and their derivatives' calls), a multiply-add of the dense
+# loops, and the Newton iterations of a nonlinear step; fitted on the nets of
+# `benchmarks/run.py --only native` (measured against predicted, the least of 5 runs: pmsm_sine
+# 0.0028 s / 0.0032 s, vehicle_coast_wheels 0.0125 / 0.0128, the paper EV's first second
+# 0.118 / 0.154, rlc_series' million steps 0.030 / 0.105)
 STEP_S = 1e-7
+ITERATION_S = 2e-7
 FLOP_S = 3e-10
 NEWTON_ITERATIONS = 3
 
 
 def predicted_seconds(n: int, njac: int, nonlinear: bool, nsteps: int) -> float:
     """The native loop's stepping time [s] by its cost model: per step, a solve of the dense
-    factors and the history (4·n² multiply-adds) for a linear net; for a nonlinear one, that plus
-    a dense LU (n³/3) and the Jacobian's entries, at each of NEWTON_ITERATIONS iterations."""
-    flops = 4.0 * n * n
+    factors and the history (4·n² multiply-adds) for a linear net; for a nonlinear one, at each
+    of NEWTON_ITERATIONS iterations, the functions' calls, a dense LU (n³/3), the residual and
+    the solve (4·n²) and the Jacobian's entries."""
     if nonlinear:
-        flops = NEWTON_ITERATIONS * (n ** 3 / 3.0 + 4.0 * n * n + njac)
-    return nsteps * (STEP_S + FLOP_S * flops)
+        per_step = NEWTON_ITERATIONS * (ITERATION_S + FLOP_S * (n ** 3 / 3.0 + 4.0 * n * n + njac))
+    else:
+        per_step = FLOP_S * 4.0 * n * n
+    return nsteps * (STEP_S + per_step)
 
 
 def eligible(system, n_active_rows: int, nsteps: int | None = None) -> str | None:
