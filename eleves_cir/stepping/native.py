@@ -104,7 +104,7 @@ P_JCOLS = 8      # int64 x njac: its column
 P_RECT = 9       # the samples' times
 P_RECX = 10      # the samples' points (rows of n)
 P_WORK = 11      # float64 workspace of WORK(n, njac) entries
-P_PIV = 12       # int64 x n: the row order of the factors
+P_PIV = 12       # int64 x 2n: the row swaps of the factors, and the row order they make
 P_LEN = 13
 
 # statuses (the return value) ---------------------------------------------------------------
@@ -119,13 +119,14 @@ UNSETTLED = 5    # a linear solve's refinement did not settle within MAX_REFINE 
 # what each status leaves to the kernel, for the run's metadata
 STATUS_WHY = {NOT_CONVERGED: "Newton did not converge", NOT_FINITE: "a value became non-finite",
               SINGULAR: "a pivot of the step's matrix was lost",
-              GROWN: "the factors of the step's matrix grew beyond GROWTH_VERIFY",
+              GROWN: "the factors of the step's matrix grew beyond GROWTH_VERIFY (linear) or "
+                     "GROWTH_MAX (a Newton iteration's)",
               UNSETTLED: "the refinement of a linear solve did not settle"}
 
 
 def work_size(n: int, njac: int) -> int:
-    """The float64 workspace the loop needs: A, its LU (n² each), seven n-vectors, ∂f/∂x."""
-    return 2 * n * n + 7 * n + njac
+    """The float64 workspace the loop needs: A, its LU (n² each), nine n-vectors, ∂f/∂x."""
+    return 2 * n * n + 9 * n + njac
 
 
 
@@ -261,8 +262,8 @@ NATIVE_BUDGET_S = 0.2
 # iteration's (the nonlinear parts' and their derivatives' calls), a multiply-add of the dense
 # loops, and the Newton iterations of a nonlinear step; fitted on the nets of
 # `benchmarks/run.py --only native` (measured against predicted, the least of 5 runs: pmsm_sine
-# 0.0028 s / 0.0032 s, vehicle_coast_wheels 0.0125 / 0.0128, the paper EV's first second
-# 0.118 / 0.154, rlc_series' million steps 0.030 / 0.105)
+# 0.0032 s / 0.0034 s, vehicle_coast_wheels 0.0159 / 0.0165, the paper EV's first second
+# 0.173 / 0.188, rlc_series' million steps 0.030 / 0.105)
 STEP_S = 1e-7
 ITERATION_S = 2e-7
 FLOP_S = 3e-10
@@ -273,9 +274,9 @@ def predicted_seconds(n: int, njac: int, nonlinear: bool, nsteps: int) -> float:
     """The native loop's stepping time [s] by its cost model: per step, a solve of the dense
     factors and the history (4·n² multiply-adds) for a linear net; for a nonlinear one, at each
     of NEWTON_ITERATIONS iterations, the functions' calls, a dense LU (n³/3), the residual and
-    the solve (4·n²) and the Jacobian's entries."""
+    the solve (4·n²), the factors' growth (3.5·n²) and the Jacobian's entries."""
     if nonlinear:
-        per_step = NEWTON_ITERATIONS * (ITERATION_S + FLOP_S * (n ** 3 / 3.0 + 4.0 * n * n + njac))
+        per_step = NEWTON_ITERATIONS * (ITERATION_S + FLOP_S * (n ** 3 / 3.0 + 7.5 * n * n + njac))
     else:
         per_step = FLOP_S * 4.0 * n * n
     return nsteps * (STEP_S + per_step)

@@ -17,7 +17,8 @@ with α = 2/h, β = 1, a step from (x, x') to t1 solves
 one solve per step (refined as the reference refines, :data:`~eleves_cir.stepping.tolerances.
 VERIFY_SIZE`), a nonlinear one with Newton from z = x until an update is within the tolerance
 (or at the rounding floor). Whatever the reference would treat with more care (a pivot lost, a
-factorisation grown beyond GROWTH_VERIFY, a refinement that does not settle, Newton that does
+factorisation grown beyond GROWTH_VERIFY (a linear net's; GROWTH_MAX for a Newton iteration's),
+a refinement that does not settle, Newton that does
 not converge, a value that is not finite) ends the loop with a status: the caller then runs the
 net in the compiled kernel, which has sub-steps, scaled pivoting and the errors that name the
 relation.
@@ -75,7 +76,7 @@ from .native import (
     SINGULAR,
     UNSETTLED,
 )
-from .tolerances import GROWTH_VERIFY, MAX_REFINE, VERIFY_SIZE
+from .tolerances import GROWTH_MAX, GROWTH_VERIFY, MAX_REFINE, VERIFY_SIZE
 
 # the helpers, compiled into the loop's module (no runtime of numba's: nothing is allocated)
 _helper = numba.njit(_nrt=False, error_model="numpy", cache=False, inline="always")
@@ -127,28 +128,52 @@ def _call(typingctx, fn, x, t, out):
 
 
 @_helper
-def _growth(A, LU, n, rowmax):
-    """A bound of the growth of the factors LU of A on the equilibrated scale (rows, then
-    columns of |A| scaled to a largest entry of 1): max|LU| · max r · max c, as solver._Factor
-    bounds it; ``rowmax``: n entries of workspace."""
-    big = 0.0
-    for k in range(n * n):
-        big = max(big, abs(LU[k]))
-    rmin = math.inf
+def _scales(M, n, rs, cs, cmax):
+    """The equilibration of M, read before M is factorised in place: rs[i] = 1 / max_k |M_ik|,
+    cs[j] = 1 / max_i |M_ij|·rs[i] (rows, then columns scaled to a largest entry of 1), and
+    cmax[j] = max_i |M_ij|. False if a row or a column is zero (or not finite)."""
     for i in range(n):
         m = 0.0
         for k in range(n):
-            m = max(m, abs(A[i * n + k]))
-        rowmax[i] = m
-        rmin = min(rmin, m)
-    cmax = 0.0
+            m = max(m, abs(M[i * n + k]))
+        if not (m > 0.0) or not math.isfinite(m):
+            return False
+        rs[i] = 1.0 / m
     for k in range(n):
         m = 0.0
+        c = 0.0
         for i in range(n):
-            m = max(m, abs(A[i * n + k]) / rowmax[i])
-        if m > 0.0:
-            cmax = max(cmax, 1.0 / m)
-    return big / rmin * cmax
+            v = abs(M[i * n + k])
+            c = max(c, v)
+            m = max(m, v * rs[i])
+        if not (m > 0.0):
+            return False
+        cs[k] = 1.0 / m
+        cmax[k] = c
+    return True
+
+
+@_helper
+def _growth(LU, piv, perm, n, rs, cs, cmax):
+    """The factors' growth as solver._Factor measures it: -1.0 if a pivot is lost (zero, not
+    finite, or within 1e-13 of its column's largest entry), else the largest entry of U on the
+    equilibrated scale, rs of the row it came from and cs of its column."""
+    for i in range(n):
+        perm[i] = i
+    for i in range(n):
+        p = piv[i]
+        tmp = perm[i]
+        perm[i] = perm[p]
+        perm[p] = tmp
+    big = 0.0
+    for i in range(n):
+        d = abs(LU[i * n + i])
+        if not math.isfinite(d) or d == 0.0 or d <= 1e-13 * cmax[i]:
+            return -1.0
+        ri = rs[perm[i]]
+        for k in range(i, n):
+            big = max(big, abs(LU[i * n + k]) * ri * cs[k])
+    return big
 
 
 @_helper
@@ -201,6 +226,7 @@ def step_loop(iaddr, faddr, paddr):
     rec_t = _f64(pv[P_RECT])
     rec_x = _f64(pv[P_RECX])
     piv = _i64(pv[P_PIV])
+    perm = _i64(pv[P_PIV] + 8 * n)
     wbase = pv[P_WORK]
     A = _f64(wbase)
     LU = _f64(wbase + 8 * n * n)
@@ -211,10 +237,13 @@ def step_loop(iaddr, faddr, paddr):
     sbuf = _f64(vbase + 24 * n)
     fbuf = _f64(vbase + 32 * n)
     r = _f64(vbase + 40 * n)
+    rs = _f64(vbase + 48 * n)
+    cs = _f64(vbase + 56 * n)
+    cmax = _f64(vbase + 64 * n)
     zaddr = vbase
     saddr = vbase + 24 * n
     faddr_nl = vbase + 32 * n
-    jaddr = vbase + 56 * n
+    jaddr = vbase + 72 * n
     jv = _f64(jaddr)
     nsteps = iv[I_NSTEPS]
     step0 = iv[I_STEP0]
@@ -238,9 +267,9 @@ def step_loop(iaddr, faddr, paddr):
     if not nonlinear:
         for k in range(n * n):
             LU[k] = A[k]
-        g = _lu_inplace(LU, piv, n)
-        if g == 0.0:
-            g = _growth(A, LU, n, r)
+        g = -1.0
+        if _scales(A, n, rs, cs, cmax) and _lu_inplace(LU, piv, n) == 0.0:
+            g = _growth(LU, piv, perm, n, rs, cs, cmax)
         iv[I_FACTORS] += 1
         if g < 0.0 or g > GROWTH_VERIFY:
             iv[I_FAILSTEP] = step0 + 1
@@ -306,10 +335,19 @@ def step_loop(iaddr, faddr, paddr):
                     LU[k] = A[k]
                 for e in range(njac):
                     LU[jrows[e] * n + jcols[e]] += jv[e]
-                g = _lu_inplace(LU, piv, n)
+                # the growth on the equilibrated scale: beyond GROWTH_MAX the kernel finds the
+                # row order again on the row-equilibrated matrix (Newton's own updates judge
+                # factors below it, as in the reference)
+                g = -1.0
+                if _scales(LU, n, rs, cs, cmax) and _lu_inplace(LU, piv, n) == 0.0:
+                    g = _growth(LU, piv, perm, n, rs, cs, cmax)
                 iv[I_FACTORS] += 1
                 if g < 0.0:
                     status = SINGULAR
+                    break
+                if not (g <= GROWTH_MAX):
+                    status = GROWN
+                    fv[F_FAILSIZE] = g
                     break
                 _solve(LU, piv, n, r)
                 iv[I_NEWTON] += 1

@@ -68,6 +68,7 @@ from . import numerics
 
 # the numeric system and its build live in system.py; these names stay importable from here
 from .system import (  # noqa: F401  (re-exported)
+    BACKENDS,
     Diagnostics,
     Functions,
     Layout,
@@ -75,6 +76,7 @@ from .system import (  # noqa: F401  (re-exported)
     System,
     band_order,
     build_system,
+    built_for,
     codegen_eval,
     index_analysis,
     param_values,
@@ -1086,7 +1088,7 @@ def simulate(net: Net, overrides: Mapping[str, float] | None = None,
     # pivoted, equilibrated LU instead (the aliases, exact, stay eliminated)
     try:
         result = _simulate(net, overrides, opts, progress,
-                           build_system(net, overrides, _built_for(opts.backend), explicit=False,
+                           build_system(net, overrides, built_for(opts.backend), explicit=False,
                                         reuse=True),
                            on_fire)
     except _Inexact as exc:
@@ -1105,7 +1107,7 @@ def simulate(net: Net, overrides: Mapping[str, float] | None = None,
 def _simulate(net: Net, overrides: Mapping[str, float] | None, opts: RunOptions,
               progress: Callable[[float], None] | None, system: System | None,
               on_fire: Callable | None) -> Result:
-    sysm = system or build_system(net, overrides, _built_for(opts.backend), reuse=True)
+    sysm = system or build_system(net, overrides, built_for(opts.backend), reuse=True)
     o = opts
     start_note = None
     if o.from_op:
@@ -1155,7 +1157,7 @@ def _simulate(net: Net, overrides: Mapping[str, float] | None, opts: RunOptions,
             key = tuple(int(v) for v in r.marking)
             if key not in systems:
                 mk = {md.name: int(v) for md, v in zip(net.modes, key)}
-                systems[key] = build_system(net, overrides, _built_for(opts.backend), marking=mk,
+                systems[key] = build_system(net, overrides, built_for(opts.backend), marking=mk,
                                             reuse=True)
             sysm = systems[key]
             segment = _Segment(r.step, sysm.functions.start_from(r.values), np.array(key, np.int64),
@@ -1589,16 +1591,6 @@ class _CompiledRun(_Run):
 # ---------------------------------------------------------------------------------------------
 # the native loop (stepping/native.py): nets without events, loaded without numba
 
-BACKENDS = ("auto", "native", "numba", "numpy")
-
-
-def _built_for(backend: str) -> str:
-    """The build a backend steps: native generated functions for all but numpy."""
-    if backend not in BACKENDS:
-        raise UsageError(f"unknown backend '{backend}'", hint="use " + ", ".join(BACKENDS))
-    return "numpy" if backend == "numpy" else "numba"
-
-
 def _native_why(system: System, opts: RunOptions | None = None) -> str | None:
     """Why the native loop cannot step ``system`` (None: it can); with ``opts``, also when its
     cost model finds the run too long for it (the kernel's chord Newton is faster then)."""
@@ -1662,7 +1654,7 @@ class _NativeRun(_Run):
             jr = np.ascontiguousarray(lay.jac_rows, np.int64)
             jc = np.ascontiguousarray(lay.jac_cols, np.int64)
             work = np.zeros(N.work_size(n, len(jr)))
-            piv = np.zeros(n, np.int64)
+            piv = np.zeros(2 * n, np.int64)
             fn = s.functions
             pv = np.zeros(N.P_LEN, np.uint64)
             for slot, arr in ((N.P_G, G), (N.P_D, D), (N.P_X, x), (N.P_XD, xd), (N.P_JROWS, jr),

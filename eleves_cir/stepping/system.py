@@ -274,6 +274,17 @@ def reachable_markings(net: Net, limit: int = 64) -> tuple[list[dict[str, int]],
     return out, False
 
 
+# the run's backends (solver.RunOptions.backend): the choice of loop; the build is one of two
+BACKENDS = ("auto", "native", "numba", "numpy")
+
+
+def built_for(backend: str) -> str:
+    """The build a backend steps: native generated functions ("numba") for all but numpy."""
+    if backend not in BACKENDS:
+        raise UsageError(f"unknown backend '{backend}'", hint="use " + ", ".join(BACKENDS))
+    return "numpy" if backend == "numpy" else "numba"
+
+
 def build_system(net: Net, overrides: Mapping[str, float] | None = None,
                  backend: str = "numpy", reduce: bool = True, explicit: bool = True,
                  marking: Mapping[str, int] | None = None, numeric: bool = False,
@@ -286,8 +297,11 @@ def build_system(net: Net, overrides: Mapping[str, float] | None = None,
 
     The initialisation's matrix of the result is checked at its starting point (one dense LU
     of the solved places); only when it is singular does the build run again with the numeric
-    part of the index reduction (``numeric=True``: hidden constraints, or the named error)."""
+    part of the index reduction (``numeric=True``: hidden constraints, or the named error).
+    ``backend``: any of :data:`BACKENDS`; all but numpy build native code (the kernel's and the
+    native loop's)."""
     from .build import build, system_for
+    backend = built_for(backend)
     if reuse and not numeric:
         return system_for(net, overrides, backend, marking, reduce, explicit)
     return build(net, overrides, backend, reduce, explicit, marking, numeric)

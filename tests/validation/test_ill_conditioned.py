@@ -36,7 +36,7 @@ from eleves_cir.errors import RunError
 from eleves_cir.stepping import kernel as K
 from eleves_cir.stepping.solver import build_system, run_options, simulate
 
-BACKENDS = ("numpy", "numba")
+BACKENDS = ("numpy", "numba", "auto")  # auto: the native loop where it steps the net
 HEAD = """.include "electrical.cir"
 .include "controls.cir"
 .include "switching.cir"

@@ -132,10 +132,9 @@ def test_what_the_native_loop_cannot_do_goes_to_the_kernel(tmp_path):
         np.testing.assert_array_equal(auto[c], kern[c])
 
 
-def test_ill_conditioned_linear_net_goes_to_the_kernel(tmp_path):
-    """A 1e15 Ω resistor beside 1 mΩ in a linear net: its step matrix's factors grow beyond
-    GROWTH_VERIFY on the equilibrated scale, which the native loop leaves to the kernel's scaled
-    pivoting; the kernel's answer is the analytic one."""
+def test_an_ill_conditioned_linear_net_is_right(tmp_path):
+    """1e15 Ω beside 1 mΩ, 1e-18 F and 1 nH in a linear net: the native loop's factors are
+    within GROWTH_VERIFY, and its inductor current settles at 10 V / 1 mΩ as the reference's."""
     net = _netlist(tmp_path, """.include "electrical.cir"
 V1 a gnd vstep V1=10
 R1 a b resistor R=1m
@@ -148,11 +147,33 @@ G0 gnd ground
 .tran step=1u stop=100u
 """)
     r = simulate(net, options=run_options(net, backend="auto"))
-    assert r.meta["complete"]
-    if r.meta["stepping"] == "native loop":
-        pytest.fail("expected a hand-over for this net")  # (a cheap net that does not need one)
-    ref = simulate(net, options=run_options(net, backend="numba"))
-    np.testing.assert_array_equal(r["iL"], ref["iL"])
+    ref = simulate(net, options=run_options(net, backend="numpy"))
+    assert r.meta["stepping"] == "native loop" and r.meta["complete"]
+    assert r["iL"][-1] == pytest.approx(1e4, rel=1e-12)
+    _compare(r, ref, tol=1e-12)
+
+
+def test_grown_factors_go_to_the_kernel(tmp_path):
+    """A shaft of 1e15 N·m/rad between inertias of 1e3 and 1e-3 kg·m² (tests/validation/
+    test_ill_conditioned.py's stiffest): a Newton iteration's factors grow beyond GROWTH_MAX on
+    the equilibrated scale, where the kernel finds its row order again on the row-equilibrated
+    matrix; the native loop hands the net over, and the result is the kernel's, to the bit."""
+    from .test_ill_conditioned import SHAFT, _compile
+    c = _compile(tmp_path, "shaft", SHAFT + """T1 a torque_source T=1
+M1 a inertia J=1e3
+S1 a b shaft K=1e15 B=1e6
+M2 b inertia J=1e-3
+.output w1 = M1.w
+.output w2 = M2.w
+.tran step=1e-4 stop=0.02
+""")
+    auto = simulate(c.net, options=run_options(c.net, backend="auto"))
+    kern = simulate(c.net, options=run_options(c.net, backend="numba"))
+    assert "grew beyond" in auto.meta["native_loop"] and auto.meta["stepping"] == "compiled kernel"
+    for col in kern.names:
+        np.testing.assert_array_equal(auto[col], kern[col])
+    t = auto["time"]
+    assert np.allclose(auto["w1"], t / (1e3 + 1e-3), rtol=1e-6, atol=1e-9)  # one body
 
 
 def test_auto_weighs_the_run_length():

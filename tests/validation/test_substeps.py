@@ -35,7 +35,7 @@ from eleves_cir.compiler.passes import compile_file
 from eleves_cir.errors import RunError
 from eleves_cir.stepping.solver import run_options, simulate
 
-BACKENDS = ["numpy", "numba"]
+BACKENDS = ["numpy", "numba", "auto"]  # auto: the native loop where it steps the net
 
 DIODE = """.component xdiode (p n : electrical)
 * Shockley's law without series resistance: i = Is·(exp(v/Vt) - 1).
