@@ -875,9 +875,8 @@ def execute(p: Plan, output: str | Path | None = None, series: str | Path | None
             from ..stepping.jitcache import kernel_cached, load_kernel
             if not kernel_cached():  # once here, not in every worker at the same time
                 load_kernel(notice or (lambda s: None))
-        if tasks and backend in ("native", "auto"):
-            from ..stepping.native import loop_ir
-            loop_ir(notice)  # (the same: made once, when no cache holds it)
+        # (the native loop's code, when no cache holds it, is made by the first run that
+        # steps in it: auto may send none there, and making it costs numba's import and 3 s)
         bar.update(state["done"], state["failed"])
         try:
             if not tasks:

@@ -240,6 +240,8 @@ def _print_stats(compiled) -> None:
 
 # ---------------------------------------------------------------------------------------------
 def _parse_sets(sets: tuple[str, ...], net) -> dict[str, float]:
+    if not sets:
+        return {}  # (and no parser loaded: 25 ms of a run's start-up)
     from ..language import expr as E
     from ..language.parser import parse_expr
     from ..language.units import UnitError, convert
