@@ -63,3 +63,15 @@ RL k 0 resistor R=1k
 CL k 0 capacitor C=100u
 .output vk = k.v
 """
+
+# Two capacitors in parallel fed by a current source: the index reduction differentiates (one
+# state is made algebraic); without the .include line: tests/unit/test_index.py and
+# tests/cli/test_compile_cache_cli.py.
+PARALLEL_CAPACITORS = """
+I1 gnd a isource I=1
+C1 a gnd capacitor C=470u
+C2 a gnd capacitor C=10u
+G0 gnd ground
+.output v = a.v
+.tran step=1u stop=1m
+"""

@@ -30,6 +30,7 @@ Arguments: three arrays by address, read by the indices of :mod:`.native` (ints 
 import math
 
 import numba
+from llvmlite import ir
 from numba import types
 from numba.core.extending import intrinsic
 
@@ -81,43 +82,27 @@ from .tolerances import GROWTH_MAX, GROWTH_VERIFY, MAX_REFINE, VERIFY_SIZE
 # the helpers, compiled into the loop's module (no runtime of numba's: nothing is allocated)
 _helper = numba.njit(_nrt=False, error_model="numpy", cache=False, inline="always")
 
-@intrinsic
-def _f64(typingctx, addr):
-    """The float64 pointer at an address."""
-    from llvmlite import ir
-    sig = types.CPointer(types.float64)(types.uint64)
+def _pointer_at(element, ir_element, what: str):
+    """An intrinsic: the pointer to ``element`` values (numba type; LLVM type ``ir_element``)
+    at an address."""
+    def at(typingctx, addr):
+        sig = types.CPointer(element)(types.uint64)
 
-    def codegen(context, builder, signature, args):
-        return builder.inttoptr(args[0], ir.DoubleType().as_pointer())
-    return sig, codegen
-
-
-@intrinsic
-def _i64(typingctx, addr):
-    """The int64 pointer at an address."""
-    from llvmlite import ir
-    sig = types.CPointer(types.int64)(types.uint64)
-
-    def codegen(context, builder, signature, args):
-        return builder.inttoptr(args[0], ir.IntType(64).as_pointer())
-    return sig, codegen
+        def codegen(context, builder, signature, args):
+            return builder.inttoptr(args[0], ir_element.as_pointer())
+        return sig, codegen
+    at.__doc__ = f"The {what} pointer at an address."
+    return intrinsic(at)
 
 
-@intrinsic
-def _u64(typingctx, addr):
-    """The uint64 pointer at an address (the table of addresses)."""
-    from llvmlite import ir
-    sig = types.CPointer(types.uint64)(types.uint64)
-
-    def codegen(context, builder, signature, args):
-        return builder.inttoptr(args[0], ir.IntType(64).as_pointer())
-    return sig, codegen
+_f64 = _pointer_at(types.float64, ir.DoubleType(), "float64")
+_i64 = _pointer_at(types.int64, ir.IntType(64), "int64")
+_u64 = _pointer_at(types.uint64, ir.IntType(64), "uint64 (the table of addresses)")
 
 
 @intrinsic
 def _call(typingctx, fn, x, t, out):
     """Call a generated function ``void f(uint64 x, double t, uint64 out)`` at address fn."""
-    from llvmlite import ir
     sig = types.void(types.uint64, types.uint64, types.float64, types.uint64)
 
     def codegen(context, builder, signature, args):

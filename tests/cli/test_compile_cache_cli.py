@@ -11,20 +11,14 @@ import sys
 
 import pytest
 
+from tests.circuits import PARALLEL_CAPACITORS
 from tests.conftest import EXAMPLES, NETLISTS, ROOT
 
 RC = EXAMPLES / "rc_step.cir"
 WARNINGS = ROOT / "tests" / "errors" / "warnings" / "007_two_warnings.cir"
 OVER = ROOT / "tests" / "errors" / "cases" / "102_over_determined.cir"
 # two capacitors in parallel: the index reduction differentiates (the note of check)
-PARALLEL = """.include "electrical.cir"
-I1 gnd a isource I=1
-C1 a gnd capacitor C=470u
-C2 a gnd capacitor C=10u
-G0 gnd ground
-.output v = a.v
-.tran step=1u stop=1m
-"""
+PARALLEL = '.include "electrical.cir"' + PARALLEL_CAPACITORS
 
 
 def elevesc(*args, cache, cwd=None, **env) -> subprocess.CompletedProcess:

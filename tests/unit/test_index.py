@@ -18,7 +18,7 @@ from eleves_cir.cli.main import main
 from eleves_cir.compiler.passes import compile_file
 from eleves_cir.errors import RunError
 from eleves_cir.stepping.solver import build_system, index_analysis, reachable_markings, run_options, simulate
-from tests.circuits import HIDDEN_CONSTRAINT, HIDDEN_INDUCTORS
+from tests.circuits import HIDDEN_CONSTRAINT, HIDDEN_INDUCTORS, PARALLEL_CAPACITORS
 from tests.conftest import NETLISTS
 
 HEAD = '.include "electrical.cir"\n.include "rotational.cir"\n.include "mechanics.cir"\n'
@@ -37,14 +37,7 @@ def run(net, backend="numpy", **opts):
 # ---------------------------------------------------------------------------------------------
 # what is reduced, and the choice of states
 
-PARALLEL = """
-I1 gnd a isource I=1
-C1 a gnd capacitor C=470u
-C2 a gnd capacitor C=10u
-G0 gnd ground
-.output v = a.v
-.tran step=1u stop=1m
-"""
+PARALLEL = PARALLEL_CAPACITORS
 
 
 def test_index_one_nets_are_left_alone(tmp_path):
