@@ -1,8 +1,10 @@
 """Circuits written by an outside checker from the README, docs/language.md and ``elevesc lib``
 alone, of kinds a power-electronics or EV engineer tries first, against ngspice
 (tests/validation/ngspice.py: trapezoidal, reltol 1e-6, a maximum step well below ours, UIC) or
-an analytic solution. Each tolerance is stated beside the value measured (default numba
-backend); the strict xfails are problems found and not fixed here (see their reasons).
+an analytic solution. Each tolerance is stated beside the value measured (with the kernel, the
+command's default when they were measured); the tests run the command's default now, auto,
+which steps the nets without events in the native loop, within the same tolerances. The strict
+xfails are problems found and not fixed here (see their reasons).
 
 | circuit | reference | measured (tolerance) |
 | --- | --- | --- |
@@ -20,6 +22,7 @@ backend); the strict xfails are problems found and not fixed here (see their rea
 | series RLC, linearize | roots of L·C·s² + R·C·s + 1 | 2e-16 relative (1e-12) |
 | the DC motor, linearize and ac --at 0.05 s | its poles, w/V | 0, 5.6e-16 (1e-9) |
 | ideal switch closing between capacitors | charge sharing | 1.5e-12 V (1e-9) |
+| a bridge whose load floats (auto: the native loop) | the numpy reference | 1.8e-14 (1e-7) |
 """
 
 from __future__ import annotations
@@ -55,11 +58,11 @@ def _bdiode(name: str, p: str, n: str) -> str:
 
 
 def _run(tmp_path, text: str, name: str = "c", **kw):
-    """A run of ``text`` with the command line's default backend (numba) unless ``kw`` says."""
+    """A run of ``text`` with the command line's default backend (auto) unless ``kw`` says."""
     path = tmp_path / f"{name}.cir"
     path.write_text(text, encoding="utf-8")
     net = compile_file(path).net
-    kw.setdefault("backend", "numba")
+    kw.setdefault("backend", "auto")
     return simulate(net, options=run_options(net, **kw))
 
 
@@ -193,6 +196,18 @@ FLOATING_BRIDGE = BRIDGE.replace("RB m 0 resistor R=1meg\nRB2 p 0 resistor R=1me
 def test_floating_bridge_runs_in_the_kernel(tmp_path):
     r = _run(tmp_path, FLOATING_BRIDGE, backend="numba")
     assert r.meta["complete"] is True
+
+
+def test_floating_bridge_runs_by_default(tmp_path):
+    """The same bridge with the command's default (auto): the native loop steps it (full Newton,
+    as the reference), complete, every column within 1e-7 of its scale of the numpy
+    reference's (measured: 1.8e-14)."""
+    r = _run(tmp_path, FLOATING_BRIDGE)
+    ref = _run(tmp_path, FLOATING_BRIDGE, backend="numpy")
+    assert r.meta["complete"] is True and r.meta["stepping"] == "native loop"
+    for c in ref.names:
+        scale = max(1.0, float(np.max(np.abs(ref[c]))))
+        assert float(np.max(np.abs(r[c] - ref[c]))) <= 1e-7 * scale, c
 
 
 # ---------------------------------------------------------------------------------------------
