@@ -11,6 +11,9 @@ on, with the newest numba, the one it then installs: the cache built here is the
 run finds.  When it is not (another numba, another CPU, a read-only site-packages), numba
 compiles on the first run as before, and ``elevesc`` says so while it does.
 
+The native loop's IR (stepping/native.py) is made here too and shipped beside numba's cache, so
+the first run of a short net without events does not make it (3 s).
+
 ``ELEVES_NO_PRECOMPILE=1`` skips the compile (a wheel without the cache); so does a build
 environment without numba.  Editable installs run from the source tree, where the first run
 writes the cache beside kernel.py.
@@ -26,6 +29,7 @@ from pathlib import Path
 from hatchling.builders.hooks.plugin.interface import BuildHookInterface
 
 KERNEL = Path("eleves_cir") / "stepping" / "kernel.py"
+NATIVE_IR = "native_loop.ll"  # (stepping/native.py: SHIPPED)
 
 
 class KernelCacheHook(BuildHookInterface):
@@ -58,3 +62,17 @@ class KernelCacheHook(BuildHookInterface):
         for f in files:
             build_data["force_include"][str(f)] = f"{KERNEL.parent.as_posix()}/__pycache__/{f.name}"
         self.app.display_info(f"eleves-cir: {len(files)} files of numba's cache in the wheel")
+        # the native loop's IR (stepping/native.py), made by numba here too, so that the first
+        # run of a net without events does not spend 3 s making it
+        code = (f"import sys; sys.path.insert(0, {str(root)!r}); "
+                "from eleves_cir.stepping import native; native.write_shipped_ir()")
+        done = subprocess.run([sys.executable, "-c", code], cwd=root, env=env,
+                              capture_output=True, text=True)
+        shipped = cache / NATIVE_IR
+        if done.returncode != 0 or not shipped.is_file():
+            why = (done.stderr.strip().splitlines() or ["no IR written"])[-1]
+            self.app.display_warning(f"eleves-cir: the native loop was not made ({why}); the "
+                                     f"first run that needs it makes it")
+            return
+        build_data["force_include"][str(shipped)] = f"{KERNEL.parent.as_posix()}/__pycache__/{NATIVE_IR}"
+        self.app.display_info("eleves-cir: the native loop's IR in the wheel")

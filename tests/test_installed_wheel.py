@@ -3,6 +3,7 @@ and from a folder outside the repository compile and run a netlist that includes
 The wheel carries numba's cache of the stepping kernel (hatch_build.py): the installed package
 loads it instead of compiling it (15-35 s) on its first run."""
 
+import json
 import os
 import subprocess
 import sys
@@ -69,7 +70,19 @@ def test_wheel_installs_and_runs_outside_the_repo(tmp_path):
     got = subprocess.run([str(py), "-c", check], cwd=work, env=env, check=True, capture_output=True,
                          text=True).stdout.split()
     assert got == ["True", "0"], got
-    r = subprocess.run([str(elevesc), "run", "motor.net", "-o", "out2.csv"], cwd=work, env=env,
-                       capture_output=True, text=True)
+    r = subprocess.run([str(elevesc), "run", "motor.net", "-o", "out2.csv", "--backend", "numba"],
+                       cwd=work, env=env, capture_output=True, text=True)
     assert r.returncode == 0, r.stderr
     assert "compiling the stepping kernel" not in r.stderr
+    # the native loop's IR came with the wheel too: a first run of the net without events, with
+    # an empty cache, steps in the native loop without making it (nor loading numba)
+    assert "eleves_cir/stepping/__pycache__/native_loop.ll" in names
+    fresh = dict(env, ELEVES_CACHE=str(tmp_path / "fresh-cache"))
+    code = ("import sys, atexit; atexit.register(lambda: print('NUMBA', 'numba' in sys.modules, "
+            "file=sys.stderr)); sys.argv = ['elevesc', 'run', 'motor.net', '-o', 'out3.csv']; "
+            "from eleves_cir.cli.main import main; main()")
+    r = subprocess.run([str(py), "-c", code], cwd=work, env=fresh, capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    assert "making the native stepping loop" not in r.stderr and "NUMBA False" in r.stderr, r.stderr
+    meta = json.loads((work / "out3.csv.json").read_text())["meta"]
+    assert meta["stepping"] == "native loop"

@@ -17,7 +17,9 @@ How the machine code is made and kept:
    the Python process. Anything else is refused where the IR is made, never at a run's end.
 2. The IR is kept in the cache folder (``native-loop``), by the SHA-256 of the loop's source,
    of :mod:`.tolerances` (its numbers are compiled in), llvmlite's version and the host CPU
-   (numba's IR names it); a later process reads it without importing numba.
+   (numba's IR names it); a later process reads it without importing numba. A wheel carries
+   it too (:data:`SHIPPED`, made by hatch_build.py on the machine ``pip install .`` builds on),
+   used while its key holds.
 3. codegen.llvm's module loader turns the IR into machine code and keeps that on disk too (by
    the IR's own digest): a warm process parses nothing and compiles nothing (3-4 ms).
 
@@ -191,24 +193,55 @@ def make_ir() -> tuple[str, dict[str, str]]:
     return text, {"step": step.native_name, "rows": rows.native_name}
 
 
+# the IR a wheel carries (hatch_build.py writes it while it builds, on the machine it installs
+# on): used when its key is this process's (the same sources, llvmlite and CPU)
+SHIPPED = _HERE / "__pycache__" / "native_loop.ll"
+
+
+def _entry(text: str, key: str, names: dict[str, str]) -> str:
+    return json.dumps(dict(names, key=key)) + "\n" + text
+
+
+def _read_entry(path: Path, key: str) -> tuple[str, dict[str, str]] | None:
+    """An IR entry (a JSON line of names and key, then the IR) if it holds for ``key``."""
+    try:
+        head, text = path.read_text(encoding="utf-8").split("\n", 1)
+        names = json.loads(head)
+    except (OSError, ValueError, UnicodeDecodeError):
+        return None  # no entry, or a damaged one
+    if not isinstance(names, dict) or names.pop("key", None) != key or \
+            {"step", "rows"} - names.keys():
+        return None
+    return text, names
+
+
+def write_shipped_ir() -> None:
+    """Make the IR and write it where a wheel carries it (:data:`SHIPPED`): hatch_build.py."""
+    text, names = make_ir()
+    SHIPPED.parent.mkdir(exist_ok=True)
+    tmp = SHIPPED.with_suffix(".tmp")
+    tmp.write_text(_entry(text, _key(), names), encoding="utf-8")
+    tmp.replace(SHIPPED)
+
+
 def loop_ir(notice: Callable[[str], None] | None = None) -> tuple[str, dict[str, str]]:
-    """The loop's IR and function names: from the cache folder, or made (numba) and kept."""
+    """The loop's IR and function names: the wheel's, the cache folder's, or made (numba) and
+    kept in the cache folder."""
     key = _key()
+    found = _read_entry(SHIPPED, key)
+    if found is not None:
+        return found
     folder = paths.cache_subdir("native-loop")
     path = folder / f"{key}.ll" if folder is not None else None
     if path is not None:
-        try:
-            head, text = path.read_text(encoding="utf-8").split("\n", 1)
-            names = json.loads(head)
-            if isinstance(names, dict) and {"step", "rows"} <= names.keys():
-                return text, names
-        except (OSError, ValueError, UnicodeDecodeError):
-            pass  # no entry, or a damaged one: made again
+        found = _read_entry(path, key)
+        if found is not None:
+            return found
     if notice is not None:
         notice(BEFORE)
     text, names = make_ir()
     if path is not None:
-        paths.write_cache_file(path, (json.dumps(names) + "\n" + text).encode(), ".native-loop")
+        paths.write_cache_file(path, _entry(text, key, names).encode(), ".native-loop")
     return text, names
 
 

@@ -389,6 +389,7 @@ def test_the_first_native_loop_is_said(runner, tmp_path, monkeypatch):
     """The native loop's machine code is made once per machine (numba, a few seconds): said
     before it is made, and not again."""
     monkeypatch.setenv("ELEVES_CACHE", str(tmp_path / "cache"))
+    monkeypatch.setattr(native, "SHIPPED", tmp_path / "none.ll")  # (a wheel build's, here)
     monkeypatch.setattr(native, "_LOADED", [])
     r = _run(runner, "-o", str(tmp_path / "r.csv"), "--stop", "1m")
     assert r.exit_code == 0, r.output

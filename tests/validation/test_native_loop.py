@@ -9,6 +9,8 @@ scale or less on these nets)."""
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 
@@ -210,6 +212,7 @@ def test_the_loop_ir_declares_only_what_loads_without_numba(monkeypatch):
 
 def test_a_damaged_ir_entry_is_made_again(tmp_path, monkeypatch):
     monkeypatch.setenv("ELEVES_CACHE", str(tmp_path))
+    monkeypatch.setattr(N, "SHIPPED", tmp_path / "none.ll")  # (a wheel build's, in this tree)
     said = []
     text, names = N.loop_ir(said.append)
     assert said == [N.BEFORE]
@@ -220,3 +223,23 @@ def test_a_damaged_ir_entry_is_made_again(tmp_path, monkeypatch):
     assert said == [N.BEFORE] and set(again[1]) == {"step", "rows"}
     said.clear()
     assert N.loop_ir(said.append) == again and said == []  # kept again
+
+
+def test_the_ir_a_wheel_carries_is_used_while_its_key_holds(tmp_path, monkeypatch):
+    """hatch_build.py writes the IR where the wheel carries it; a process uses it (nothing made,
+    nothing said) while its key (the sources, llvmlite, the CPU) is this process's."""
+    monkeypatch.setenv("ELEVES_CACHE", str(tmp_path / "cache"))
+    monkeypatch.setattr(N, "SHIPPED", tmp_path / "pycache" / "native_loop.ll")
+    N.write_shipped_ir()
+    said = []
+    text, names = N.loop_ir(said.append)
+    assert said == [] and set(names) == {"step", "rows"} and "define" in text
+    assert not (tmp_path / "cache" / "native-loop").exists() or not any(
+        (tmp_path / "cache" / "native-loop").iterdir())
+    # another key (another CPU, another llvmlite, edited sources): not used
+    head, body = N.SHIPPED.read_text().split("\n", 1)
+    meta = json.loads(head)
+    meta["key"] = "0" * 64
+    N.SHIPPED.write_text(json.dumps(meta) + "\n" + body)
+    N.loop_ir(said.append)
+    assert said == [N.BEFORE]
