@@ -289,7 +289,7 @@ def loop(notice: Callable[[str], None] | None = None) -> NativeLoop:
 # budget below what loading the kernel costs (numba and the kernel: 0.3 s, warm), beyond which
 # the kernel's sparse factors and chord Newton (factors kept across iterations and steps) are
 # the faster way: the paper EV, 350,000 steps of 33 places, would take the native loop's full
-# Newton 12 s, the kernel 0.7 s
+# Newton about 6 s (35 times its first second, 0.17 s), the kernel 0.7 s
 NATIVE_BUDGET_S = 0.2
 # the cost model [s]: a step's fixed cost (the sources' call, the history, the loop), a Newton
 # iteration's (the nonlinear parts' and their derivatives' calls), a multiply-add of the dense
