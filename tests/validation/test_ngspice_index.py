@@ -380,13 +380,14 @@ def test_cap_across_sine_current_is_c_dv_dt():
 # every case: the default backend, and a comparison that can fail
 
 
+@pytest.mark.parametrize("backend", ["numba", "auto"])
 @pytest.mark.parametrize("name", sorted(VECTORS))
-def test_numba_matches_numpy(name):
-    """The default numba backend gives numpy's numbers within 1e-9 of each column's peak
-    (measured at most 2.5e-13)."""
-    fast, ref = ours(name, backend="numba"), ours(name, backend="numpy")
+def test_numba_matches_numpy(name, backend):
+    """The kernel (numba) and the command's default (auto: the native loop for the nets without
+    events) give numpy's numbers within 1e-9 of each column's peak (measured at most 2.5e-13)."""
+    fast, ref = ours(name, backend=backend), ours(name, backend="numpy")
     err = errors(fast, {c: ref[c] for c in VECTORS[name]})
-    assert all(e <= 1e-9 for e in err.values()), f"{name}: numba against numpy: {fmt(err)}"
+    assert all(e <= 1e-9 for e in err.values()), f"{name}: {backend} against numpy: {fmt(err)}"
 
 
 PERTURBED = {  # a 1 % change of one of our components, and the tolerance it must break
