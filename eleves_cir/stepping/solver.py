@@ -720,6 +720,52 @@ class _Run:
             te = _substep_end(t0, sub_h, t1)
             he, part = te - t0, True
 
+    def _breaks_in(self, t_prev: float, t1: float) -> list[tuple[float, bool]]:
+        """The breakpoints (stepping/breakpoints.py) of the step (t_prev, t1]: (instant, whether
+        it is the grid point t1 itself, within a snap); those within a snap of t_prev were the
+        step before's."""
+        if not hasattr(self, "breaks"):
+            from .breakpoints import of_system
+            self.breaks = of_system(self.s, self.o.start, self.o.stop)
+        if not self.breaks:
+            return []
+        lo, hi = t_prev + self._snap(t_prev), t1 + self._snap(t1)
+        return [(b, abs(b - t1) <= self._snap(t1)) for b in self.breaks if lo < b <= hi]
+
+    def _break_steps(self, nsteps: int) -> dict[int, list[tuple[float, bool]]]:
+        """The grid steps that hold breakpoints, {step: :meth:`_breaks_in` of it} (call after
+        :meth:`_grid`)."""
+        self._breaks_in(self.o.start, self.o.start)  # (the breakpoints, found once)
+        out: dict[int, list[tuple[float, bool]]] = {}
+        h = self.o.step
+        for b in self.breaks:
+            k = min(max(1, int(math.ceil((b - self.o.start) / h))), nsteps)
+            for j in (k - 1, k, k + 1):  # (the rounding of the division)
+                if 1 <= j <= nsteps and j not in out:
+                    got = self._breaks_in(self._t(j - 1), self._t(j))
+                    if got:
+                        out[j] = got
+        return out
+
+    def _through(self, x, xd, t_prev, t1, h1, damp, n):
+        """:meth:`_to_grid` through the step's breakpoints: a step to each, its relations taken
+        just before it, a consistent re-solve just after it (the states held), then the rest
+        (stepping/breakpoints.py)."""
+        from .breakpoints import left, right
+        for b, at_end in self._breaks_in(t_prev, t1):
+            te = min(left(b), t1)  # (the grid point itself when b lies a rounding after it)
+            x, xd, damp = self._to_grid(x, xd, t_prev, te, (t1 if at_end else b) - t_prev,
+                                        damp, n)
+            self._finite(x, te, n)
+            self.t = b
+            x, xd = self.consistent(x, right(b))
+            self.xd = xd
+            if at_end:
+                return x, xd, damp
+            t_prev = b
+            h1 = t1 - b
+        return self._to_grid(x, xd, t_prev, t1, h1, damp, n)
+
     def _snap(self, t: float) -> float:
         """How far after t [s] the guards are evaluated in a firing round: their right limit at
         t (EVENT_SNAP of a step, or 16 roundings of t if more). A switching edge that falls on a
@@ -877,7 +923,7 @@ class _Run:
                 if t_prev != self._t(n - 1):
                     hn = t1 - t_prev  # a restart within a step (a located firing restructured)
                 try:
-                    x1, xd1, damp = self._to_grid(x, self.xd, t_prev, t1, hn, damp, n)
+                    x1, xd1, damp = self._through(x, self.xd, t_prev, t1, hn, damp, n)
                 except _Restructure as r:
                     r.partial = self._finish(rec_t[:k_rec], rec_x[:k_rec], None,
                                              _time.perf_counter() - t0_wall, final=False)
@@ -1390,6 +1436,9 @@ class _CompiledRun(_Run):
         self.t = self._t(done)
         # the steps of the full length; a shorter last step (see _grid) is a call of its own
         nfull = nsteps if self.h_last == h else nsteps - 1
+        # the steps with breakpoints (stepping/breakpoints.py): each taken in pieces
+        breaks = self._break_steps(nsteps) if segment is None else {}
+        later = sorted(breaks)
 
         def call(h_, tstart, step0, todo, total, init, predict):
             span = K.Span(h=float(h_), tstart=float(tstart), step0=int(step0), nsteps=int(todo),
@@ -1423,8 +1472,17 @@ class _CompiledRun(_Run):
                                                   1 if want else 2, False, False)
                         last = done + 1 if last >= 1 else done
                         mid = None
+                elif not first and later and later[0] == done + 1:
+                    todo = 1
+                    status, last, krec = self._break_step(call, K, carried, rec, done, krec,
+                                                          breaks[done + 1], nsteps, every, marking)
+                    later.pop(0)
                 elif done < nfull or (first and (done < nsteps or nfull == nsteps)):
                     todo = 0 if first else min(chunk, nfull - done)
+                    while later and later[0] <= done:
+                        later.pop(0)
+                    if later and not first:
+                        todo = min(todo, later[0] - 1 - done)
                     status, last, krec = call(h, o.start, done, todo, nsteps, first, bool(o.predictor))
                 elif first:
                     # a restart at the end of the shorter last step: its initialisation at the stop
@@ -1506,6 +1564,58 @@ class _CompiledRun(_Run):
             reason = RunError(f"interrupted at t = {self.t:.9g} s")
         self._counts(stats)
         return self._finish(rec.t[:krec], rec.x[:krec], reason, _time.perf_counter() - t0_wall)
+
+    def _break_step(self, call, K, carried, rec, done: int, krec: int,
+                    breaks: list[tuple[float, bool]], nsteps: int, every: int, marking):
+        """Grid step done + 1 in pieces through its breakpoints, as _Run._through takes it: for
+        each, a one-step call to just before it (its own factors, its sample dropped), an
+        initialisation just after it (the states held; a failed one solved by the robust
+        path here), then the rest of the step. Returns the kernel's (status, last, krec), last
+        the grid step reached."""
+        from .breakpoints import left, right
+        k = done + 1
+        t_prev, t1 = self._t(done), self._t(k)
+        at_end = breaks[-1][1]  # (only the last can be the grid point)
+        for b, _ in breaks:
+            te = min(left(b), t1)  # (the grid point itself when b lies a rounding after it)
+            h1 = te - t_prev
+            while t_prev + h1 > te:  # (the kernel's time is tstart + h: not past the instant)
+                h1 = math.nextafter(h1, 0.0)
+            carried.kstate[K.KS_FRESH] = 1  # (factors of this length)
+            status, _, _ = call(h1, t_prev, 0, 1, 2, False, False)
+            carried.kstate[K.KS_RECORDS] = krec  # (not a sample)
+            if status != K.KernelStatus.DONE:
+                return status, done, krec
+            self.t = b
+            status, _, _ = call(self.o.step, right(b), 0, 0, 1, True, False)
+            carried.kstate[K.KS_RECORDS] = krec
+            if status == K.KernelStatus.INIT_FAILED:
+                fail = K.failure(rec)
+                err = self._kernel_error(status, fail, rec.fired, rec.stats, marking, done)
+                carried.x[:], extra = self._fallback_start(carried.x.copy(), right(b), marking,
+                                                           err)
+                rec.stats[K.ST_NEWTON] += extra
+                # the kernel takes the robust path's point as its own (an initialisation there)
+                status, _, _ = call(self.o.step, right(b), 0, 0, 1, True, False)
+                carried.kstate[K.KS_RECORDS] = krec
+            if status != K.KernelStatus.DONE:
+                return status, done, krec
+            t_prev = b
+        carried.kstate[K.KS_FRESH] = 1
+        if at_end:
+            if k % every == 0 or k == nsteps:
+                rec.t[krec], rec.x[krec] = t1, carried.x
+                krec += 1
+                carried.kstate[K.KS_RECORDS] = krec
+        else:
+            want = k % every == 0 or k == nsteps
+            status, _, krec = call(t1 - t_prev, t_prev, 0, 1, 1 if want else 2, False, False)
+            if status != K.KernelStatus.DONE:
+                return status, done, krec
+            if want:
+                rec.t[krec - 1] = t1  # (the grid's time, not t_prev + its length)
+        carried.kstate[K.KS_FRESH] = 1  # (the next steps' own factors, of the grid step)
+        return K.KernelStatus.DONE, k, krec
 
     def _fallback_start(self, x: np.ndarray, t: float, marking: np.ndarray,
                         err: RunError) -> tuple[np.ndarray, int]:
@@ -1676,22 +1786,56 @@ class _NativeRun(_Run):
             nfull = nsteps if self.h_last == o.step else nsteps - 1
             done = 0
             chunk = max(1, min(nfull, self.FIRST_CHUNK))
+            breaks = self._break_steps(nsteps)
+            later = sorted(breaks)
+
+            def steps(step0: int, count: int, h: float, t_own: float, record: bool = True):
+                """A call of the loop: count steps from the grid point step0, of length h [s]
+                (the last of them ending at t_own when it is not NaN)."""
+                iv[N.I_STEP0], iv[N.I_NSTEPS] = step0, count
+                fv[N.F_H], fv[N.F_T1] = h, t_own
+                iv[N.I_EVERY], iv[N.I_LAST] = (every, nsteps) if record else (2 ** 62, -1)
+                status = self.loop.step(iv, fv, pv)
+                if status != N.OK:
+                    raise _NativeGaveUp(
+                        f"the native loop left the net to the kernel at t = "
+                        f"{fv[N.F_FAILT]:.9g} s (step {int(iv[N.I_FAILSTEP])}): "
+                        f"{N.STATUS_WHY.get(status, status)}")
+                return int(iv[N.I_DONE])
+
             try:
                 while done < nsteps:
+                    while later and later[0] <= done:
+                        later.pop(0)
+                    if later and later[0] == done + 1:
+                        # a step with breakpoints (stepping/breakpoints.py): to each, a re-solve
+                        # just after it, then the rest of the step, as _Run._through does
+                        from .breakpoints import left, right
+                        k = done + 1
+                        t_prev, t1 = self._t(done), self._t(k)
+                        for b, at_end in breaks[k]:
+                            steps(done, 1, (t1 if at_end else b) - t_prev, min(left(b), t1),
+                                  record=False)
+                            self.t = b
+                            x[:], xd[:] = self.consistent(x.copy(), right(b))
+                            t_prev = b
+                        if at_end:
+                            if k % every == 0 or k == nsteps:
+                                rec_t[iv[N.I_KREC]], rec_x[iv[N.I_KREC]] = t1, x
+                                iv[N.I_KREC] += 1
+                        else:
+                            steps(done, 1, t1 - t_prev, t1)
+                        done = k
+                        self.step_no, self.t = done, t1
+                        continue
                     last = done >= nfull
-                    iv[N.I_STEP0] = done
-                    iv[N.I_NSTEPS] = 1 if last else min(chunk, nfull - done)
-                    fv[N.F_H] = self.h_last if last else o.step
-                    fv[N.F_T1] = o.stop if last else math.nan
-                    status = self.loop.step(iv, fv, pv)
-                    done += int(iv[N.I_DONE])
+                    todo = 1 if last else min(chunk, nfull - done)
+                    if later:
+                        todo = min(todo, later[0] - 1 - done)
+                    done += steps(done, todo, self.h_last if last else o.step,
+                                  o.stop if last else math.nan)
                     self.step_no = done
                     self.t = self._t(done)
-                    if status != N.OK:
-                        raise _NativeGaveUp(
-                            f"the native loop left the net to the kernel at t = "
-                            f"{fv[N.F_FAILT]:.9g} s (step {int(iv[N.I_FAILSTEP])}): "
-                            f"{N.STATUS_WHY.get(status, status)}")
                     if self.progress is not None:
                         self.progress(done / nsteps)
                     el = _time.perf_counter() - t0_wall

@@ -553,12 +553,9 @@ L2 d 0 inductor L=10m
 """
 
 
-@pytest.mark.xfail(strict=True, reason="a vstep (or signal_step) at t0 > 0 is a discontinuity "
-                   "inside the trapezoidal rule's step, not a breakpoint: the RL current errs by "
-                   "5.0e-3 of its peak at 10 us and halves with the step (first order); the same "
-                   "step written with modes (an event at t0) errs by 9.7e-5 (3.1e-6 with "
-                   "damp_steps=0): reported, the library and the solver not edited")
 def test_late_voltage_step_is_second_order(tmp_path):
+    """A vstep at t0 = 1 ms (a strict xfail before source breakpoints: 5.0e-3 of the peak at
+    10 us, first order; tests/validation/test_breakpoints.py has the orders)."""
     r = _run(tmp_path, RL_LATE_STEP)
     t = np.asarray(r["time"])
     ref = np.where(t >= 1e-3, 0.5 * (1 - np.exp(-(t - 1e-3) * 1000)), 0.0)
