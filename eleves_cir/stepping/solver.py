@@ -1437,8 +1437,8 @@ class _CompiledRun(_Run):
         # the steps of the full length; a shorter last step (see _grid) is a call of its own
         nfull = nsteps if self.h_last == h else nsteps - 1
         # the steps with breakpoints (stepping/breakpoints.py): each taken in pieces
-        breaks = self._break_steps(nsteps) if segment is None else {}
-        later = sorted(breaks)
+        breaks = self._break_steps(nsteps)
+        later = sorted(breaks)  # (those before a restart's step are passed over below)
 
         def call(h_, tstart, step0, todo, total, init, predict):
             span = K.Span(h=float(h_), tstart=float(tstart), step0=int(step0), nsteps=int(todo),
@@ -1474,8 +1474,13 @@ class _CompiledRun(_Run):
                         mid = None
                 elif not first and later and later[0] == done + 1:
                     todo = 1
-                    status, last, krec = self._break_step(call, K, carried, rec, done, krec,
-                                                          breaks[done + 1], nsteps, every, marking)
+                    try:
+                        status, last, krec = self._break_step(call, K, carried, rec, done, krec,
+                                                              breaks[done + 1], nsteps, every,
+                                                              marking)
+                    except RunError as exc:  # (the robust path's re-solve at a breakpoint)
+                        self.step_no, reason = done + 1, exc
+                        break
                     later.pop(0)
                 elif done < nfull or (first and (done < nsteps or nfull == nsteps)):
                     todo = 0 if first else min(chunk, nfull - done)
@@ -1570,8 +1575,9 @@ class _CompiledRun(_Run):
         """Grid step done + 1 in pieces through its breakpoints, as _Run._through takes it: for
         each, a one-step call to just before it (its own factors, its sample dropped), an
         initialisation just after it (the states held; a failed one solved by the robust
-        path here), then the rest of the step. Returns the kernel's (status, last, krec), last
-        the grid step reached."""
+        path here, whose RunError is the run's), then the rest of the step. Returns the
+        kernel's (status, last, krec), last the grid step reached (that step on a failure, as
+        the reference counts it)."""
         from .breakpoints import left, right
         k = done + 1
         t_prev, t1 = self._t(done), self._t(k)
@@ -1585,13 +1591,13 @@ class _CompiledRun(_Run):
             status, _, _ = call(h1, t_prev, 0, 1, 2, False, False)
             carried.kstate[K.KS_RECORDS] = krec  # (not a sample)
             if status != K.KernelStatus.DONE:
-                return status, done, krec
+                return status, k, krec
             self.t = b
             status, _, _ = call(self.o.step, right(b), 0, 0, 1, True, False)
             carried.kstate[K.KS_RECORDS] = krec
             if status == K.KernelStatus.INIT_FAILED:
                 fail = K.failure(rec)
-                err = self._kernel_error(status, fail, rec.fired, rec.stats, marking, done)
+                err = self._kernel_error(status, fail, rec.fired, rec.stats, marking, k)
                 carried.x[:], extra = self._fallback_start(carried.x.copy(), right(b), marking,
                                                            err)
                 rec.stats[K.ST_NEWTON] += extra
@@ -1599,7 +1605,7 @@ class _CompiledRun(_Run):
                 status, _, _ = call(self.o.step, right(b), 0, 0, 1, True, False)
                 carried.kstate[K.KS_RECORDS] = krec
             if status != K.KernelStatus.DONE:
-                return status, done, krec
+                return status, k, krec
             t_prev = b
         carried.kstate[K.KS_FRESH] = 1
         if at_end:
@@ -1611,7 +1617,7 @@ class _CompiledRun(_Run):
             want = k % every == 0 or k == nsteps
             status, _, krec = call(t1 - t_prev, t_prev, 0, 1, 1 if want else 2, False, False)
             if status != K.KernelStatus.DONE:
-                return status, done, krec
+                return status, k, krec
             if want:
                 rec.t[krec - 1] = t1  # (the grid's time, not t_prev + its length)
         carried.kstate[K.KS_FRESH] = 1  # (the next steps' own factors, of the grid step)

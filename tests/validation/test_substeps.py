@@ -116,9 +116,10 @@ def test_a_step_whose_newton_fails_is_taken_in_substeps(net, exact, backend):
     assert r["v"][-1] == pytest.approx(v_end, rel=1e-9)
 
 
-NO_SOLUTION = """* y² + y = a(t): a = 2 (y = 1) until 15 us, then a = -1 (no real solution)
+NO_SOLUTION = """* y² + y = a(t) = 2 - 3·t/15us: no real solution once a < -1/4, after 11.25 us (a smooth
+* crossing, not a breakpoint)
 .component nosolution (y : signal out)
-  y*y + y = if(time >= 15u, -1, 2)
+  y*y + y = 2 - 3*time/15u
 .ends
 .include "electrical.cir"
 N1 y nosolution
@@ -143,7 +144,8 @@ def test_a_step_that_fails_at_every_substep_is_a_run_error(tmp_path, backend):
     part = info.value.partial
     assert part is not None and not part.meta["complete"]
     assert list(part["time"]) == pytest.approx([0.0, H])  # the samples before the failing step
-    assert part["y"][-1] == pytest.approx(1.0, rel=1e-9)
+    assert part["y"][0] == pytest.approx(1.0, rel=1e-9)  # y² + y = 2 at 0
+    assert part["y"][-1] == pytest.approx(0.0, abs=1e-9)  # y² + y = 0 at 10 us: from y = 1, 0
 
 
 FAULT = """* a diode whose series resistance falls from 1 Mohm to 1 kohm at t_fault
