@@ -65,10 +65,20 @@ def _exit(code) -> None:
     os._exit(code)
 
 
+# the cyclic garbage collector's first threshold in the command's own process: the imports (numpy,
+# scipy, numba and its target registries) and the build make some 10^6 objects that live to the
+# end, which collections every 700 allocations only scan again (numpy, scipy, numba and the
+# kernel imported: 0.67 s with the default, 0.62 s with this, 0.59 s without a collector; the
+# fastest of 6 processes). Garbage is still collected, 140 times less often.
+GC_THRESHOLD = 100_000
+
+
 class _Group(click.Group):
     def main(self, args=None, *a, **kw):
         if args is not None or not _started_as_command():  # CliRunner, or a caller's own process
             return super().main(args, *a, **kw)
+        import gc
+        gc.set_threshold(GC_THRESHOLD, *gc.get_threshold()[1:])
         try:
             super().main(args, *a, **kw)
             code = 0
