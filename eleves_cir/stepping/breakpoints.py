@@ -69,3 +69,17 @@ def left(b: float) -> float:
 def right(b: float) -> float:
     """The instant just after b: the smallest double above it."""
     return math.nextafter(b, math.inf)
+
+
+def pieces(t_prev: float, t1: float, breaks: list[tuple[float, bool]]):
+    """The grid step (t_prev, t1] cut at its breakpoints ((instant, whether it is the grid point
+    t1 itself) in time order, solver._Run._breaks_in): per breakpoint b, (start, length, end, b),
+    a step from start of that length [s] with its relations taken at end (just before b, or t1
+    when b lies a rounding after it), after which the places are solved again at right(b); then
+    the rest of the step, (start, length), or None when the last breakpoint is t1 itself."""
+    cuts = []
+    for b, at_end in breaks:
+        cuts.append((t_prev, (t1 if at_end else b) - t_prev, min(left(b), t1), b))
+        t_prev = b
+    rest = None if breaks and breaks[-1][1] else (t_prev, t1 - t_prev)
+    return cuts, rest

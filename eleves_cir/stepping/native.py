@@ -131,7 +131,6 @@ def work_size(n: int, njac: int) -> int:
     return 2 * n * n + 9 * n + njac
 
 
-
 class NativeLoopError(RuntimeError):
     """The loop's IR is not what this module can load (a numba that declares another symbol)."""
 

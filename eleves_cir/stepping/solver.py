@@ -720,25 +720,28 @@ class _Run:
             te = _substep_end(t0, sub_h, t1)
             he, part = te - t0, True
 
-    def _breaks_in(self, t_prev: float, t1: float) -> list[tuple[float, bool]]:
-        """The breakpoints (stepping/breakpoints.py) of the step (t_prev, t1]: (instant, whether
-        it is the grid point t1 itself, within a snap); those within a snap of t_prev were the
-        step before's."""
+    def _breakpoints(self) -> list[float]:
+        """The run's breakpoints (stepping/breakpoints.py), found once."""
         if not hasattr(self, "breaks"):
             from .breakpoints import of_system
             self.breaks = of_system(self.s, self.o.start, self.o.stop)
-        if not self.breaks:
+        return self.breaks
+
+    def _breaks_in(self, t_prev: float, t1: float) -> list[tuple[float, bool]]:
+        """The breakpoints of the step (t_prev, t1]: (instant, whether it is the grid point t1
+        itself, within a snap); those within a snap of t_prev were the step before's."""
+        breaks = self._breakpoints()
+        if not breaks:
             return []
         lo, hi = t_prev + self._snap(t_prev), t1 + self._snap(t1)
-        return [(b, abs(b - t1) <= self._snap(t1)) for b in self.breaks if lo < b <= hi]
+        return [(b, abs(b - t1) <= self._snap(t1)) for b in breaks if lo < b <= hi]
 
     def _break_steps(self, nsteps: int) -> dict[int, list[tuple[float, bool]]]:
         """The grid steps that hold breakpoints, {step: :meth:`_breaks_in` of it} (call after
         :meth:`_grid`)."""
-        self._breaks_in(self.o.start, self.o.start)  # (the breakpoints, found once)
         out: dict[int, list[tuple[float, bool]]] = {}
         h = self.o.step
-        for b in self.breaks:
+        for b in self._breakpoints():
             k = min(max(1, int(math.ceil((b - self.o.start) / h))), nsteps)
             for j in (k - 1, k, k + 1):  # (the rounding of the division)
                 if 1 <= j <= nsteps and j not in out:
@@ -751,20 +754,20 @@ class _Run:
         """:meth:`_to_grid` through the step's breakpoints: a step to each, its relations taken
         just before it, a consistent re-solve just after it (the states held), then the rest
         (stepping/breakpoints.py)."""
-        from .breakpoints import left, right
-        for b, at_end in self._breaks_in(t_prev, t1):
-            te = min(left(b), t1)  # (the grid point itself when b lies a rounding after it)
-            x, xd, damp = self._to_grid(x, xd, t_prev, te, (t1 if at_end else b) - t_prev,
-                                        damp, n)
+        breaks = self._breaks_in(t_prev, t1)
+        if not breaks:
+            return self._to_grid(x, xd, t_prev, t1, h1, damp, n)
+        from .breakpoints import pieces, right
+        cuts, rest = pieces(t_prev, t1, breaks)
+        for start, h, te, b in cuts:
+            x, xd, damp = self._to_grid(x, xd, start, te, h, damp, n)
             self._finite(x, te, n)
             self.t = b
             x, xd = self.consistent(x, right(b))
             self.xd = xd
-            if at_end:
-                return x, xd, damp
-            t_prev = b
-            h1 = t1 - b
-        return self._to_grid(x, xd, t_prev, t1, h1, damp, n)
+        if rest is None:
+            return x, xd, damp
+        return self._to_grid(x, xd, rest[0], t1, rest[1], damp, n)
 
     def _snap(self, t: float) -> float:
         """How far after t [s] the guards are evaluated in a firing round: their right limit at
@@ -1172,15 +1175,15 @@ def _simulate(net: Net, overrides: Mapping[str, float] | None, opts: RunOptions,
     times: list[float] = []
     segment = None
     while True:
-        native_why = None
+        native = False
         if opts.backend in ("auto", "native") and on_fire is None and segment is None:
             # auto weighs the run's length; native steps any net it can
             native_why = _native_why(sysm, opts if opts.backend == "auto" else None)
             if native_why is not None and opts.backend == "native":
                 raise UsageError(f"--backend native cannot step this net: {native_why}",
                                  hint="use --backend numba (or auto, which chooses)")
-        if opts.backend in ("auto", "native") and native_why is None and on_fire is None \
-                and segment is None:
+            native = native_why is None
+        if native:
             run: _Run = _NativeRun(sysm, opts, progress)
         elif sysm.functions.kernel is not None and 0 < sysm.n <= KERNEL_LIMIT and on_fire is None:
             run = _CompiledRun(sysm, opts, progress)
@@ -1578,17 +1581,16 @@ class _CompiledRun(_Run):
         path here, whose RunError is the run's), then the rest of the step. Returns the
         kernel's (status, last, krec), last the grid step reached (that step on a failure, as
         the reference counts it)."""
-        from .breakpoints import left, right
+        from .breakpoints import pieces, right
         k = done + 1
-        t_prev, t1 = self._t(done), self._t(k)
-        at_end = breaks[-1][1]  # (only the last can be the grid point)
-        for b, _ in breaks:
-            te = min(left(b), t1)  # (the grid point itself when b lies a rounding after it)
-            h1 = te - t_prev
-            while t_prev + h1 > te:  # (the kernel's time is tstart + h: not past the instant)
+        t1 = self._t(k)
+        cuts, rest = pieces(self._t(done), t1, breaks)
+        for start, _h, te, b in cuts:
+            h1 = te - start  # (the kernel's time is tstart + h: its length, not past the end)
+            while start + h1 > te:
                 h1 = math.nextafter(h1, 0.0)
             carried.kstate[K.KS_FRESH] = 1  # (factors of this length)
-            status, _, _ = call(h1, t_prev, 0, 1, 2, False, False)
+            status, _, _ = call(h1, start, 0, 1, 2, False, False)
             carried.kstate[K.KS_RECORDS] = krec  # (not a sample)
             if status != K.KernelStatus.DONE:
                 return status, k, krec
@@ -1606,20 +1608,19 @@ class _CompiledRun(_Run):
                 carried.kstate[K.KS_RECORDS] = krec
             if status != K.KernelStatus.DONE:
                 return status, k, krec
-            t_prev = b
-        carried.kstate[K.KS_FRESH] = 1
-        if at_end:
-            if k % every == 0 or k == nsteps:
+        want = k % every == 0 or k == nsteps
+        if rest is None:
+            if want:  # (the point after the jump)
                 rec.t[krec], rec.x[krec] = t1, carried.x
                 krec += 1
                 carried.kstate[K.KS_RECORDS] = krec
         else:
-            want = k % every == 0 or k == nsteps
-            status, _, krec = call(t1 - t_prev, t_prev, 0, 1, 1 if want else 2, False, False)
+            carried.kstate[K.KS_FRESH] = 1  # (factors of this length)
+            status, _, krec = call(rest[1], rest[0], 0, 1, 1 if want else 2, False, False)
             if status != K.KernelStatus.DONE:
                 return status, k, krec
             if want:
-                rec.t[krec - 1] = t1  # (the grid's time, not t_prev + its length)
+                rec.t[krec - 1] = t1  # (the grid's time, not the rest's start + its length)
         carried.kstate[K.KS_FRESH] = 1  # (the next steps' own factors, of the grid step)
         return K.KernelStatus.DONE, k, krec
 
@@ -1780,8 +1781,6 @@ class _NativeRun(_Run):
             pv[N.P_FSRC], pv[N.P_FNL], pv[N.P_FJAC] = (fn.f_src.address, fn.f_nl.address,
                                                        fn.f_jac.address)
             iv[N.I_N] = n
-            iv[N.I_EVERY] = every
-            iv[N.I_LAST] = nsteps
             iv[N.I_MAXNEWTON] = int(o.max_newton)
             iv[N.I_NL] = 1 if self.has_nl_active else 0
             iv[N.I_NJAC] = len(jr)
@@ -1816,21 +1815,19 @@ class _NativeRun(_Run):
                     if later and later[0] == done + 1:
                         # a step with breakpoints (stepping/breakpoints.py): to each, a re-solve
                         # just after it, then the rest of the step, as _Run._through does
-                        from .breakpoints import left, right
+                        from .breakpoints import pieces, right
                         k = done + 1
-                        t_prev, t1 = self._t(done), self._t(k)
-                        for b, at_end in breaks[k]:
-                            steps(done, 1, (t1 if at_end else b) - t_prev, min(left(b), t1),
-                                  record=False)
+                        t1 = self._t(k)
+                        cuts, rest = pieces(self._t(done), t1, breaks[k])
+                        for _start, h, te, b in cuts:
+                            steps(done, 1, h, te, record=False)
                             self.t = b
                             x[:], xd[:] = self.consistent(x.copy(), right(b))
-                            t_prev = b
-                        if at_end:
-                            if k % every == 0 or k == nsteps:
-                                rec_t[iv[N.I_KREC]], rec_x[iv[N.I_KREC]] = t1, x
-                                iv[N.I_KREC] += 1
-                        else:
-                            steps(done, 1, t1 - t_prev, t1)
+                        if rest is not None:
+                            steps(done, 1, rest[1], t1)
+                        elif k % every == 0 or k == nsteps:  # (the point after the jump)
+                            rec_t[iv[N.I_KREC]], rec_x[iv[N.I_KREC]] = t1, x
+                            iv[N.I_KREC] += 1
                         done = k
                         self.step_no, self.t = done, t1
                         continue

@@ -17,6 +17,7 @@ from eleves_cir.stepping import breakpoints as B
 from eleves_cir.stepping.solver import build_system, run_options, simulate
 
 from ..conftest import EXAMPLES
+from ..tables import assert_columns_close
 
 RL = """.include "electrical.cir"
 .param t0 = 1m [s]
@@ -110,6 +111,4 @@ def test_dc_motor_fault_with_its_events_and_a_breakpoint():
     opts = dict(stop=0.32)  # (through the fault)
     ker = simulate(net, options=run_options(net, backend="numba", **opts))
     ref = simulate(net, options=run_options(net, backend="numpy", **opts))
-    for c in ref.names:
-        scale = max(1.0, float(np.max(np.abs(ref[c]))))
-        assert float(np.max(np.abs(ker[c] - ref[c]))) <= 1e-7 * scale, c
+    assert_columns_close(ker, ref, 1e-7)

@@ -21,6 +21,7 @@ from eleves_cir.stepping.solver import _NativeRun, build_system, run_options, si
 
 from ..circuits import DEXP
 from ..conftest import EXAMPLES, NETLISTS
+from ..tables import assert_columns_close
 
 TOL = 1e-7
 # each netlist the native loop steps, over its first steps (the whole short ones)
@@ -28,12 +29,7 @@ NETS = sorted(p for p in NETLISTS.rglob("*.cir") if "lib" not in p.parts)
 
 
 def _compare(a, ref, tol=TOL):
-    assert a.names == ref.names
-    np.testing.assert_array_equal(a["time"], ref["time"])
-    for c in ref.names:
-        scale = max(1.0, float(np.max(np.abs(ref[c]))))
-        err = float(np.max(np.abs(a[c] - ref[c])))
-        assert err <= tol * scale, f"{c}: {err:.3g} off (scale {scale:.3g})"
+    assert_columns_close(a, ref, tol)
 
 
 def _eligible(path):

@@ -33,6 +33,7 @@ import pytest
 from eleves_cir.compiler.passes import compile_file
 from eleves_cir.stepping.solver import run_options, simulate
 from tests.circuits import DEXP, HALFWAVE_DEXP
+from tests.tables import assert_columns_close
 
 from . import ngspice
 
@@ -205,9 +206,7 @@ def test_floating_bridge_runs_by_default(tmp_path):
     r = _run(tmp_path, FLOATING_BRIDGE)
     ref = _run(tmp_path, FLOATING_BRIDGE, backend="numpy")
     assert r.meta["complete"] is True and r.meta["stepping"] == "native loop"
-    for c in ref.names:
-        scale = max(1.0, float(np.max(np.abs(ref[c]))))
-        assert float(np.max(np.abs(r[c] - ref[c]))) <= 1e-7 * scale, c
+    assert_columns_close(r, ref, 1e-7)
 
 
 # ---------------------------------------------------------------------------------------------
